@@ -1,0 +1,99 @@
+"""Physical parameters of the PPR robot with a flexible joint."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["PARAM_NAMES", "RobotParams"]
+
+#: Order in which the parameters are stored in arrays (``RobotParams.as_array``, ``mc.plant``).
+PARAM_NAMES: tuple[str, ...] = ("M", "m", "l", "I", "K")
+
+
+def check_real(name: str, value: Any) -> float:
+    """Return ``value`` as a float, or raise ``TypeError`` naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    return float(value)
+
+
+def check_positive(name: str, value: Any) -> float:
+    """Return ``value`` as a finite, strictly positive float or raise naming ``name``."""
+    v = check_real(name, value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    return v
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters (SI units). Frozen and validated on construction.
+
+    Parameters
+    ----------
+    M : float
+        Base mass [kg].
+    m : float
+        Arm tip mass [kg] (a point mass at distance ``l`` from the base centre).
+    l : float
+        Arm length [m].
+    I : float
+        Base body moment of inertia about its centre of mass [kg·m²].
+    K : float
+        Torsional spring coefficient between body and arm [N·m/rad].
+
+    Notes
+    -----
+    The paper gives no numerical values; the defaults are this project's documented assumption.
+
+    Raises
+    ------
+    TypeError
+        A field is not a real number.
+    ValueError
+        A field is non-finite or not strictly positive.
+    """
+
+    M: float = 5.0
+    m: float = 0.5
+    l: float = 0.4  # noqa: E741  (the paper's name)
+    I: float = 0.2  # noqa: E741
+    K: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in PARAM_NAMES:
+            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+
+    def as_array(self) -> npt.NDArray[np.float64]:
+        """The parameters as a ``(5,)`` float array in the order ``M, m, l, I, K``."""
+        return np.array([self.M, self.m, self.l, self.I, self.K], dtype=np.float64)
+
+    def as_tuple(self) -> tuple[float, float, float, float, float]:
+        """The parameters as a tuple ``(M, m, l, I, K)``."""
+        return (self.M, self.m, self.l, self.I, self.K)
+
+    def replace(self, **changes: float) -> RobotParams:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_array(cls, values: Sequence[float] | npt.ArrayLike) -> RobotParams:
+        """Build from five values ordered ``M, m, l, I, K``."""
+        arr = np.asarray(values, dtype=np.float64)
+        if arr.shape != (5,):
+            raise ValueError(f"plant parameters must have shape (5,) (M, m, l, I, K), got {arr.shape}")
+        return cls(*(float(v) for v in arr))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> RobotParams:
+        """Build from a mapping with keys among ``M, m, l, I, K`` (others rejected)."""
+        unknown = sorted(set(values) - set(PARAM_NAMES))
+        if unknown:
+            raise ValueError(f"unknown parameter name(s) {unknown}; expected among {list(PARAM_NAMES)}")
+        return cls(**{k: values[k] for k in values})

@@ -1,0 +1,149 @@
+"""``ppr_rs.simulate``: the closed loop integrated by the Rust core."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from ._validate import PAPER_X0, STATE_BOUND, sim_config
+from .control import FlatnessController, PassivityController
+from .disturbance import Disturbance
+from .result import SimResult, SimulationDiverged
+
+__all__ = ["core_controller", "simulate"]
+
+
+def _f64(a: Any) -> np.ndarray[Any, np.dtype[np.float64]]:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def core_controller(controller: PassivityController | FlatnessController) -> Any:
+    """The compiled controller for ``controller``, built once and cached on it."""
+    cached = controller.__dict__.get("_core_cache")
+    if cached is not None:
+        return cached
+    tr = controller.traj
+    args = (
+        _f64(controller.params.as_array()),
+        _f64(tr.breaks),
+        _f64(tr.coeffs),
+        _f64(tr.start),
+        _f64(tr.goal),
+    )
+    if isinstance(controller, PassivityController):
+        core = _core.CoreController.pbc(*args, _f64(controller.lam), _f64(controller.kv))
+    elif isinstance(controller, FlatnessController):
+        core = _core.CoreController.flatness(*args, _f64(controller.beta), _f64(controller.extension0))
+    else:  # pragma: no cover - guarded by callers
+        raise TypeError(f"controller must be a PassivityController or FlatnessController, got {type(controller).__name__}")
+    controller.__dict__["_core_cache"] = core
+    return core
+
+
+def check_controller(controller: Any) -> None:
+    """Raise ``TypeError`` unless ``controller`` is one of the package's controllers."""
+    if not isinstance(controller, (PassivityController, FlatnessController)):
+        raise TypeError(
+            "controller must be a PassivityController or FlatnessController, "
+            f"got {type(controller).__name__}"
+        )
+
+
+def check_disturbance(disturbance: Any) -> Disturbance | None:
+    """Normalise the ``disturbance`` argument."""
+    if disturbance is None:
+        return None
+    if not isinstance(disturbance, Disturbance):
+        raise TypeError(f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}")
+    return disturbance
+
+
+def simulate(
+    controller: PassivityController | FlatnessController,
+    x0: Any = PAPER_X0,
+    t_final: float = 40.0,
+    dt: float = 1e-3,
+    plant: Any = None,
+    record_every: int = 1,
+    *,
+    strict: bool = False,
+    state_bound: float = STATE_BOUND,
+    disturbance: Disturbance | None = None,
+) -> SimResult:
+    """Simulate the closed loop with fixed-step classical RK4 (control law at every stage).
+
+    Parameters
+    ----------
+    controller : PassivityController or FlatnessController
+        The control law, with its own model parameters and plan.
+    x0 : sequence of 8 floats
+        Initial ``[xB, yB, theta, theta2, xBdot, yBdot, thetadot, theta2dot]`` (m, rad, m/s,
+        rad/s). Default: the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``.
+    t_final : float
+        Horizon [s], > 0. The run takes ``ceil(t_final / dt)`` steps (exact multiples are not
+        rounded up).
+    dt : float
+        RK4 step [s], > 0.
+    plant : RobotParams, optional
+        Plant parameters when they differ from the controller's (model mismatch).
+    record_every : int
+        Keep every ``record_every``-th step: ``t[i] = i * dt * record_every``.
+    strict : bool
+        Raise ``SimulationDiverged`` (carrying the partial result) instead of returning a
+        result with ``status == "diverged"``.
+    state_bound : float
+        The run diverges when any state entry (extension included) exceeds this magnitude, or
+        becomes non-finite. Default 1e6.
+    disturbance : Disturbance, optional
+        Additive input disturbance at the plant.
+
+    Returns
+    -------
+    SimResult
+        Arrays ``t (n,)``, ``q (n, 4)``, ``qdot (n, 4)``, ``u (n, 3)``, ``q_ref (n, 4)``.
+    """
+    check_controller(controller)
+    cfg = sim_config(controller.params, x0, t_final, dt, plant, record_every, state_bound)
+    dist = check_disturbance(disturbance)
+    core = core_controller(controller)
+    out = core.simulate(
+        _f64(cfg.plant.as_array()),
+        cfg.x0,
+        cfg.dt,
+        cfg.n_steps,
+        cfg.record_every,
+        cfg.state_bound,
+        None if dist is None else dist.as_array(),
+    )
+    return finish(out, cfg.dt, cfg.record_every, strict, {"plant": cfg.plant, "t_final": cfg.t_final})
+
+
+def finish(out: dict[str, Any], dt: float, record_every: int, strict: bool, meta: dict[str, Any]) -> SimResult:
+    """Build the ``SimResult`` from the core's arrays and apply ``strict``."""
+    status = str(out["status"])
+    t_div = out.get("t_diverged")
+    msg = (
+        "reached t_final"
+        if status == "ok"
+        else f"diverged at t = {t_div:.6g} s: the state became non-finite or left the bound; "
+        f"{len(out['t'])} finite sample(s) kept"
+    )
+    res = SimResult(
+        t=out["t"],
+        q=out["q"],
+        qdot=out["qdot"],
+        u=out["u"],
+        q_ref=out["q_ref"],
+        status=status,
+        t_diverged=None if t_div is None else float(t_div),
+        extension=out.get("extension"),
+        message=msg,
+        dt=dt,
+        record_every=record_every,
+        meta=meta,
+    )
+    if strict and status != "ok":
+        raise SimulationDiverged(msg, res)
+    return res

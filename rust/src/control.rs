@@ -1,0 +1,318 @@
+//! The two control laws: the passivity-based controller (3.2) and the flatness-based dynamic
+//! feedback linearization (Proposition 4.1), each evaluated with its own model parameters.
+
+use nalgebra::{SVector, Vector3, Vector4};
+
+use crate::error::{Error, Result};
+use crate::flatness::{desired_q, extension_inverse, flat_from_state};
+use crate::params::Params;
+use crate::trajectory::Trajectory;
+
+/// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
+pub trait LoopState:
+    Copy + std::ops::Add<Output = Self> + std::ops::Mul<f64, Output = Self> + Send + Sync
+{
+    /// Number of entries.
+    const DIM: usize;
+    /// Generalized coordinates.
+    fn q(&self) -> Vector4<f64>;
+    /// Their rates.
+    fn qd(&self) -> Vector4<f64>;
+    /// Dynamic-extension state (zeros when there is none).
+    fn ext(&self) -> Vector4<f64>;
+    /// Build from the parts (ext ignored when there is no extension).
+    fn from_parts(q: &Vector4<f64>, qd: &Vector4<f64>, ext: &Vector4<f64>) -> Self;
+    /// Every entry finite and of magnitude at most `bound`.
+    fn within(&self, bound: f64) -> bool;
+    /// The entries as a slice.
+    fn as_slice(&self) -> &[f64];
+}
+
+macro_rules! loop_state {
+    ($n:literal, $has_ext:literal) => {
+        impl LoopState for SVector<f64, $n> {
+            const DIM: usize = $n;
+            #[inline]
+            fn q(&self) -> Vector4<f64> {
+                self.fixed_rows::<4>(0).into_owned()
+            }
+            #[inline]
+            fn qd(&self) -> Vector4<f64> {
+                self.fixed_rows::<4>(4).into_owned()
+            }
+            #[inline]
+            fn ext(&self) -> Vector4<f64> {
+                if $has_ext {
+                    self.fixed_rows::<4>(4 * ($n / 4 - 1)).into_owned()
+                } else {
+                    Vector4::zeros()
+                }
+            }
+            #[inline]
+            fn from_parts(q: &Vector4<f64>, qd: &Vector4<f64>, ext: &Vector4<f64>) -> Self {
+                let mut z = Self::zeros();
+                z.fixed_rows_mut::<4>(0).copy_from(q);
+                z.fixed_rows_mut::<4>(4).copy_from(qd);
+                if $has_ext {
+                    z.fixed_rows_mut::<4>(4 * ($n / 4 - 1)).copy_from(ext);
+                }
+                z
+            }
+            #[inline]
+            fn within(&self, bound: f64) -> bool {
+                // `!(|x| <= bound)` is also true for NaN.
+                self.iter().all(|x| x.abs() <= bound)
+            }
+            #[inline]
+            fn as_slice(&self) -> &[f64] {
+                nalgebra::Matrix::as_slice(self)
+            }
+        }
+    };
+}
+loop_state!(8, false);
+loop_state!(12, true);
+
+/// What a control law returns at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlEval {
+    /// Applied inputs (F1, F2, T).
+    pub u: Vector3<f64>,
+    /// Rates of the controller's own states (dynamic extension), zeros when none.
+    pub ext_dot: Vector4<f64>,
+    /// The desired q at this instant.
+    pub q_ref: Vector4<f64>,
+}
+
+/// A feedback law evaluated along the closed loop.
+pub trait Controller: Sync {
+    /// Closed-loop state type.
+    type State: LoopState;
+    /// The controller's own model.
+    fn params(&self) -> &Params;
+    /// The closed-loop initial state from the plant's `x0 = [q, qd]`.
+    fn initial(&self, x0: &[f64; 8]) -> Self::State;
+    /// The control law at time `t` and closed-loop state `z`.
+    fn eval(&self, t: f64, z: &Self::State) -> ControlEval;
+}
+
+/// The passivity-based controller (3.2) with q_d from the flatness map (4.2).
+#[derive(Clone, Debug)]
+pub struct Passivity {
+    params: Params,
+    traj: Trajectory,
+    lam: Vector4<f64>,
+    kv: Vector3<f64>,
+}
+
+impl Passivity {
+    /// Validated construction: `lam` > 0, `kv` >= 0, all finite.
+    pub fn new(params: Params, traj: Trajectory, lam: [f64; 4], kv: [f64; 3]) -> Result<Self> {
+        if !lam.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return Err(Error::invalid(
+                "lam",
+                format!("must be finite and > 0, got {lam:?}"),
+            ));
+        }
+        if !kv.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return Err(Error::invalid(
+                "kv",
+                format!("must be finite and >= 0, got {kv:?}"),
+            ));
+        }
+        Ok(Passivity {
+            params,
+            traj,
+            lam: Vector4::from(lam),
+            kv: Vector3::from(kv),
+        })
+    }
+
+    /// The full generalized force Q of (3.2), its 4th (unapplied) component included, and
+    /// s = qd - xi. Used to check the storage-function balance along the closed loop.
+    pub fn full_law(
+        &self,
+        t: f64,
+        q: &Vector4<f64>,
+        qd: &Vector4<f64>,
+    ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
+        let p = &self.params;
+        let [q_d, qd_d, qdd_d] = desired_q(p, &self.traj.eval(t));
+        let e = q - q_d;
+        let xi = qd_d - self.lam.component_mul(&e); // xi = qd_d - Lam e
+        let xid = qdd_d - self.lam.component_mul(&(qd - qd_d)); // xi' = qdd_d - Lam e'
+        let s_v = qd - xi;
+        let (s, c) = q[3].sin_cos();
+        let ml = p.ml();
+        let a = p.total_mass();
+        let spring = p.stiffness * (q[2] - q[3]);
+        // D xi' + C xi + K q - Kv s, row by row (C has only the fdot column in rows xB, yB).
+        let big_q = Vector4::new(
+            a * xid[0] - ml * s * xid[3] - ml * c * qd[3] * xi[3] - self.kv[0] * s_v[0],
+            a * xid[1] + ml * c * xid[3] - ml * s * qd[3] * xi[3] - self.kv[1] * s_v[1],
+            p.inertia * xid[2] + spring - self.kv[2] * s_v[2],
+            -ml * s * xid[0] + ml * c * xid[1] + p.ml2() * xid[3] - spring,
+        );
+        (big_q, s_v, q_d)
+    }
+}
+
+impl Controller for Passivity {
+    type State = SVector<f64, 8>;
+
+    fn params(&self) -> &Params {
+        &self.params
+    }
+
+    fn initial(&self, x0: &[f64; 8]) -> Self::State {
+        SVector::<f64, 8>::from_column_slice(x0)
+    }
+
+    #[inline]
+    fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
+        let (big_q, _, q_ref) = self.full_law(t, &z.q(), &z.qd());
+        ControlEval {
+            u: Vector3::new(big_q[0], big_q[1], big_q[2]),
+            ext_dot: Vector4::zeros(),
+            q_ref,
+        }
+    }
+}
+
+/// Flatness-based dynamic feedback linearization (Proposition 4.1, corrected).
+#[derive(Clone, Debug)]
+pub struct Flatness {
+    params: Params,
+    traj: Trajectory,
+    /// `beta[i] = (b0, b1, b2, b3)` for flat output i.
+    beta: [[f64; 4]; 3],
+    ext0: [f64; 4],
+}
+
+/// True when s^4 + b3 s^3 + b2 s^2 + b1 s + b0 is Hurwitz (Routh-Hurwitz for degree 4).
+pub fn is_hurwitz(b: &[f64; 4]) -> bool {
+    let [b0, b1, b2, b3] = *b;
+    b.iter().all(|v| v.is_finite() && *v > 0.0)
+        && b3 * b2 > b1
+        && b3 * b2 * b1 > b1 * b1 + b3 * b3 * b0
+}
+
+impl Flatness {
+    /// Validated construction: each row of `beta` Hurwitz; `ext0` finite.
+    pub fn new(
+        params: Params,
+        traj: Trajectory,
+        beta: [[f64; 4]; 3],
+        ext0: [f64; 4],
+    ) -> Result<Self> {
+        for row in &beta {
+            if !is_hurwitz(row) {
+                return Err(Error::invalid(
+                    "beta",
+                    format!("{row:?} is not a Hurwitz set"),
+                ));
+            }
+        }
+        if !ext0.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid("extension0", "must be finite"));
+        }
+        Ok(Flatness {
+            params,
+            traj,
+            beta,
+            ext0,
+        })
+    }
+}
+
+impl Controller for Flatness {
+    type State = SVector<f64, 12>;
+
+    fn params(&self) -> &Params {
+        &self.params
+    }
+
+    fn initial(&self, x0: &[f64; 8]) -> Self::State {
+        let mut z = SVector::<f64, 12>::zeros();
+        z.fixed_rows_mut::<8>(0).copy_from_slice(x0);
+        z.fixed_rows_mut::<4>(8).copy_from_slice(&self.ext0);
+        z
+    }
+
+    #[inline]
+    fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
+        let p = &self.params;
+        let q = z.q();
+        let qd = z.qd();
+        let ext = z.ext();
+        let star = self.traj.eval(t);
+        let (s, c) = q[3].sin_cos();
+        let y = flat_from_state(p, &q, &qd, &ext, s, c);
+        // v = y*'''' - sum_k beta_k e^(k): the error obeys p(d/dt) e = 0.
+        let mut v = [0.0; 3];
+        for (i, vi) in v.iter_mut().enumerate() {
+            let b = &self.beta[i];
+            *vi = star[4][i]
+                - b[0] * (y[0][i] - star[0][i])
+                - b[1] * (y[1][i] - star[1][i])
+                - b[2] * (y[2][i] - star[2][i])
+                - b[3] * (y[3][i] - star[3][i]);
+        }
+        let inv = extension_inverse(p, &[y[0], y[1], y[2], y[3], v], s, c);
+        ControlEval {
+            u: Vector3::new(ext[0], ext[2], inv[2]),
+            ext_dot: Vector4::new(ext[1], inv[0], ext[3], inv[1]),
+            q_ref: desired_q(p, &star)[0],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn routh_hurwitz_agrees_with_known_polynomials() {
+        // (s+2)^4 = s^4 + 8 s^3 + 24 s^2 + 32 s + 16
+        assert!(is_hurwitz(&[16.0, 32.0, 24.0, 8.0]));
+        // (s-1)(s+2)^3 has a right-half-plane root.
+        // (s-1)(s^3+6s^2+12s+8) = s^4 + 5 s^3 + 6 s^2 - 4 s - 8
+        assert!(!is_hurwitz(&[-8.0, -4.0, 6.0, 5.0]));
+        // s^4 + s^3 + s^2 + s + 1: all coefficients positive but roots on the unit circle (5th roots of unity).
+        assert!(!is_hurwitz(&[1.0, 1.0, 1.0, 1.0]));
+    }
+
+    #[test]
+    fn pbc_is_zero_effort_at_rest_on_plan() {
+        let p = Params::default();
+        let tr = Trajectory::constant([0.5, 0.5, 0.7]);
+        let c = Passivity::new(p, tr, [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let z = c.initial(&[0.5, 0.5, 0.7, 0.7, 0.0, 0.0, 0.0, 0.0]);
+        let ev = c.eval(3.0, &z);
+        assert!(ev.u.amax() < 1e-15);
+    }
+
+    #[test]
+    fn rejects_bad_gains() {
+        let p = Params::default();
+        let tr = Trajectory::constant([0.0; 3]);
+        assert_eq!(
+            Passivity::new(p, tr.clone(), [1.0, 0.0, 1.0, 1.0], [1.0; 3])
+                .unwrap_err()
+                .field(),
+            "lam"
+        );
+        assert_eq!(
+            Passivity::new(p, tr.clone(), [1.0; 4], [1.0, -1.0, 1.0])
+                .unwrap_err()
+                .field(),
+            "kv"
+        );
+        assert_eq!(
+            Flatness::new(p, tr, [[1.0; 4]; 3], [0.0; 4])
+                .unwrap_err()
+                .field(),
+            "beta"
+        );
+    }
+}

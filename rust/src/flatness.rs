@@ -1,0 +1,208 @@
+//! Flatness maps (Section 4), with the printed typos corrected (see docs/errata.md).
+//!
+//! Flat outputs y = (xB, yB, theta2). With s = sin theta2, c = cos theta2 and
+//! g = ml^2 theta2'' - ml s xB'' + ml c yB'' (the arm's inertial torque), the theta2 equation of
+//! (2.2) gives theta = theta2 + g / K.
+
+use nalgebra::{Vector3, Vector4};
+
+use crate::model::Block;
+use crate::params::Params;
+use crate::trajectory::Flat;
+
+/// Derivatives 0..=3 of the flat outputs: `[k][i]`.
+pub type Flat3 = [[f64; 3]; 4];
+
+/// (4.2) theta_d and its first two time derivatives from flat derivatives 0..=4.
+#[inline]
+pub fn theta_d(p: &Params, f: &Flat) -> [f64; 3] {
+    let (s, c) = f[0][2].sin_cos();
+    theta_d_sc(p, f, s, c)
+}
+
+/// [`theta_d`] with `(sin theta2, cos theta2)` supplied.
+#[inline]
+pub fn theta_d_sc(p: &Params, f: &Flat, s: f64, c: f64) -> [f64; 3] {
+    let ml = p.ml();
+    let ml2 = p.ml2();
+    let inv_k = 1.0 / p.stiffness;
+    let [x2, y2, w2] = [f[2][0], f[2][1], f[2][2]];
+    let [x3, y3, w3] = [f[3][0], f[3][1], f[3][2]];
+    let [x4, y4, w4] = [f[4][0], f[4][1], f[4][2]];
+    let w = f[1][2];
+    // g and its first two derivatives.
+    let g = ml2 * w2 - ml * s * x2 + ml * c * y2;
+    let gd = ml2 * w3 - ml * (c * w * x2 + s * x3) + ml * (-s * w * y2 + c * y3);
+    let gdd = ml2 * w4
+        + ml * (s * w * w * x2 - c * w2 * x2 - 2.0 * c * w * x3 - s * x4)
+        + ml * (-c * w * w * y2 - s * w2 * y2 - 2.0 * s * w * y3 + c * y4);
+    [f[0][2] + g * inv_k, f[1][2] + gd * inv_k, w2 + gdd * inv_k]
+}
+
+/// Desired generalized coordinates (q_d, qd_d, qdd_d) from the flat plan (4.2).
+#[inline]
+pub fn desired_q(p: &Params, f: &Flat) -> [Vector4<f64>; 3] {
+    let th = theta_d(p, f);
+    [
+        Vector4::new(f[0][0], f[0][1], th[0], f[0][2]),
+        Vector4::new(f[1][0], f[1][1], th[1], f[1][2]),
+        Vector4::new(f[2][0], f[2][1], th[2], f[2][2]),
+    ]
+}
+
+/// Flat-output derivatives 0..=3 from the plant state (q, qd) and the dynamic-extension state
+/// `ext = (F1, F1', F2, F2')`: second derivatives from (2.2) (T does not enter), third ones by
+/// differentiating (2.2) once along the motion.
+#[inline]
+pub fn flat_from_state(
+    p: &Params,
+    q: &Vector4<f64>,
+    qd: &Vector4<f64>,
+    ext: &Vector4<f64>,
+    s: f64,
+    c: f64,
+) -> Flat3 {
+    let ml = p.ml();
+    let k = p.stiffness;
+    let w = qd[3];
+    let w2 = w * w;
+    let blk = Block::new(p, s, c);
+    let (x2, y2, th2) = blk.solve(
+        ext[0] + ml * c * w2,
+        ext[2] + ml * s * w2,
+        k * (q[2] - q[3]),
+    );
+    let (x3, y3, th3) = blk.solve(
+        ext[1] + 3.0 * ml * c * w * th2 - ml * s * w2 * w,
+        ext[3] + 3.0 * ml * s * w * th2 + ml * c * w2 * w,
+        ml * c * w * x2 + ml * s * w * y2 + k * (qd[2] - qd[3]),
+    );
+    [
+        [q[0], q[1], q[3]],
+        [qd[0], qd[1], qd[3]],
+        [x2, y2, th2],
+        [x3, y3, th3],
+    ]
+}
+
+/// The torque T of (4.1) from flat derivatives 0..=4 (theta2 = theta + phi with theta from (4.2)).
+#[inline]
+fn torque(p: &Params, f: &Flat, s: f64, c: f64) -> f64 {
+    let ml = p.ml();
+    let [x2, y2, w2] = [f[2][0], f[2][1], f[2][2]];
+    let [x3, y3] = [f[3][0], f[3][1]];
+    let [x4, y4, w4] = [f[4][0], f[4][1], f[4][2]];
+    let w = f[1][2];
+    let ww = w * w;
+    (p.inertia + p.ml2()) * w2 - ml * s * x2
+        + ml * c * y2
+        + ml * p.inertia / p.stiffness
+            * (p.length * w4 - s * (x4 - ww * x2 + w2 * y2 + 2.0 * w * y3)
+                + c * (y4 - ww * y2 - w2 * x2 - 2.0 * w * x3))
+}
+
+/// (4.3) corrected: the dynamic-extension inverse (F1'', F2'', T) from flat derivatives 0..=4.
+#[inline]
+pub fn extension_inverse(p: &Params, f: &Flat, s: f64, c: f64) -> Vector3<f64> {
+    let ml = p.ml();
+    let a = p.total_mass();
+    let w = f[1][2];
+    let ww = w * w;
+    let w2 = f[2][2];
+    let w3 = f[3][2];
+    let w4 = f[4][2];
+    let along = w4 - 6.0 * ww * w2; // theta2'''' - 6 theta2'^2 theta2''
+    let across = 4.0 * w * w3 + 3.0 * w2 * w2 - ww * ww; // 4 theta2' theta2''' + 3 theta2''^2 - theta2'^4
+    Vector3::new(
+        a * f[4][0] - ml * s * along - ml * c * across,
+        a * f[4][1] + ml * c * along - ml * s * across,
+        torque(p, f, s, c),
+    )
+}
+
+/// (4.1) corrected: open-loop (theta, F1, F2, T) along the flat plan.
+#[inline]
+pub fn feedforward(p: &Params, f: &Flat) -> [f64; 4] {
+    let (s, c) = f[0][2].sin_cos();
+    let ml = p.ml();
+    let a = p.total_mass();
+    let th = theta_d_sc(p, f, s, c)[0];
+    let w = f[1][2];
+    let w2 = f[2][2];
+    [
+        th,
+        a * f[2][0] - ml * s * w2 - ml * c * w * w,
+        a * f[2][1] + ml * c * w2 - ml * s * w * w,
+        torque(p, f, s, c),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::forward_dynamics;
+
+    fn flat_sample() -> Flat {
+        [
+            [0.3, -0.4, 0.8],
+            [0.5, 0.2, -1.1],
+            [-0.7, 0.9, 0.6],
+            [1.3, -0.2, 0.4],
+            [0.1, 0.8, -0.9],
+        ]
+    }
+
+    #[test]
+    fn feedforward_reproduces_planned_accelerations() {
+        // Plugging (theta, F1, F2, T) of (4.1) with thetadot from (4.2) into (2.2) gives back the
+        // planned xB'', yB'', theta2'' and theta_d''.
+        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
+        let f = flat_sample();
+        let ff = feedforward(&p, &f);
+        let th = theta_d(&p, &f);
+        let q = Vector4::new(f[0][0], f[0][1], ff[0], f[0][2]);
+        let qd = Vector4::new(f[1][0], f[1][1], th[1], f[1][2]);
+        let qdd = forward_dynamics(&p, &q, &qd, &Vector3::new(ff[1], ff[2], ff[3]));
+        let want = [f[2][0], f[2][1], th[2], f[2][2]];
+        for i in 0..4 {
+            assert!(
+                (qdd[i] - want[i]).abs() < 1e-11,
+                "{i}: {} vs {}",
+                qdd[i],
+                want[i]
+            );
+        }
+    }
+
+    #[test]
+    fn flat_from_state_inverts_the_extension() {
+        // Build a consistent state from flat derivatives, then recover them.
+        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
+        let f = flat_sample();
+        let th = theta_d(&p, &f);
+        let ml = p.ml();
+        let a = p.total_mass();
+        let (s, c) = f[0][2].sin_cos();
+        let (w, w2, w3) = (f[1][2], f[2][2], f[3][2]);
+        let f1 = a * f[2][0] - ml * s * w2 - ml * c * w * w;
+        let f2 = a * f[2][1] + ml * c * w2 - ml * s * w * w;
+        let f1d = a * f[3][0] - ml * s * w3 - 3.0 * ml * c * w * w2 + ml * s * w * w * w;
+        let f2d = a * f[3][1] + ml * c * w3 - 3.0 * ml * s * w * w2 - ml * c * w * w * w;
+        let q = Vector4::new(f[0][0], f[0][1], th[0], f[0][2]);
+        let qd = Vector4::new(f[1][0], f[1][1], th[1], f[1][2]);
+        let got = flat_from_state(&p, &q, &qd, &Vector4::new(f1, f1d, f2, f2d), s, c);
+        for k in 0..4 {
+            for i in 0..3 {
+                assert!((got[k][i] - f[k][i]).abs() < 1e-11, "k={k} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn extension_inverse_torque_matches_feedforward() {
+        let p = Params::default();
+        let f = flat_sample();
+        let (s, c) = f[0][2].sin_cos();
+        assert_eq!(extension_inverse(&p, &f, s, c)[2], feedforward(&p, &f)[3]);
+    }
+}

@@ -1,0 +1,24 @@
+//! ppr_rs core: model, planning evaluation, flatness maps, controllers and RK4 simulation of the
+//! PPR mobile robot with a flexible joint. Pure Rust; the Python bindings live in [`py`] behind
+//! the `python` feature.
+
+#![deny(missing_docs)]
+
+pub mod batch;
+pub mod control;
+pub mod disturbance;
+pub mod error;
+pub mod flatness;
+pub mod integrate;
+pub mod model;
+pub mod params;
+pub mod sim;
+pub mod trajectory;
+
+#[cfg(feature = "python")]
+pub mod py;
+
+pub use control::{Controller, Flatness, Passivity};
+pub use error::{Error, Result};
+pub use params::Params;
+pub use trajectory::Trajectory;

@@ -1,0 +1,589 @@
+//! Python bindings (`ppr_rs._core`): convert numpy arrays to core types, call the core with the
+//! GIL released, and map core errors to `ValueError`.
+
+use nalgebra::{Matrix4, SVector, Vector3, Vector4};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::batch;
+use crate::control::{Controller, Flatness, LoopState, Passivity};
+use crate::disturbance::Disturbance;
+use crate::error::Error;
+use crate::flatness;
+use crate::integrate::rk4_step;
+use crate::model;
+use crate::params::Params;
+use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
+use crate::trajectory::{Flat, Trajectory, ORDER};
+
+/// Core errors are the caller's fault: `ValueError` with the field named.
+fn ve(e: Error) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn fixed<const N: usize>(field: &'static str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<[f64; N]> {
+    let s = a
+        .as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{field}: must be a contiguous array")))?;
+    s.try_into().map_err(|_| {
+        PyValueError::new_err(format!("{field}: expected {N} values, got {}", s.len()))
+    })
+}
+
+fn params(a: &PyReadonlyArray1<'_, f64>) -> PyResult<Params> {
+    Params::from_array(fixed::<5>("params", a)?).map_err(ve)
+}
+
+fn vec4(field: &'static str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vector4<f64>> {
+    Ok(Vector4::from(fixed::<4>(field, a)?))
+}
+
+fn mat4_to_py<'py>(py: Python<'py>, m: &Matrix4<f64>) -> Bound<'py, PyArray2<f64>> {
+    // nalgebra is column-major, numpy row-major: copy element by element.
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+        .collect();
+    PyArray2::from_vec2(py, &rows).expect("4x4 is rectangular")
+}
+
+fn flat_from_py(field: &'static str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Flat> {
+    if a.shape() != [ORDER + 1, 3] {
+        return Err(PyValueError::new_err(format!(
+            "{field}: expected shape (5, 3), got {:?}",
+            a.shape()
+        )));
+    }
+    let v = a.as_array();
+    let mut f = [[0.0; 3]; ORDER + 1];
+    for (k, row) in f.iter_mut().enumerate() {
+        for (i, x) in row.iter_mut().enumerate() {
+            *x = v[[k, i]];
+        }
+    }
+    Ok(f)
+}
+
+fn trajectory(
+    breaks: &PyReadonlyArray1<'_, f64>,
+    coeffs: &PyReadonlyArray3<'_, f64>,
+    start: &PyReadonlyArray1<'_, f64>,
+    goal: &PyReadonlyArray1<'_, f64>,
+) -> PyResult<Trajectory> {
+    let shape = coeffs.shape();
+    let b = breaks
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("breaks: must be contiguous"))?;
+    if shape[1] != 3 || shape[0] + 1 != b.len() {
+        return Err(PyValueError::new_err(format!(
+            "coeffs: expected shape ({}, 3, ncoef), got {shape:?}",
+            b.len().saturating_sub(1)
+        )));
+    }
+    let c: Vec<f64> = coeffs.as_array().iter().copied().collect();
+    let tr = Trajectory::new(b, &c, shape[2]).map_err(ve)?;
+    tr.with_holds(fixed::<3>("start", start)?, fixed::<3>("goal", goal)?)
+        .map_err(ve)
+}
+
+/// (4,4) D(q).
+#[pyfunction]
+fn mass_matrix<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    q: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(mat4_to_py(
+        py,
+        &model::mass_matrix(&params(&params_)?, &vec4("q", &q)?),
+    ))
+}
+
+/// (4,4) C(q, qdot).
+#[pyfunction]
+fn coriolis<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    q: PyReadonlyArray1<'py, f64>,
+    qdot: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(mat4_to_py(
+        py,
+        &model::coriolis(&params(&params_)?, &vec4("q", &q)?, &vec4("qdot", &qdot)?),
+    ))
+}
+
+/// (4,4) stiffness matrix.
+#[pyfunction]
+fn stiffness_matrix<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(mat4_to_py(py, &model::stiffness_matrix(&params(&params_)?)))
+}
+
+/// (4,) accelerations for inputs u = (F1, F2, T).
+#[pyfunction]
+fn forward_dynamics<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    q: PyReadonlyArray1<'py, f64>,
+    qdot: PyReadonlyArray1<'py, f64>,
+    u: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let u = Vector3::from(fixed::<3>("u", &u)?);
+    let a = model::forward_dynamics(
+        &params(&params_)?,
+        &vec4("q", &q)?,
+        &vec4("qdot", &qdot)?,
+        &u,
+    );
+    Ok(a.as_slice().to_vec().into_pyarray(py))
+}
+
+/// Total energy [J].
+#[pyfunction]
+fn energy(
+    params_: PyReadonlyArray1<'_, f64>,
+    q: PyReadonlyArray1<'_, f64>,
+    qdot: PyReadonlyArray1<'_, f64>,
+) -> PyResult<f64> {
+    Ok(model::energy(
+        &params(&params_)?,
+        &vec4("q", &q)?,
+        &vec4("qdot", &qdot)?,
+    ))
+}
+
+/// (3,) theta_d and its first two derivatives from flat derivatives (5, 3).
+#[pyfunction]
+fn theta_d<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    flat: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let f = flat_from_py("flat", &flat)?;
+    Ok(flatness::theta_d(&params(&params_)?, &f)
+        .to_vec()
+        .into_pyarray(py))
+}
+
+/// (4, 3) flat derivatives 0..3 from the state x (8) and extension (F1, F1dot, F2, F2dot).
+#[pyfunction]
+fn flat_from_state<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    x: PyReadonlyArray1<'py, f64>,
+    ext: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let x = fixed::<8>("x", &x)?;
+    let q = Vector4::new(x[0], x[1], x[2], x[3]);
+    let qd = Vector4::new(x[4], x[5], x[6], x[7]);
+    let (s, c) = q[3].sin_cos();
+    let f = flatness::flat_from_state(&params(&params_)?, &q, &qd, &vec4("ext", &ext)?, s, c);
+    let rows: Vec<Vec<f64>> = f.iter().map(|r| r.to_vec()).collect();
+    Ok(PyArray2::from_vec2(py, &rows).expect("rectangular"))
+}
+
+/// (3,) (F1ddot, F2ddot, T) from flat derivatives (5, 3).
+#[pyfunction]
+fn extension_inverse<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    flat: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let f = flat_from_py("flat", &flat)?;
+    let (s, c) = f[0][2].sin_cos();
+    Ok(flatness::extension_inverse(&params(&params_)?, &f, s, c)
+        .as_slice()
+        .to_vec()
+        .into_pyarray(py))
+}
+
+/// (n, 4) open-loop (theta, F1, F2, T) for flat derivatives (n, 5, 3).
+#[pyfunction]
+fn feedforward<'py>(
+    py: Python<'py>,
+    params_: PyReadonlyArray1<'py, f64>,
+    derivs: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let p = params(&params_)?;
+    let sh = derivs.shape();
+    if sh[1] != ORDER + 1 || sh[2] != 3 {
+        return Err(PyValueError::new_err(format!(
+            "derivs: expected shape (n, 5, 3), got {sh:?}"
+        )));
+    }
+    let v = derivs.as_array();
+    let rows: Vec<Vec<f64>> = (0..sh[0])
+        .map(|n| {
+            let mut f = [[0.0; 3]; ORDER + 1];
+            for (k, row) in f.iter_mut().enumerate() {
+                for (i, x) in row.iter_mut().enumerate() {
+                    *x = v[[n, k, i]];
+                }
+            }
+            flatness::feedforward(&p, &f).to_vec()
+        })
+        .collect();
+    if rows.is_empty() {
+        return Ok(PyArray2::zeros(py, [0, 4], false));
+    }
+    Ok(PyArray2::from_vec2(py, &rows).expect("rectangular"))
+}
+
+/// (n, 5, 3) plan evaluation at times t (n,).
+#[pyfunction]
+fn trajectory_eval<'py>(
+    py: Python<'py>,
+    breaks: PyReadonlyArray1<'py, f64>,
+    coeffs: PyReadonlyArray3<'py, f64>,
+    start: PyReadonlyArray1<'py, f64>,
+    goal: PyReadonlyArray1<'py, f64>,
+    t: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let tr = trajectory(&breaks, &coeffs, &start, &goal)?;
+    let tv = t.as_array();
+    let mut out = Vec::with_capacity(tv.len() * 15);
+    for &ti in tv.iter() {
+        for row in tr.eval(ti) {
+            out.extend_from_slice(&row);
+        }
+    }
+    out.into_pyarray(py).reshape([tv.len(), ORDER + 1, 3])
+}
+
+type Arr1<'py> = Bound<'py, PyArray1<f64>>;
+
+enum Law {
+    Pbc(Passivity),
+    Flat(Flatness),
+}
+
+/// A controller built once from plain numbers, then used for stepping, simulating and batches.
+#[pyclass(frozen, module = "ppr_rs._core")]
+struct CoreController {
+    law: Law,
+}
+
+fn state_from<S: LoopState>(z: &[f64]) -> PyResult<S> {
+    if z.len() != S::DIM {
+        return Err(PyValueError::new_err(format!(
+            "z: expected {} values, got {}",
+            S::DIM,
+            z.len()
+        )));
+    }
+    let v = |o: usize| Vector4::new(z[o], z[o + 1], z[o + 2], z[o + 3]);
+    let ext = if S::DIM == 12 { v(8) } else { Vector4::zeros() };
+    Ok(S::from_parts(&v(0), &v(4), &ext))
+}
+
+fn disturbance(d: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Disturbance> {
+    match d {
+        None => Ok(Disturbance::none()),
+        Some(a) => {
+            let s = a
+                .as_slice()
+                .map_err(|_| PyValueError::new_err("disturbance: must be contiguous"))?;
+            Ok(Disturbance::from_slice(s).map_err(ve)?)
+        }
+    }
+}
+
+fn record_dict<'py>(
+    py: Python<'py>,
+    rec: Recorder,
+    outcome: Outcome,
+    has_ext: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let n = rec.len();
+    let d = PyDict::new(py);
+    d.set_item("t", rec.t.into_pyarray(py))?;
+    d.set_item("q", rec.q.into_pyarray(py).reshape([n, 4])?)?;
+    d.set_item("qdot", rec.qd.into_pyarray(py).reshape([n, 4])?)?;
+    d.set_item("u", rec.u.into_pyarray(py).reshape([n, 3])?)?;
+    d.set_item("q_ref", rec.q_ref.into_pyarray(py).reshape([n, 4])?)?;
+    if has_ext {
+        d.set_item("extension", rec.ext.into_pyarray(py).reshape([n, 4])?)?;
+    } else {
+        d.set_item("extension", py.None())?;
+    }
+    match outcome {
+        Outcome::Completed => {
+            d.set_item("status", "ok")?;
+            d.set_item("t_diverged", py.None())?;
+        }
+        Outcome::Diverged { step, t } => {
+            d.set_item("status", "diverged")?;
+            d.set_item("t_diverged", t)?;
+            d.set_item("step_diverged", step)?;
+        }
+    }
+    Ok(d)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn simulate_with<C: Controller>(
+    py: Python<'_>,
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    every: u64,
+    has_ext: bool,
+) -> PyResult<(Recorder, Outcome)> {
+    let mut rec = Recorder::new(opts, every, has_ext).map_err(ve)?;
+    let out = py.detach(|| sim::run(ctrl, plant, dist, x0, opts, &mut rec));
+    Ok((rec, out))
+}
+
+#[pymethods]
+impl CoreController {
+    /// The passivity-based controller (3.2).
+    #[staticmethod]
+    #[allow(clippy::too_many_arguments)]
+    fn pbc(
+        params_: PyReadonlyArray1<'_, f64>,
+        breaks: PyReadonlyArray1<'_, f64>,
+        coeffs: PyReadonlyArray3<'_, f64>,
+        start: PyReadonlyArray1<'_, f64>,
+        goal: PyReadonlyArray1<'_, f64>,
+        lam: PyReadonlyArray1<'_, f64>,
+        kv: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        let law = Passivity::new(
+            params(&params_)?,
+            trajectory(&breaks, &coeffs, &start, &goal)?,
+            fixed::<4>("lam", &lam)?,
+            fixed::<3>("kv", &kv)?,
+        )
+        .map_err(ve)?;
+        Ok(CoreController { law: Law::Pbc(law) })
+    }
+
+    /// The flatness controller (Proposition 4.1); `beta` is (3, 4).
+    #[staticmethod]
+    #[allow(clippy::too_many_arguments)]
+    fn flatness(
+        params_: PyReadonlyArray1<'_, f64>,
+        breaks: PyReadonlyArray1<'_, f64>,
+        coeffs: PyReadonlyArray3<'_, f64>,
+        start: PyReadonlyArray1<'_, f64>,
+        goal: PyReadonlyArray1<'_, f64>,
+        beta: PyReadonlyArray2<'_, f64>,
+        extension0: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<Self> {
+        if beta.shape() != [3, 4] {
+            return Err(PyValueError::new_err(format!(
+                "beta: expected shape (3, 4), got {:?}",
+                beta.shape()
+            )));
+        }
+        let b = beta.as_array();
+        let mut rows = [[0.0; 4]; 3];
+        for (i, r) in rows.iter_mut().enumerate() {
+            for (j, x) in r.iter_mut().enumerate() {
+                *x = b[[i, j]];
+            }
+        }
+        let law = Flatness::new(
+            params(&params_)?,
+            trajectory(&breaks, &coeffs, &start, &goal)?,
+            rows,
+            fixed::<4>("extension0", &extension0)?,
+        )
+        .map_err(ve)?;
+        Ok(CoreController {
+            law: Law::Flat(law),
+        })
+    }
+
+    /// Closed-loop state size (8 for the PBC, 12 with the dynamic extension).
+    #[getter]
+    fn state_dim(&self) -> usize {
+        match &self.law {
+            Law::Pbc(_) => 8,
+            Law::Flat(_) => 12,
+        }
+    }
+
+    /// The control law at `(t, z)`: `(u (3,), ext_dot (4,), q_ref (4,))`.
+    fn control<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        z: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Arr1<'py>, Arr1<'py>, Arr1<'py>)> {
+        let zs = z
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("z: must be contiguous"))?;
+        let ev = match &self.law {
+            Law::Pbc(c) => c.eval(t, &state_from::<SVector<f64, 8>>(zs)?),
+            Law::Flat(c) => c.eval(t, &state_from::<SVector<f64, 12>>(zs)?),
+        };
+        Ok((
+            ev.u.as_slice().to_vec().into_pyarray(py),
+            ev.ext_dot.as_slice().to_vec().into_pyarray(py),
+            ev.q_ref.as_slice().to_vec().into_pyarray(py),
+        ))
+    }
+
+    /// PBC only: the full Q of (3.2) (4th component included) and s at `(t, q, qdot)`.
+    fn pbc_full_law<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        q: PyReadonlyArray1<'py, f64>,
+        qdot: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Arr1<'py>, Arr1<'py>)> {
+        match &self.law {
+            Law::Pbc(c) => {
+                let (big_q, s, _) = c.full_law(t, &vec4("q", &q)?, &vec4("qdot", &qdot)?);
+                Ok((
+                    big_q.as_slice().to_vec().into_pyarray(py),
+                    s.as_slice().to_vec().into_pyarray(py),
+                ))
+            }
+            Law::Flat(_) => Err(PyValueError::new_err(
+                "pbc_full_law: not a passivity controller",
+            )),
+        }
+    }
+
+    /// One RK4 step of the closed loop with `plant` parameters.
+    #[pyo3(signature = (plant, t, z, dt, disturbance=None))]
+    fn rk4_step<'py>(
+        &self,
+        py: Python<'py>,
+        plant: PyReadonlyArray1<'py, f64>,
+        t: f64,
+        z: PyReadonlyArray1<'py, f64>,
+        dt: f64,
+        disturbance: Option<PyReadonlyArray1<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let plant = params(&plant)?;
+        let dist = self::disturbance(disturbance)?;
+        let zs = z
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("z: must be contiguous"))?;
+        let out: Vec<f64> = match &self.law {
+            Law::Pbc(c) => {
+                let mut f = |t: f64, z: &SVector<f64, 8>| closed_loop(c, &plant, &dist, t, z).0;
+                rk4_step(&mut f, t, &state_from::<SVector<f64, 8>>(zs)?, dt)
+                    .as_slice()
+                    .to_vec()
+            }
+            Law::Flat(c) => {
+                let mut f = |t: f64, z: &SVector<f64, 12>| closed_loop(c, &plant, &dist, t, z).0;
+                rk4_step(&mut f, t, &state_from::<SVector<f64, 12>>(zs)?, dt)
+                    .as_slice()
+                    .to_vec()
+            }
+        };
+        Ok(out.into_pyarray(py))
+    }
+
+    /// Simulate from `x0` for `n_steps` of `dt`; returns a dict of arrays and the status.
+    #[pyo3(signature = (plant, x0, dt, n_steps, record_every, state_bound, disturbance=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        plant: PyReadonlyArray1<'py, f64>,
+        x0: PyReadonlyArray1<'py, f64>,
+        dt: f64,
+        n_steps: u64,
+        record_every: u64,
+        state_bound: f64,
+        disturbance: Option<PyReadonlyArray1<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let plant = params(&plant)?;
+        let x0 = fixed::<8>("x0", &x0)?;
+        if x0.iter().any(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err("x0: must be finite"));
+        }
+        let dist = self::disturbance(disturbance)?;
+        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let (rec, out, ext) = match &self.law {
+            Law::Pbc(c) => {
+                let (r, o) = simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, false)?;
+                (r, o, false)
+            }
+            Law::Flat(c) => {
+                let (r, o) = simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, true)?;
+                (r, o, true)
+            }
+        };
+        record_dict(py, rec, out, ext)
+    }
+
+    /// Metrics of many runs, (n, 8): rms_error, max_error, final_error, effort_l2, effort_peak,
+    /// max_deflection, diverged (0/1), t_diverged. `plants` (n, 5), `x0` (n, 8),
+    /// `disturbance` (n, 18) or None.
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn batch<'py>(
+        &self,
+        py: Python<'py>,
+        plants: PyReadonlyArray2<'py, f64>,
+        x0: PyReadonlyArray2<'py, f64>,
+        dt: f64,
+        n_steps: u64,
+        state_bound: f64,
+        threads: usize,
+        disturbance: Option<PyReadonlyArray2<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        if plants.shape()[1] != 5 {
+            return Err(PyValueError::new_err(format!(
+                "plant: expected shape (n, 5), got {:?}",
+                plants.shape()
+            )));
+        }
+        if x0.shape()[1] != 8 || x0.shape()[0] != plants.shape()[0] {
+            return Err(PyValueError::new_err(format!(
+                "x0: expected shape ({}, 8), got {:?}",
+                plants.shape()[0],
+                x0.shape()
+            )));
+        }
+        let pl: Vec<f64> = plants.as_array().iter().copied().collect();
+        let xs: Vec<f64> = x0.as_array().iter().copied().collect();
+        let ds: Option<Vec<f64>> = disturbance.map(|d| d.as_array().iter().copied().collect());
+        let samples = batch::samples(&pl, &xs, ds.as_deref()).map_err(ve)?;
+        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let metrics = py
+            .detach(|| match &self.law {
+                Law::Pbc(c) => batch::run_batch(c, &samples, &opts, threads),
+                Law::Flat(c) => batch::run_batch(c, &samples, &opts, threads),
+            })
+            .map_err(ve)?;
+        let n = metrics.len();
+        let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
+        flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])
+    }
+}
+
+/// The compiled core of ppr_rs.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(mass_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(coriolis, m)?)?;
+    m.add_function(wrap_pyfunction!(stiffness_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(forward_dynamics, m)?)?;
+    m.add_function(wrap_pyfunction!(energy, m)?)?;
+    m.add_function(wrap_pyfunction!(theta_d, m)?)?;
+    m.add_function(wrap_pyfunction!(flat_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(extension_inverse, m)?)?;
+    m.add_function(wrap_pyfunction!(feedforward, m)?)?;
+    m.add_function(wrap_pyfunction!(trajectory_eval, m)?)?;
+    m.add_class::<CoreController>()?;
+    m.add("MAX_STEPS", sim::MAX_STEPS)?;
+    m.add("MAX_RECORDS", sim::MAX_RECORDS)?;
+    Ok(())
+}

@@ -1,0 +1,466 @@
+//! Closed-loop simulation: plant (2.2) + control law, integrated by RK4 with the law evaluated
+//! at every stage; observers record or summarise each step.
+
+use nalgebra::Vector4;
+
+use crate::control::{ControlEval, Controller, LoopState};
+use crate::disturbance::Disturbance;
+use crate::error::{Error, Result};
+use crate::integrate::rk4_step_with_k1;
+use crate::model::forward_dynamics;
+use crate::params::Params;
+
+/// Largest number of steps one run may take.
+pub const MAX_STEPS: u64 = 2_000_000_000;
+/// Largest number of recorded samples one run may hold.
+pub const MAX_RECORDS: u64 = 20_000_000;
+
+/// Validated integration settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    /// Step [s].
+    pub dt: f64,
+    /// Number of RK4 steps; the run covers `[0, n_steps * dt]`.
+    pub n_steps: u64,
+    /// The run diverges when an entry of the closed-loop state exceeds this in magnitude.
+    pub state_bound: f64,
+}
+
+impl Options {
+    /// Validated construction.
+    pub fn new(dt: f64, n_steps: u64, state_bound: f64) -> Result<Self> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(Error::invalid(
+                "dt",
+                format!("must be finite and > 0, got {dt}"),
+            ));
+        }
+        if n_steps == 0 || n_steps > MAX_STEPS {
+            return Err(Error::invalid(
+                "t_final",
+                format!("needs 1..={MAX_STEPS} steps, got {n_steps}"),
+            ));
+        }
+        if state_bound.is_nan() || state_bound <= 0.0 {
+            return Err(Error::invalid(
+                "state_bound",
+                format!("must be > 0, got {state_bound}"),
+            ));
+        }
+        Ok(Options {
+            dt,
+            n_steps,
+            state_bound,
+        })
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outcome {
+    /// Reached `n_steps * dt`.
+    Completed,
+    /// The state after step `step - 1` (at time `t = step * dt`) was non-finite or out of bound.
+    Diverged {
+        /// Index of the first bad state.
+        step: u64,
+        /// Its time [s].
+        t: f64,
+    },
+}
+
+/// Receives the closed-loop state and the control evaluation at every grid time `k * dt`,
+/// `k = 0..=n_steps` (only finite states are observed).
+pub trait Observer<S: LoopState> {
+    /// Called once per grid time.
+    fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval);
+}
+
+/// Closed-loop derivative and the control evaluation at `(t, z)`.
+#[inline]
+pub fn closed_loop<C: Controller>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    t: f64,
+    z: &C::State,
+) -> (C::State, ControlEval) {
+    let ev = ctrl.eval(t, z);
+    let q = z.q();
+    let qd = z.qd();
+    let u = if dist.is_active() {
+        ev.u + dist.eval(t)
+    } else {
+        ev.u
+    };
+    let qdd = forward_dynamics(plant, &q, &qd, &u);
+    (C::State::from_parts(&qd, &qdd, &ev.ext_dot), ev)
+}
+
+/// Integrate the closed loop from `x0`, feeding every grid point to `obs`.
+pub fn run<C: Controller, O: Observer<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    obs: &mut O,
+) -> Outcome {
+    let h = opts.dt;
+    let mut z = ctrl.initial(x0);
+    let mut f = |t: f64, z: &C::State| closed_loop(ctrl, plant, dist, t, z).0;
+    for k in 0..opts.n_steps {
+        let t = k as f64 * h;
+        let (k1, ev) = closed_loop(ctrl, plant, dist, t, &z);
+        obs.observe(k, t, &z, &ev);
+        let next = rk4_step_with_k1(&mut f, t, &z, h, k1);
+        if !next.within(opts.state_bound) {
+            return Outcome::Diverged {
+                step: k + 1,
+                t: (k + 1) as f64 * h,
+            };
+        }
+        z = next;
+    }
+    let t = opts.n_steps as f64 * h;
+    let (_, ev) = closed_loop(ctrl, plant, dist, t, &z);
+    obs.observe(opts.n_steps, t, &z, &ev);
+    Outcome::Completed
+}
+
+/// Keeps every `every`-th grid point: `t[i] = i * dt * every`.
+#[derive(Clone, Debug, Default)]
+pub struct Recorder {
+    every: u64,
+    dt: f64,
+    has_ext: bool,
+    /// Times [s], (n,).
+    pub t: Vec<f64>,
+    /// q row-major, (n, 4).
+    pub q: Vec<f64>,
+    /// qd row-major, (n, 4).
+    pub qd: Vec<f64>,
+    /// u row-major, (n, 3).
+    pub u: Vec<f64>,
+    /// q_ref row-major, (n, 4).
+    pub q_ref: Vec<f64>,
+    /// Extension state row-major, (n, 4); empty without an extension.
+    pub ext: Vec<f64>,
+}
+
+impl Recorder {
+    /// A recorder for `n_steps` steps keeping every `every`-th point.
+    pub fn new(opts: &Options, every: u64, has_ext: bool) -> Result<Self> {
+        if every == 0 {
+            return Err(Error::invalid("record_every", "must be >= 1"));
+        }
+        let n = opts.n_steps / every + 1;
+        if n > MAX_RECORDS {
+            return Err(Error::invalid(
+                "record_every",
+                format!("the run would record {n} samples, over the cap of {MAX_RECORDS}"),
+            ));
+        }
+        let n = n as usize;
+        Ok(Recorder {
+            every,
+            dt: opts.dt,
+            has_ext,
+            t: Vec::with_capacity(n),
+            q: Vec::with_capacity(4 * n),
+            qd: Vec::with_capacity(4 * n),
+            u: Vec::with_capacity(3 * n),
+            q_ref: Vec::with_capacity(4 * n),
+            ext: Vec::with_capacity(if has_ext { 4 * n } else { 0 }),
+        })
+    }
+
+    /// Number of recorded samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// No samples recorded.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}
+
+impl<S: LoopState> Observer<S> for Recorder {
+    #[inline]
+    fn observe(&mut self, k: u64, _t: f64, z: &S, ev: &ControlEval) {
+        if k % self.every != 0 {
+            return;
+        }
+        let i = k / self.every;
+        self.t.push(i as f64 * self.dt * self.every as f64);
+        self.q.extend_from_slice(z.q().as_slice());
+        self.qd.extend_from_slice(z.qd().as_slice());
+        self.u.extend_from_slice(ev.u.as_slice());
+        self.q_ref.extend_from_slice(ev.q_ref.as_slice());
+        if self.has_ext {
+            self.ext.extend_from_slice(z.ext().as_slice());
+        }
+    }
+}
+
+/// Tracking and effort metrics accumulated on the fly (definitions in API.md), on every grid
+/// point, in constant memory.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MetricsAcc {
+    dt: f64,
+    n: u64,
+    sum_e2: f64,
+    max_e: f64,
+    last_e: f64,
+    effort_int: f64,
+    last_u2: f64,
+    peak_u: f64,
+    max_phi: f64,
+}
+
+/// Final metrics of one run; NaN where undefined (diverged runs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Metrics {
+    /// sqrt(mean |e|^2) over the grid.
+    pub rms_error: f64,
+    /// max |e|.
+    pub max_error: f64,
+    /// |e(t_final)|.
+    pub final_error: f64,
+    /// sqrt(trapezoid integral of |u|^2 dt).
+    pub effort_l2: f64,
+    /// max over t of max(|F1|, |F2|, |T|).
+    pub effort_peak: f64,
+    /// max |theta2 - theta|.
+    pub max_deflection: f64,
+    /// The run diverged.
+    pub diverged: bool,
+    /// Time of divergence, NaN when none.
+    pub t_diverged: f64,
+}
+
+impl Metrics {
+    /// Number of values in [`Metrics::to_array`].
+    pub const COUNT: usize = 8;
+
+    /// `[rms_error, max_error, final_error, effort_l2, effort_peak, max_deflection, diverged, t_diverged]`.
+    pub fn to_array(&self) -> [f64; Self::COUNT] {
+        [
+            self.rms_error,
+            self.max_error,
+            self.final_error,
+            self.effort_l2,
+            self.effort_peak,
+            self.max_deflection,
+            if self.diverged { 1.0 } else { 0.0 },
+            self.t_diverged,
+        ]
+    }
+}
+
+impl MetricsAcc {
+    /// Accumulator for grid spacing `dt`.
+    pub fn new(dt: f64) -> Self {
+        MetricsAcc {
+            dt,
+            ..Default::default()
+        }
+    }
+
+    /// Add the grid point with flat error `e`, inputs `u` and deflection `phi`.
+    #[inline]
+    pub fn push(&mut self, e: [f64; 3], u: [f64; 3], phi: f64) {
+        let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        let en = e2.sqrt();
+        let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+        if self.n > 0 {
+            self.effort_int += 0.5 * self.dt * (self.last_u2 + u2);
+        }
+        self.sum_e2 += e2;
+        self.max_e = self.max_e.max(en);
+        self.last_e = en;
+        self.last_u2 = u2;
+        self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs()).max(u[2].abs());
+        self.max_phi = self.max_phi.max(phi.abs());
+        self.n += 1;
+    }
+
+    /// The metrics of a run that ended with `outcome`.
+    pub fn finish(&self, outcome: Outcome) -> Metrics {
+        match outcome {
+            Outcome::Completed => Metrics {
+                rms_error: (self.sum_e2 / self.n as f64).sqrt(),
+                max_error: self.max_e,
+                final_error: self.last_e,
+                effort_l2: self.effort_int.sqrt(),
+                effort_peak: self.peak_u,
+                max_deflection: self.max_phi,
+                diverged: false,
+                t_diverged: f64::NAN,
+            },
+            Outcome::Diverged { t, .. } => Metrics {
+                rms_error: f64::NAN,
+                max_error: f64::NAN,
+                final_error: f64::NAN,
+                effort_l2: f64::NAN,
+                effort_peak: f64::NAN,
+                max_deflection: f64::NAN,
+                diverged: true,
+                t_diverged: t,
+            },
+        }
+    }
+}
+
+impl<S: LoopState> Observer<S> for MetricsAcc {
+    #[inline]
+    fn observe(&mut self, _k: u64, _t: f64, z: &S, ev: &ControlEval) {
+        let q: Vector4<f64> = z.q();
+        let r = &ev.q_ref;
+        self.push(
+            [q[0] - r[0], q[1] - r[1], q[3] - r[3]],
+            [ev.u[0], ev.u[1], ev.u[2]],
+            q[3] - q[2],
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{Flatness, Passivity};
+    use crate::model::energy;
+    use crate::trajectory::Trajectory;
+
+    fn paper_plan() -> Trajectory {
+        let th = std::f64::consts::FRAC_PI_4;
+        crate::trajectory::rest_to_rest_tour(&[[0.5, 0.5, th], [1.5, 1.5, th]], &[10.0, 30.0])
+    }
+
+    struct Energy(Vec<f64>, Params);
+    impl<S: LoopState> Observer<S> for Energy {
+        fn observe(&mut self, _k: u64, _t: f64, z: &S, _ev: &ControlEval) {
+            self.0.push(energy(&self.1, &z.q(), &z.qd()));
+        }
+    }
+
+    /// A controller that applies nothing: the free plant.
+    struct Free(Params);
+    impl Controller for Free {
+        type State = nalgebra::SVector<f64, 8>;
+        fn params(&self) -> &Params {
+            &self.0
+        }
+        fn initial(&self, x0: &[f64; 8]) -> Self::State {
+            Self::State::from_column_slice(x0)
+        }
+        fn eval(&self, _t: f64, _z: &Self::State) -> ControlEval {
+            ControlEval {
+                u: nalgebra::Vector3::zeros(),
+                ext_dot: Vector4::zeros(),
+                q_ref: Vector4::zeros(),
+            }
+        }
+    }
+
+    #[test]
+    fn free_plant_conserves_energy_with_fourth_order_drift() {
+        let p = Params::default();
+        let x0 = [0.0, 0.0, 0.3, -0.4, 0.2, -0.1, 0.5, 1.0];
+        let drift = |dt: f64| {
+            let opts = Options::new(dt, (1.0 / dt).round() as u64, 1e6).unwrap();
+            let mut obs = Energy(Vec::new(), p);
+            run(&Free(p), &p, &Disturbance::none(), &x0, &opts, &mut obs);
+            obs.0
+                .iter()
+                .map(|e| (e - obs.0[0]).abs())
+                .fold(0.0, f64::max)
+        };
+        let (d1, d2) = (drift(0.002), drift(0.001));
+        assert!(d1 < 1e-8, "drift {d1}");
+        let ratio = d1 / d2;
+        assert!((14.0..18.0).contains(&ratio), "ratio {ratio}");
+    }
+
+    #[test]
+    fn flatness_tracks_exactly_from_matched_state() {
+        let p = Params::default();
+        let traj = paper_plan();
+        let th = std::f64::consts::FRAC_PI_4;
+        let beta = [[16.0, 32.0, 24.0, 8.0]; 3];
+        let c = Flatness::new(p, traj, beta, [0.0; 4]).unwrap();
+        let opts = Options::new(1e-3, 40_000, 1e6).unwrap();
+        let mut acc = MetricsAcc::new(1e-3);
+        let out = run(
+            &c,
+            &p,
+            &Disturbance::none(),
+            &[0.5, 0.5, th, th, 0.0, 0.0, 0.0, 0.0],
+            &opts,
+            &mut acc,
+        );
+        assert_eq!(out, Outcome::Completed);
+        let m = acc.finish(out);
+        assert!(m.max_error < 1e-8, "max error {}", m.max_error);
+    }
+
+    #[test]
+    fn pbc_converges_from_the_paper_initial_condition() {
+        let p = Params::default();
+        let c = Passivity::new(p, paper_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let opts = Options::new(1e-3, 60_000, 1e6).unwrap();
+        let mut rec = Recorder::new(&opts, 1000, false).unwrap();
+        let out = run(
+            &c,
+            &p,
+            &Disturbance::none(),
+            &[0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0],
+            &opts,
+            &mut rec,
+        );
+        assert_eq!(out, Outcome::Completed);
+        assert_eq!(rec.len(), 61);
+        let last = rec.len() - 1;
+        for i in [0, 1, 3] {
+            assert!((rec.q[4 * last + i] - rec.q_ref[4 * last + i]).abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn divergence_is_reported_with_its_time() {
+        let p = Params::default();
+        let mut f = Free(p);
+        f.0 = p;
+        let opts = Options::new(1e-2, 1000, 1.005).unwrap();
+        let mut rec = Recorder::new(&opts, 1, false).unwrap();
+        // Constant velocity 1 m/s in xB leaves the bound 1.005 m at t = 1.01 s.
+        let out = run(
+            &f,
+            &p,
+            &Disturbance::none(),
+            &[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            &opts,
+            &mut rec,
+        );
+        match out {
+            Outcome::Diverged { step, t } => {
+                assert_eq!(step, 101);
+                assert!((t - 1.01).abs() < 1e-12);
+                assert_eq!(rec.len(), 101);
+            }
+            Outcome::Completed => panic!("should diverge"),
+        }
+    }
+
+    #[test]
+    fn options_reject_bad_values() {
+        assert_eq!(Options::new(0.0, 10, 1.0).unwrap_err().field(), "dt");
+        assert_eq!(Options::new(f64::NAN, 10, 1.0).unwrap_err().field(), "dt");
+        assert_eq!(Options::new(0.1, 0, 1.0).unwrap_err().field(), "t_final");
+        assert_eq!(
+            Options::new(0.1, MAX_STEPS + 1, 1.0).unwrap_err().field(),
+            "t_final"
+        );
+    }
+}

@@ -1,0 +1,267 @@
+//! Piecewise-polynomial plans for the flat outputs (xB, yB, theta2).
+//!
+//! On segment k, `breaks[k] <= t < breaks[k+1]`, output i is `sum_j c[k][i][j] g^j` with
+//! `g = (t - breaks[k]) / T_k`, `T_k = breaks[k+1] - breaks[k]`. Before `breaks[0]` the plan holds
+//! its start value, after `breaks[last]` its goal, with zero derivatives.
+
+use crate::error::{Error, Result};
+
+/// Highest derivative the core evaluates.
+pub const ORDER: usize = 4;
+/// Largest number of coefficients per segment.
+pub const MAX_COEFFS: usize = 16;
+
+/// Derivatives 0..=4 of (xB, yB, theta2): `flat[k][i]` is the k-th derivative of output i.
+pub type Flat = [[f64; 3]; ORDER + 1];
+
+/// A validated piecewise-polynomial plan with derivative tables precomputed.
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    breaks: Vec<f64>,
+    ncoef: usize,
+    /// `[seg][order][output][j]`, coefficient of g^j in the order-th time derivative.
+    table: Vec<f64>,
+    start: [f64; 3],
+    goal: [f64; 3],
+}
+
+impl Trajectory {
+    /// Build from `breaks` (nseg + 1, strictly increasing, finite) and `coeffs`
+    /// (nseg * 3 * ncoef, row-major `[seg][output][j]`).
+    pub fn new(breaks: &[f64], coeffs: &[f64], ncoef: usize) -> Result<Self> {
+        if breaks.len() < 2 {
+            return Err(Error::invalid("breaks", "need at least two times"));
+        }
+        if breaks.iter().any(|b| !b.is_finite()) {
+            return Err(Error::invalid("breaks", "must be finite"));
+        }
+        if breaks.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(Error::invalid(
+                "breaks",
+                "must be strictly increasing (t1 > t0)",
+            ));
+        }
+        if ncoef == 0 || ncoef > MAX_COEFFS {
+            return Err(Error::invalid(
+                "coeffs",
+                format!("need 1..={MAX_COEFFS} coefficients per segment"),
+            ));
+        }
+        let nseg = breaks.len() - 1;
+        if coeffs.len() != nseg * 3 * ncoef {
+            return Err(Error::invalid(
+                "coeffs",
+                format!(
+                    "expected {} values ({nseg} x 3 x {ncoef}), got {}",
+                    nseg * 3 * ncoef,
+                    coeffs.len()
+                ),
+            ));
+        }
+        if coeffs.iter().any(|c| !c.is_finite()) {
+            return Err(Error::invalid("coeffs", "must be finite"));
+        }
+        let mut table = vec![0.0; nseg * (ORDER + 1) * 3 * ncoef];
+        for k in 0..nseg {
+            let inv_t = 1.0 / (breaks[k + 1] - breaks[k]);
+            for d in 0..=ORDER {
+                let scale = inv_t.powi(d as i32);
+                for i in 0..3 {
+                    for j in d..ncoef {
+                        // d-th derivative of g^j is j!/(j-d)! g^(j-d), times (1/T)^d by the chain rule.
+                        let fall: f64 = ((j - d + 1)..=j).map(|v| v as f64).product();
+                        table[((k * (ORDER + 1) + d) * 3 + i) * ncoef + (j - d)] =
+                            fall * scale * coeffs[(k * 3 + i) * ncoef + j];
+                    }
+                }
+            }
+        }
+        let mut start = [0.0; 3];
+        let mut goal = [0.0; 3];
+        for i in 0..3 {
+            start[i] = coeffs[i * ncoef];
+            goal[i] = coeffs[((nseg - 1) * 3 + i) * ncoef..((nseg - 1) * 3 + i + 1) * ncoef]
+                .iter()
+                .sum();
+        }
+        Ok(Trajectory {
+            breaks: breaks.to_vec(),
+            ncoef,
+            table,
+            start,
+            goal,
+        })
+    }
+
+    /// Override the values held before the first and after the last break (they default to the
+    /// polynomial's end values, which rounding can move by a few ulps).
+    pub fn with_holds(mut self, start: [f64; 3], goal: [f64; 3]) -> Result<Self> {
+        if start.iter().chain(goal.iter()).any(|v| !v.is_finite()) {
+            return Err(Error::invalid("start", "held points must be finite"));
+        }
+        self.start = start;
+        self.goal = goal;
+        Ok(self)
+    }
+
+    /// A plan that holds `point` forever.
+    pub fn constant(point: [f64; 3]) -> Self {
+        let coeffs = [point[0], point[1], point[2]];
+        Trajectory::new(&[0.0, 1.0], &coeffs, 1).expect("a constant plan is valid")
+    }
+
+    /// Number of segments.
+    pub fn segments(&self) -> usize {
+        self.breaks.len() - 1
+    }
+
+    /// Flat outputs and their derivatives 0..=4 at time t (rest outside the breaks).
+    #[inline]
+    pub fn eval(&self, t: f64) -> Flat {
+        let mut out = [[0.0; 3]; ORDER + 1];
+        let last = self.breaks.len() - 1;
+        if t < self.breaks[0] {
+            out[0] = self.start;
+            return out;
+        }
+        if t >= self.breaks[last] {
+            out[0] = self.goal;
+            return out;
+        }
+        if t.is_nan() {
+            return [[f64::NAN; 3]; ORDER + 1];
+        }
+        // breaks[k] <= t < breaks[k+1]
+        let k = (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
+        let g = (t - self.breaks[k]) / (self.breaks[k + 1] - self.breaks[k]);
+        let n = self.ncoef;
+        let base = k * (ORDER + 1) * 3 * n;
+        for (d, row) in out.iter_mut().enumerate() {
+            if d >= n {
+                break;
+            }
+            for (i, v) in row.iter_mut().enumerate() {
+                let c = &self.table[base + (d * 3 + i) * n..base + (d * 3 + i) * n + (n - d)];
+                let mut acc = 0.0;
+                for &cj in c.iter().rev() {
+                    acc = acc * g + cj;
+                }
+                *v = acc;
+            }
+        }
+        out
+    }
+}
+
+/// Coefficients g^0..g^9 of the rest-to-rest step p(g) = 126g^5 - 420g^6 + 540g^7 - 315g^8 + 70g^9.
+#[cfg(test)]
+pub(crate) const REST_STEP: [f64; 10] =
+    [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+
+/// A rest-to-rest tour through `points` arriving at `times` (test helper).
+#[cfg(test)]
+pub(crate) fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Trajectory {
+    let mut c = Vec::new();
+    for w in points.windows(2) {
+        for (a, b) in w[0].iter().zip(&w[1]) {
+            for (j, s) in REST_STEP.iter().enumerate() {
+                c.push(if j == 0 { *a } else { 0.0 } + (b - a) * s);
+            }
+        }
+    }
+    Trajectory::new(times, &c, REST_STEP.len())
+        .unwrap()
+        .with_holds(points[0], points[points.len() - 1])
+        .unwrap()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rest_to_rest(a: [f64; 3], b: [f64; 3], t0: f64, t1: f64) -> Trajectory {
+        rest_to_rest_tour(&[a, b], &[t0, t1])
+    }
+
+    #[test]
+    fn rest_to_rest_holds_and_reaches_goal() {
+        let tr = rest_to_rest([0.5, 0.5, 0.7], [1.5, 1.2, -0.3], 10.0, 30.0);
+        assert_eq!(tr.eval(0.0)[0], [0.5, 0.5, 0.7]);
+        assert_eq!(tr.eval(31.0)[0], [1.5, 1.2, -0.3]);
+        let mid = tr.eval(20.0);
+        for i in 0..3 {
+            let a = [0.5, 0.5, 0.7][i];
+            let b = [1.5, 1.2, -0.3][i];
+            assert!((mid[0][i] - 0.5 * (a + b)).abs() < 1e-12);
+        }
+        // Derivatives 1..4 vanish (to rounding) at both ends.
+        for t in [10.0, 30.0 - 1e-12] {
+            let f = tr.eval(t);
+            for row in f.iter().skip(1) {
+                for v in row {
+                    assert!(v.abs() < 1e-9, "{v}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let tr = rest_to_rest([0.0, 1.0, 2.0], [3.0, -1.0, 0.5], 1.0, 4.0);
+        let h = 1e-5;
+        for &t in &[1.3, 2.1, 3.7] {
+            let f0 = tr.eval(t);
+            let fp = tr.eval(t + h);
+            let fm = tr.eval(t - h);
+            for d in 0..ORDER {
+                for i in 0..3 {
+                    let fd = (fp[d][i] - fm[d][i]) / (2.0 * h);
+                    let scale = 1.0 + f0[d + 1][i].abs();
+                    assert!((fd - f0[d + 1][i]).abs() < 1e-5 * scale, "d={d} i={i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn segments_join_continuously() {
+        // Two legs: breaks 0, 1, 3.
+        let pts = [[0.0, 0.0, 0.0], [1.0, 2.0, 0.5], [-1.0, 0.0, 1.0]];
+        let tr = rest_to_rest_tour(&pts, &[0.0, 1.0, 3.0]);
+        let a = tr.eval(1.0 - 1e-9);
+        let b = tr.eval(1.0);
+        for i in 0..3 {
+            assert!((a[0][i] - b[0][i]).abs() < 1e-8);
+            assert!((b[0][i] - pts[1][i]).abs() < 1e-14);
+        }
+        assert_eq!(tr.segments(), 2);
+    }
+
+    #[test]
+    fn rejects_bad_plans() {
+        assert_eq!(
+            Trajectory::new(&[1.0, 1.0], &[0.0; 3], 1)
+                .unwrap_err()
+                .field(),
+            "breaks"
+        );
+        assert_eq!(
+            Trajectory::new(&[0.0, f64::NAN], &[0.0; 3], 1)
+                .unwrap_err()
+                .field(),
+            "breaks"
+        );
+        assert_eq!(
+            Trajectory::new(&[0.0, 1.0], &[0.0; 4], 1)
+                .unwrap_err()
+                .field(),
+            "coeffs"
+        );
+        assert_eq!(
+            Trajectory::new(&[0.0, 1.0], &[0.0, f64::INFINITY, 0.0], 1)
+                .unwrap_err()
+                .field(),
+            "coeffs"
+        );
+    }
+}
