@@ -15,7 +15,7 @@ from .model import coriolis, energy, forward_dynamics, mass_matrix, stiffness_ma
 from .params import RobotParams
 from .plan import Trajectory
 from .result import SimResult, SimulationDiverged
-from .simulate import simulate
+from .sim import simulate
 
 __version__ = "0.1.0"
 

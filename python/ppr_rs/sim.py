@@ -1,4 +1,4 @@
-"""``ppr_rs.simulate``: the closed loop integrated by the Rust core."""
+"""``ppr_rs.simulate``: the closed loop integrated by the Rust core (module ``ppr_rs.sim``)."""
 
 from __future__ import annotations
 
