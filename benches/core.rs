@@ -1,1 +1,129 @@
-fn main() {}
+//! Criterion benches of the right-hand-side pieces and whole runs (`cargo bench`).
+
+use std::f64::consts::FRAC_PI_4;
+use std::hint::black_box;
+
+use _core::control::{Controller, Flatness, Passivity};
+use _core::disturbance::Disturbance;
+use _core::flatness::{extension_inverse, flat_from_state, theta_d};
+use _core::integrate::rk4_step;
+use _core::model::{forward_dynamics, mass_matrix};
+use _core::sim::{closed_loop, run, MetricsAcc, Options};
+use _core::{Params, Trajectory};
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{SVector, Vector3, Vector4};
+
+const STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+
+fn paper_plan() -> Trajectory {
+    let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
+    let mut c = Vec::new();
+    for (x, y) in a.iter().zip(&b) {
+        for (j, s) in STEP.iter().enumerate() {
+            c.push(if j == 0 { *x } else { 0.0 } + (y - x) * s);
+        }
+    }
+    Trajectory::new(&[10.0, 30.0], &c, 10)
+        .unwrap()
+        .with_holds(a, b)
+        .unwrap()
+}
+
+fn pieces(cr: &mut Criterion) {
+    let p = Params::default();
+    let q = Vector4::new(0.4, 0.4, 0.6, 0.7);
+    let qd = Vector4::new(0.1, -0.2, 0.3, 0.4);
+    let u = Vector3::new(0.3, -0.1, 0.05);
+    let traj = paper_plan();
+    let flat = traj.eval(17.0);
+    cr.bench_function("model/mass_matrix", |b| {
+        b.iter(|| mass_matrix(black_box(&p), black_box(&q)))
+    });
+    cr.bench_function("model/forward_dynamics", |b| {
+        b.iter(|| forward_dynamics(black_box(&p), black_box(&q), black_box(&qd), black_box(&u)))
+    });
+    cr.bench_function("reference/trajectory_eval", |b| {
+        b.iter(|| traj.eval(black_box(17.0)))
+    });
+    cr.bench_function("reference/theta_d", |b| {
+        b.iter(|| theta_d(black_box(&p), black_box(&flat)))
+    });
+    let ext = Vector4::new(0.1, 0.0, 0.2, 0.0);
+    cr.bench_function("flatness/flat_from_state", |b| {
+        b.iter(|| {
+            flat_from_state(
+                black_box(&p),
+                black_box(&q),
+                black_box(&qd),
+                black_box(&ext),
+                0.6,
+                0.8,
+            )
+        })
+    });
+    cr.bench_function("flatness/extension_inverse", |b| {
+        b.iter(|| extension_inverse(black_box(&p), black_box(&flat), 0.6, 0.8))
+    });
+    let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+    let fl = Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+    let z8 = SVector::<f64, 8>::from_column_slice(&[0.4, 0.4, 0.6, 0.7, 0.1, -0.2, 0.3, 0.4]);
+    let z12 = fl.initial(&[0.4, 0.4, 0.6, 0.7, 0.1, -0.2, 0.3, 0.4]);
+    cr.bench_function("control/pbc", |b| {
+        b.iter(|| pbc.eval(black_box(17.0), black_box(&z8)))
+    });
+    cr.bench_function("control/flatness", |b| {
+        b.iter(|| fl.eval(black_box(17.0), black_box(&z12)))
+    });
+    let none = Disturbance::none();
+    cr.bench_function("rk4_step/pbc", |b| {
+        let mut f = |t: f64, z: &SVector<f64, 8>| closed_loop(&pbc, &p, &none, t, z).0;
+        b.iter(|| rk4_step(&mut f, black_box(17.0), black_box(&z8), 1e-3))
+    });
+    cr.bench_function("rk4_step/flatness", |b| {
+        let mut f = |t: f64, z: &SVector<f64, 12>| closed_loop(&fl, &p, &none, t, z).0;
+        b.iter(|| rk4_step(&mut f, black_box(17.0), black_box(&z12), 1e-3))
+    });
+}
+
+fn runs(cr: &mut Criterion) {
+    let p = Params::default();
+    let traj = paper_plan();
+    let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+    let fl = Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+    let opts = Options::new(1e-3, 40_000, 1e6).unwrap();
+    let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+    let mut g = cr.benchmark_group("paper_40s_metrics");
+    g.sample_size(20);
+    g.bench_function("pbc", |b| {
+        b.iter(|| {
+            let mut acc = MetricsAcc::new(1e-3);
+            let out = run(
+                &pbc,
+                &p,
+                &Disturbance::none(),
+                black_box(&x0),
+                &opts,
+                &mut acc,
+            );
+            acc.finish(out)
+        })
+    });
+    g.bench_function("flatness", |b| {
+        b.iter(|| {
+            let mut acc = MetricsAcc::new(1e-3);
+            let out = run(
+                &fl,
+                &p,
+                &Disturbance::none(),
+                black_box(&x0),
+                &opts,
+                &mut acc,
+            );
+            acc.finish(out)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, pieces, runs);
+criterion_main!(benches);
