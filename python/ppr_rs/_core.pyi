@@ -1,0 +1,72 @@
+"""Type stubs for the compiled core ``ppr_rs._core`` (Rust, pyo3)."""
+
+from typing import Any, final
+
+import numpy as np
+import numpy.typing as npt
+
+_F = npt.NDArray[np.float64]
+
+__all__ = [
+    "MAX_RECORDS",
+    "MAX_STEPS",
+    "CoreController",
+    "coriolis",
+    "energy",
+    "extension_inverse",
+    "feedforward",
+    "flat_from_state",
+    "forward_dynamics",
+    "mass_matrix",
+    "stiffness_matrix",
+    "theta_d",
+    "trajectory_eval",
+]
+
+MAX_STEPS: int
+MAX_RECORDS: int
+
+def mass_matrix(params_: _F, q: _F) -> _F: ...
+def coriolis(params_: _F, q: _F, qdot: _F) -> _F: ...
+def stiffness_matrix(params_: _F) -> _F: ...
+def forward_dynamics(params_: _F, q: _F, qdot: _F, u: _F) -> _F: ...
+def energy(params_: _F, q: _F, qdot: _F) -> float: ...
+def theta_d(params_: _F, flat: _F) -> _F: ...
+def flat_from_state(params_: _F, x: _F, ext: _F) -> _F: ...
+def extension_inverse(params_: _F, flat: _F) -> _F: ...
+def feedforward(params_: _F, derivs: _F) -> _F: ...
+def trajectory_eval(breaks: _F, coeffs: _F, start: _F, goal: _F, t: _F) -> _F: ...
+
+@final
+class CoreController:
+    @staticmethod
+    def pbc(params_: _F, breaks: _F, coeffs: _F, start: _F, goal: _F, lam: _F, kv: _F) -> CoreController: ...
+    @staticmethod
+    def flatness(
+        params_: _F, breaks: _F, coeffs: _F, start: _F, goal: _F, beta: _F, extension0: _F
+    ) -> CoreController: ...
+    @property
+    def state_dim(self) -> int: ...
+    def control(self, t: float, z: _F) -> tuple[_F, _F, _F]: ...
+    def pbc_full_law(self, t: float, q: _F, qdot: _F) -> tuple[_F, _F]: ...
+    def rk4_step(self, plant: _F, t: float, z: _F, dt: float, disturbance: _F | None = None) -> _F: ...
+    def simulate(
+        self,
+        plant: _F,
+        x0: _F,
+        dt: float,
+        n_steps: int,
+        record_every: int,
+        state_bound: float,
+        disturbance: _F | None = None,
+    ) -> dict[str, Any]: ...
+    def batch(
+        self,
+        plants: _F,
+        x0: _F,
+        dt: float,
+        n_steps: int,
+        state_bound: float,
+        threads: int,
+        disturbance: _F | None = None,
+    ) -> _F: ...
