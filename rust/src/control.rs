@@ -6,7 +6,7 @@ use nalgebra::{SVector, Vector3, Vector4};
 use crate::error::{Error, Result};
 use crate::flatness::{desired_q, extension_inverse, flat_from_state};
 use crate::params::Params;
-use crate::trajectory::Trajectory;
+use crate::trajectory::{Flat, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
 pub trait LoopState:
@@ -85,15 +85,30 @@ pub struct ControlEval {
 }
 
 /// A feedback law evaluated along the closed loop.
+///
+/// The law is split into its time-only part ([`Controller::reference`], the plan and what the
+/// flatness map makes of it) and its state-dependent part ([`Controller::eval_ref`]), so that
+/// RK4 can evaluate the reference once per distinct time: stages 2 and 3 share `t + h/2`, and
+/// stage 4's time is the next step's first.
 pub trait Controller: Sync {
     /// Closed-loop state type.
     type State: LoopState;
+    /// What the law needs from the plan at one time.
+    type Ref: Copy;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The closed-loop initial state from the plant's `x0 = [q, qd]`.
     fn initial(&self, x0: &[f64; 8]) -> Self::State;
+    /// The time-only part of the law at `t`.
+    fn reference(&self, t: f64) -> Self::Ref;
+    /// The law at state `z` given the reference and `(sin theta2, cos theta2)` of `z`.
+    fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval;
     /// The control law at time `t` and closed-loop state `z`.
-    fn eval(&self, t: f64, z: &Self::State) -> ControlEval;
+    #[inline]
+    fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
+        let (s, c) = z.q()[3].sin_cos();
+        self.eval_ref(&self.reference(t), z, s, c)
+    }
 }
 
 /// The passivity-based controller (3.2) with q_d from the flatness map (4.2).
@@ -136,13 +151,26 @@ impl Passivity {
         q: &Vector4<f64>,
         qd: &Vector4<f64>,
     ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
+        let (s, c) = q[3].sin_cos();
+        self.law(&self.reference(t), q, qd, s, c)
+    }
+
+    /// (3.2) at `(q, qd)` for the desired `[q_d, qd_d, qdd_d]`: `(Q, s, q_d)`.
+    #[inline]
+    fn law(
+        &self,
+        r: &[Vector4<f64>; 3],
+        q: &Vector4<f64>,
+        qd: &Vector4<f64>,
+        s: f64,
+        c: f64,
+    ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
         let p = &self.params;
-        let [q_d, qd_d, qdd_d] = desired_q(p, &self.traj.eval(t));
+        let [q_d, qd_d, qdd_d] = *r;
         let e = q - q_d;
         let xi = qd_d - self.lam.component_mul(&e); // xi = qd_d - Lam e
         let xid = qdd_d - self.lam.component_mul(&(qd - qd_d)); // xi' = qdd_d - Lam e'
         let s_v = qd - xi;
-        let (s, c) = q[3].sin_cos();
         let ml = p.ml();
         let a = p.total_mass();
         let spring = p.stiffness * (q[2] - q[3]);
@@ -159,6 +187,8 @@ impl Passivity {
 
 impl Controller for Passivity {
     type State = SVector<f64, 8>;
+    /// (q_d, qd_d, qdd_d) from (4.2).
+    type Ref = [Vector4<f64>; 3];
 
     fn params(&self) -> &Params {
         &self.params
@@ -169,8 +199,13 @@ impl Controller for Passivity {
     }
 
     #[inline]
-    fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
-        let (big_q, _, q_ref) = self.full_law(t, &z.q(), &z.qd());
+    fn reference(&self, t: f64) -> Self::Ref {
+        desired_q(&self.params, &self.traj.eval(t))
+    }
+
+    #[inline]
+    fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval {
+        let (big_q, _, q_ref) = self.law(r, &z.q(), &z.qd(), s, c);
         ControlEval {
             u: Vector3::new(big_q[0], big_q[1], big_q[2]),
             ext_dot: Vector4::zeros(),
@@ -225,8 +260,16 @@ impl Flatness {
     }
 }
 
+/// The plan's flat derivatives 0..=4 and the desired q at one time.
+#[derive(Clone, Copy, Debug)]
+pub struct FlatRef {
+    star: Flat,
+    q_ref: Vector4<f64>,
+}
+
 impl Controller for Flatness {
     type State = SVector<f64, 12>;
+    type Ref = FlatRef;
 
     fn params(&self) -> &Params {
         &self.params
@@ -240,13 +283,21 @@ impl Controller for Flatness {
     }
 
     #[inline]
-    fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
+    fn reference(&self, t: f64) -> FlatRef {
+        let star = self.traj.eval(t);
+        FlatRef {
+            star,
+            q_ref: desired_q(&self.params, &star)[0],
+        }
+    }
+
+    #[inline]
+    fn eval_ref(&self, r: &FlatRef, z: &Self::State, s: f64, c: f64) -> ControlEval {
         let p = &self.params;
         let q = z.q();
         let qd = z.qd();
         let ext = z.ext();
-        let star = self.traj.eval(t);
-        let (s, c) = q[3].sin_cos();
+        let star = &r.star;
         let y = flat_from_state(p, &q, &qd, &ext, s, c);
         // v = y*'''' - sum_k beta_k e^(k): the error obeys p(d/dt) e = 0.
         let mut v = [0.0; 3];
@@ -262,7 +313,7 @@ impl Controller for Flatness {
         ControlEval {
             u: Vector3::new(ext[0], ext[2], inv[2]),
             ext_dot: Vector4::new(ext[1], inv[0], ext[3], inv[1]),
-            q_ref: desired_q(p, &star)[0],
+            q_ref: r.q_ref,
         }
     }
 }

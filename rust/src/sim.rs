@@ -6,8 +6,7 @@ use nalgebra::Vector4;
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
-use crate::integrate::rk4_step_with_k1;
-use crate::model::forward_dynamics;
+use crate::model::forward_dynamics_sc;
 use crate::params::Params;
 
 /// Largest number of steps one run may take.
@@ -85,15 +84,30 @@ pub fn closed_loop<C: Controller>(
     t: f64,
     z: &C::State,
 ) -> (C::State, ControlEval) {
-    let ev = ctrl.eval(t, z);
+    closed_loop_ref(ctrl, plant, dist, t, &ctrl.reference(t), z)
+}
+
+/// [`closed_loop`] with the controller's reference at `t` already evaluated; one sincos of
+/// theta2 serves both the law and the plant.
+#[inline]
+pub fn closed_loop_ref<C: Controller>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    t: f64,
+    r: &C::Ref,
+    z: &C::State,
+) -> (C::State, ControlEval) {
     let q = z.q();
     let qd = z.qd();
+    let (s, c) = q[3].sin_cos();
+    let ev = ctrl.eval_ref(r, z, s, c);
     let u = if dist.is_active() {
         ev.u + dist.eval(t)
     } else {
         ev.u
     };
-    let qdd = forward_dynamics(plant, &q, &qd, &u);
+    let qdd = forward_dynamics_sc(plant, &q, &qd, &u, s, c);
     (C::State::from_parts(&qd, &qdd, &ev.ext_dot), ev)
 }
 
@@ -107,13 +121,24 @@ pub fn run<C: Controller, O: Observer<C::State>>(
     obs: &mut O,
 ) -> Outcome {
     let h = opts.dt;
+    let half = 0.5 * h;
     let mut z = ctrl.initial(x0);
-    let mut f = |t: f64, z: &C::State| closed_loop(ctrl, plant, dist, t, z).0;
+    let mut r_now = ctrl.reference(0.0);
     for k in 0..opts.n_steps {
+        // Stage times t, t + h/2 (twice) and t + h; the reference is evaluated once per
+        // distinct time and the last one is reused by the next step.
         let t = k as f64 * h;
-        let (k1, ev) = closed_loop(ctrl, plant, dist, t, &z);
+        let t_mid = t + half;
+        let t_next = (k + 1) as f64 * h;
+        let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
         obs.observe(k, t, &z, &ev);
-        let next = rk4_step_with_k1(&mut f, t, &z, h, k1);
+        let r_mid = ctrl.reference(t_mid);
+        let r_next = ctrl.reference(t_next);
+        let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, &r_mid, &(z + k1 * half));
+        let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, &r_mid, &(z + k2 * half));
+        let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
+        let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        r_now = r_next;
         if !next.within(opts.state_bound) {
             return Outcome::Diverged {
                 step: k + 1,
@@ -123,7 +148,7 @@ pub fn run<C: Controller, O: Observer<C::State>>(
         z = next;
     }
     let t = opts.n_steps as f64 * h;
-    let (_, ev) = closed_loop(ctrl, plant, dist, t, &z);
+    let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
     obs.observe(opts.n_steps, t, &z, &ev);
     Outcome::Completed
 }
@@ -349,13 +374,15 @@ mod tests {
     struct Free(Params);
     impl Controller for Free {
         type State = nalgebra::SVector<f64, 8>;
+        type Ref = ();
         fn params(&self) -> &Params {
             &self.0
         }
         fn initial(&self, x0: &[f64; 8]) -> Self::State {
             Self::State::from_column_slice(x0)
         }
-        fn eval(&self, _t: f64, _z: &Self::State) -> ControlEval {
+        fn reference(&self, _t: f64) {}
+        fn eval_ref(&self, _r: &(), _z: &Self::State, _s: f64, _c: f64) -> ControlEval {
             ControlEval {
                 u: nalgebra::Vector3::zeros(),
                 ext_dot: Vector4::zeros(),

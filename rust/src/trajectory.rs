@@ -14,13 +14,17 @@ pub const MAX_COEFFS: usize = 16;
 /// Derivatives 0..=4 of (xB, yB, theta2): `flat[k][i]` is the k-th derivative of output i.
 pub type Flat = [[f64; 3]; ORDER + 1];
 
+/// Lanes of one Horner row: (ORDER + 1) * 3 = 15 chains, padded to 16 for SIMD.
+const LANES: usize = 16;
+
 /// A validated piecewise-polynomial plan with derivative tables precomputed.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
     breaks: Vec<f64>,
     ncoef: usize,
-    /// `[seg][order][output][j]`, coefficient of g^j in the order-th time derivative.
-    table: Vec<f64>,
+    /// `[seg * ncoef + j][order * 3 + output]`: coefficient of g^j in the order-th time
+    /// derivative, so all 15 Horner chains advance together.
+    table: Vec<[f64; LANES]>,
     start: [f64; 3],
     goal: [f64; 3],
 }
@@ -61,7 +65,7 @@ impl Trajectory {
         if coeffs.iter().any(|c| !c.is_finite()) {
             return Err(Error::invalid("coeffs", "must be finite"));
         }
-        let mut table = vec![0.0; nseg * (ORDER + 1) * 3 * ncoef];
+        let mut table = vec![[0.0; LANES]; nseg * ncoef];
         for k in 0..nseg {
             let inv_t = 1.0 / (breaks[k + 1] - breaks[k]);
             for d in 0..=ORDER {
@@ -70,7 +74,7 @@ impl Trajectory {
                     for j in d..ncoef {
                         // d-th derivative of g^j is j!/(j-d)! g^(j-d), times (1/T)^d by the chain rule.
                         let fall: f64 = ((j - d + 1)..=j).map(|v| v as f64).product();
-                        table[((k * (ORDER + 1) + d) * 3 + i) * ncoef + (j - d)] =
+                        table[k * ncoef + (j - d)][d * 3 + i] =
                             fall * scale * coeffs[(k * 3 + i) * ncoef + j];
                     }
                 }
@@ -135,19 +139,14 @@ impl Trajectory {
         let k = (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
         let g = (t - self.breaks[k]) / (self.breaks[k + 1] - self.breaks[k]);
         let n = self.ncoef;
-        let base = k * (ORDER + 1) * 3 * n;
+        let mut acc = [0.0; LANES];
+        for row in self.table[k * n..(k + 1) * n].iter().rev() {
+            for (a, c) in acc.iter_mut().zip(row) {
+                *a = *a * g + c;
+            }
+        }
         for (d, row) in out.iter_mut().enumerate() {
-            if d >= n {
-                break;
-            }
-            for (i, v) in row.iter_mut().enumerate() {
-                let c = &self.table[base + (d * 3 + i) * n..base + (d * 3 + i) * n + (n - d)];
-                let mut acc = 0.0;
-                for &cj in c.iter().rev() {
-                    acc = acc * g + cj;
-                }
-                *v = acc;
-            }
+            row.copy_from_slice(&acc[d * 3..d * 3 + 3]);
         }
         out
     }
