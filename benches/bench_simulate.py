@@ -43,15 +43,26 @@ def main() -> None:
         ppr_rs.simulate(ctrl, t_final=40.0, dt=dt)  # warm-up (builds the core controller)
         for _ in range(args.reps):
             rust_t.append(_time(lambda c=ctrl: ppr_rs.simulate(c, t_final=40.0, dt=dt)))
-            ref_t.append(_time(lambda c=ctrl: ppr_rs.reference.simulate(c, t_final=args.ref_horizon, dt=dt)))
+            ref_t.append(
+                _time(lambda c=ctrl: ppr_rs.reference.simulate(c, t_final=args.ref_horizon, dt=dt))
+            )
         n_rust = round(40.0 / dt)
         n_ref = round(args.ref_horizon / dt)
         ns_rust = statistics.median(rust_t) / n_rust * 1e9
         ns_ref = statistics.median(ref_t) / n_ref * 1e9
         rows.append((name, ns_rust, ns_ref, ns_ref / ns_rust, 1.0 / statistics.median(rust_t)))
-    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}")
-    print(f"medians of {args.reps} interleaved repetitions; Rust 40 s horizon, reference {args.ref_horizon} s\n")
-    print("| controller | Rust ns/step | reference ns/step | reference / Rust | Rust trajectories/s (40 s) |")
+    print(
+        f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
+        f"Python {platform.python_version()}"
+    )
+    print(
+        f"medians of {args.reps} interleaved repetitions; "
+        f"Rust 40 s horizon, reference {args.ref_horizon} s\n"
+    )
+    print(
+        "| controller | Rust ns/step | reference ns/step | reference / Rust "
+        "| Rust trajectories/s (40 s) |"
+    )
     print("|---|---:|---:|---:|---:|")
     for name, a, b, r, tps in rows:
         print(f"| {name} | {a:,.0f} | {b:,.0f} | {r:,.0f}x | {tps:,.1f} |")

@@ -28,7 +28,9 @@ def robot_params(draw: st.DrawFn) -> ppr_rs.RobotParams:
 
 
 def vec(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
-    return st.lists(finite(lo, hi), min_size=n, max_size=n).map(lambda v: np.array(v, dtype=np.float64))
+    return st.lists(finite(lo, hi), min_size=n, max_size=n).map(
+        lambda v: np.array(v, dtype=np.float64)
+    )
 
 
 def q_states() -> st.SearchStrategy[np.ndarray]:

@@ -1,4 +1,5 @@
-"""Bad input raises ValueError/TypeError naming the field, never a panic, and the process stays usable."""
+"""Bad input raises ValueError/TypeError naming the field, never a panic; the process stays
+usable."""
 
 from __future__ import annotations
 
@@ -23,7 +24,9 @@ def _still_works(traj: ppr_rs.Trajectory) -> None:
 
 @pytest.mark.parametrize("field", ["M", "m", "l", "I", "K"])
 @pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf, -math.inf])
-def test_bad_params_raise_value_error_naming_field(field: str, value: float, traj: ppr_rs.Trajectory) -> None:
+def test_bad_params_raise_value_error_naming_field(
+    field: str, value: float, traj: ppr_rs.Trajectory
+) -> None:
     with pytest.raises(ValueError, match=rf"^{field} "):
         ppr_rs.RobotParams(**{field: value})
     _still_works(traj)
@@ -68,7 +71,9 @@ def test_bad_simulate_arguments(
 ) -> None:
     params = ppr_rs.RobotParams()
     if kind == "flatness":
-        ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController = ppr_rs.FlatnessController(params, traj)
+        ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController = ppr_rs.FlatnessController(
+            params, traj
+        )
     else:
         ctrl = ppr_rs.PassivityController(params, traj)
     run = ppr_rs.reference.simulate if kind == "reference" else ppr_rs.simulate
@@ -104,7 +109,9 @@ def test_non_controller_rejected() -> None:
         ((1, 1, 1, 1), (10, math.inf, 2), "kv"),
     ],
 )
-def test_bad_pbc_gains(lam: tuple[float, ...], kv: tuple[float, ...], field: str, traj: ppr_rs.Trajectory) -> None:
+def test_bad_pbc_gains(
+    lam: tuple[float, ...], kv: tuple[float, ...], field: str, traj: ppr_rs.Trajectory
+) -> None:
     with pytest.raises(ValueError, match=field):
         ppr_rs.PassivityController(ppr_rs.RobotParams(), traj, lam=lam, kv=kv)
     _still_works(traj)
@@ -188,7 +195,9 @@ def test_core_rejects_bad_arrays_with_value_error() -> None:
     with pytest.raises(ValueError, match="beta"):
         _core.CoreController.flatness(*args, np.ones((3, 4)), np.zeros(4))
     with pytest.raises(ValueError, match="breaks"):
-        _core.CoreController.pbc(good, np.array([1.0, 0.0]), tr.coeffs, tr.start, tr.goal, np.ones(4), np.ones(3))
+        _core.CoreController.pbc(
+            good, np.array([1.0, 0.0]), tr.coeffs, tr.start, tr.goal, np.ones(4), np.ones(3)
+        )
     core = _core.CoreController.pbc(*args, np.ones(4), np.ones(3))
     with pytest.raises(ValueError, match="dt"):
         core.simulate(good, np.zeros(8), -1.0, 10, 1, 1e6)

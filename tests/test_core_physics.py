@@ -47,8 +47,13 @@ def turning_plan() -> ppr_rs.Trajectory:
     return plan.rest_to_rest(start=(0.2, -0.1, 0.3), goal=(1.0, 0.6, 1.4), t0=0.0, t1=2.0)
 
 
-def _controllers(traj: ppr_rs.Trajectory) -> list[ppr_rs.PassivityController | ppr_rs.FlatnessController]:
-    return [ppr_rs.PassivityController(P, traj), ppr_rs.FlatnessController(P, traj, poles=(-3, -3, -4, -4))]
+def _controllers(
+    traj: ppr_rs.Trajectory,
+) -> list[ppr_rs.PassivityController | ppr_rs.FlatnessController]:
+    return [
+        ppr_rs.PassivityController(P, traj),
+        ppr_rs.FlatnessController(P, traj, poles=(-3, -3, -4, -4)),
+    ]
 
 
 @pytest.mark.parametrize("idx", [0, 1], ids=["pbc", "flatness"])
@@ -70,7 +75,11 @@ def test_closed_loop_rk4_order_is_four(idx: int) -> None:
 
 @pytest.mark.parametrize(
     "traj",
-    [turning_plan(), plan.rest_to_rest(), plan.waypoints([(0, 0, 0), (1, 0.5, 1.2), (0.5, 1.0, -0.4)], [0.5, 3.0, 6.0])],
+    [
+        turning_plan(),
+        plan.rest_to_rest(),
+        plan.waypoints([(0, 0, 0), (1, 0.5, 1.2), (0.5, 1.0, -0.4)], [0.5, 3.0, 6.0]),
+    ],
     ids=["turning", "paper", "tour"],
 )
 @pytest.mark.parametrize("idx", [0, 1], ids=["pbc", "flatness"])
@@ -114,7 +123,7 @@ def test_closed_loop_energy_balance(idx: int) -> None:
     traj = turning_plan()
     ctrl = _controllers(traj)[idx]
     res = ppr_rs.simulate(ctrl, x0=(0.1, 0.0, 0.5, 0.2, 0.0, 0.3, 0.0, 0.0), t_final=3.0, dt=1e-3)
-    energy = np.array([ppr_rs.energy(P, q, qd) for q, qd in zip(res.q, res.qdot)])
+    energy = np.array([ppr_rs.energy(P, q, qd) for q, qd in zip(res.q, res.qdot, strict=True)])
     power = np.sum(res.qdot[:, :3] * res.u, axis=1)
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(res.t))])
     scale = np.max(np.abs(work)) + np.max(np.abs(energy - energy[0]))
@@ -132,7 +141,7 @@ def test_pbc_storage_function_balance() -> None:
     kv = np.array([*ctrl.kv, 0.0])
     h = np.empty(len(res))
     rate = np.empty(len(res))
-    for i, (t, q, qd) in enumerate(zip(res.t, res.q, res.qdot)):
+    for i, (t, q, qd) in enumerate(zip(res.t, res.q, res.qdot, strict=True)):
         big_q, s = core.pbc_full_law(t, q, qd)
         h[i] = 0.5 * s @ ppr_rs.mass_matrix(P, q) @ s
         rate[i] = -s @ (kv * s) - s[3] * big_q[3]
@@ -148,6 +157,7 @@ def test_pbc_storage_function_zero_on_consistent_plan() -> None:
     core = core_controller(ctrl)
     s0 = traj.start
     res = ppr_rs.simulate(ctrl, x0=(s0[0], s0[1], s0[2], s0[2], 0, 0, 0, 0), t_final=3.0, dt=1e-3)
-    q4 = np.array([core.pbc_full_law(t, q, qd)[0][3] for t, q, qd in zip(res.t, res.q, res.qdot)])
+    rows = zip(res.t, res.q, res.qdot, strict=True)
+    q4 = np.array([core.pbc_full_law(t, q, qd)[0][3] for t, q, qd in rows])
     # The constraint (3.4) holds along q_d, so the unapplied component vanishes (to rounding).
     assert np.max(np.abs(q4)) < 1e-7

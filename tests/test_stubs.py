@@ -11,6 +11,9 @@ import pytest
 def test_core_stub_matches_runtime() -> None:
     pytest.importorskip("mypy")
     out = subprocess.run(
-        [sys.executable, "-m", "mypy.stubtest", "ppr_rs._core"], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "mypy.stubtest", "ppr_rs._core"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert out.returncode == 0, out.stdout + out.stderr

@@ -12,6 +12,10 @@ from ._validate import MAX_RECORDS, MAX_STEPS, PAPER_X0, STATE_BOUND
 from .control import FlatnessController, PassivityController, beta_from_poles
 from .disturbance import Disturbance
 from .model import coriolis, energy, forward_dynamics, mass_matrix, stiffness_matrix
+
+# Imported eagerly: a lazily imported submodule would shadow the function of the same name
+# (the import system binds ``ppr_rs.monte_carlo`` to the module on first import).
+from .monte_carlo import MCResult, monte_carlo
 from .params import RobotParams
 from .plan import Trajectory
 from .result import SimResult, SimulationDiverged
@@ -26,6 +30,7 @@ __all__ = [
     "STATE_BOUND",
     "Disturbance",
     "FlatnessController",
+    "MCResult",
     "PassivityController",
     "RobotParams",
     "SimResult",
@@ -36,6 +41,7 @@ __all__ = [
     "energy",
     "forward_dynamics",
     "mass_matrix",
+    "monte_carlo",
     "plan",
     "simulate",
     "stiffness_matrix",
@@ -44,11 +50,8 @@ __all__ = [
 
 def __getattr__(name: str) -> object:
     # Submodules with optional dependencies or a heavier import load on first use.
-    if name in {"reference", "monte_carlo", "plotting", "interop", "flatness", "metrics"}:
+    if name in {"reference", "plotting", "interop", "flatness", "metrics", "robustness"}:
         import importlib
 
-        mod = importlib.import_module(f".{name}", __name__)
-        if name == "monte_carlo":
-            return mod.monte_carlo
-        return mod
+        return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

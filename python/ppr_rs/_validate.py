@@ -38,7 +38,9 @@ class SimConfig:
 
 
 def _real(name: str, value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
         raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
     return float(value)
 
@@ -49,7 +51,7 @@ def steps_for(t_final: float, dt: float) -> int:
     n = round(ratio)
     if abs(ratio - n) <= 1e-9 * max(1.0, ratio):
         return int(n)
-    return int(math.ceil(ratio))
+    return math.ceil(ratio)
 
 
 def sim_config(
@@ -61,11 +63,16 @@ def sim_config(
     record_every: Any,
     state_bound: Any = STATE_BOUND,
 ) -> SimConfig:
-    """Check and normalise the arguments of ``simulate``; raise ValueError/TypeError naming the field."""
+    """Check and normalise the arguments of ``simulate``.
+
+    Raises ValueError or TypeError naming the field.
+    """
     try:
         x = np.array(x0, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise TypeError("x0 must be 8 real numbers (xB, yB, theta, theta2 and their rates)") from exc
+        raise TypeError(
+            "x0 must be 8 real numbers (xB, yB, theta, theta2 and their rates)"
+        ) from exc
     if x.shape != (8,):
         raise ValueError(f"x0 must have 8 values (q and qdot), got shape {x.shape}")
     if not np.all(np.isfinite(x)):
@@ -76,7 +83,9 @@ def sim_config(
     h = _real("dt", dt)
     if not math.isfinite(h) or h <= 0:
         raise ValueError(f"dt must be finite and > 0, got {h}")
-    if isinstance(record_every, (bool, np.bool_)) or not isinstance(record_every, (int, np.integer)):
+    if isinstance(record_every, (bool, np.bool_)) or not isinstance(
+        record_every, (int, np.integer)
+    ):
         raise TypeError(f"record_every must be an int, got {type(record_every).__name__}")
     rec = int(record_every)
     if rec < 1:

@@ -33,6 +33,21 @@ def _vector(name: str, value: Any, n: int) -> FloatArray:
     return arr
 
 
+def _state_without_core(state: dict[str, Any]) -> dict[str, Any]:
+    out = dict(state)
+    out.pop("_core_cache", None)
+    return out
+
+
+def _restore_state(obj: object, state: dict[str, Any]) -> None:
+    for key, value in state.items():
+        if key == "_core_cache":
+            continue
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)  # unpickled arrays come back writeable
+        obj.__dict__[key] = value
+
+
 def _check_types(params: Any, traj: Any) -> None:
     if not isinstance(params, RobotParams):
         raise TypeError(f"params must be a RobotParams, got {type(params).__name__}")
@@ -95,8 +110,17 @@ class PassivityController:
         """A plain-Python description of the configuration."""
         return {"kind": self.kind, "lam": self.lam.tolist(), "kv": self.kv.tolist()}
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled core (cached by ppr_rs.sim.core_controller) is not picklable; drop it and
+        # let the receiving process rebuild it on first use.
+        return _state_without_core(self.__dict__)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        _restore_state(self, state)
+
     def __repr__(self) -> str:
-        return f"PassivityController(params={self.params!r}, lam={self.lam.tolist()}, kv={self.kv.tolist()})"
+        lam, kv = self.lam.tolist(), self.kv.tolist()
+        return f"PassivityController(params={self.params!r}, lam={lam}, kv={kv})"
 
 
 def beta_from_poles(poles: Sequence[complex] | npt.ArrayLike) -> FloatArray:
@@ -164,7 +188,9 @@ class FlatnessController:
         if poles is not None and beta is not None:
             raise ValueError("give poles or beta, not both")
         if beta is None:
-            p = np.asarray((-2.0, -2.0, -2.0, -2.0) if poles is None else poles, dtype=np.complex128)
+            p = np.asarray(
+                (-2.0, -2.0, -2.0, -2.0) if poles is None else poles, dtype=np.complex128
+            )
             if p.shape == (4,):
                 p = np.tile(p, (3, 1))
             if p.shape != (3, 4):
@@ -196,7 +222,8 @@ class FlatnessController:
 
     def gains(self) -> FloatArray:
         """Gains packed for the core: ``beta`` row-major, (3, 4) -> 12."""
-        return self.beta.reshape(-1).copy()
+        out: FloatArray = self.beta.reshape(-1).copy()
+        return out
 
     def with_params(self, params: RobotParams) -> FlatnessController:
         """The same controller using other model parameters."""
@@ -206,9 +233,19 @@ class FlatnessController:
         """A plain-Python description of the configuration."""
         d: dict[str, Any] = {"kind": self.kind, "beta": self.beta.tolist()}
         if self.poles is not None:
-            d["poles"] = [[complex(z) if z.imag else float(z.real) for z in row] for row in self.poles]
+            d["poles"] = [
+                [complex(z) if z.imag else float(z.real) for z in row] for row in self.poles
+            ]
         d["extension0"] = self.extension0.tolist()
         return d
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled core (cached by ppr_rs.sim.core_controller) is not picklable; drop it and
+        # let the receiving process rebuild it on first use.
+        return _state_without_core(self.__dict__)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        _restore_state(self, state)
 
     def __repr__(self) -> str:
         return f"FlatnessController(params={self.params!r}, beta={self.beta.tolist()})"
@@ -218,4 +255,8 @@ Controller = PassivityController | FlatnessController
 
 
 def _is_number(v: Any) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
+    return (
+        not isinstance(v, bool)
+        and isinstance(v, (int, float, np.integer, np.floating))
+        and math.isfinite(v)
+    )

@@ -27,7 +27,9 @@ def _triple(name: str, value: Any) -> tuple[float, float, float]:
     if arr.shape == ():
         arr = np.full(3, float(arr))
     if arr.shape != (3,):
-        raise ValueError(f"disturbance {name} must be one value or 3 (F1, F2, T), got shape {arr.shape}")
+        raise ValueError(
+            f"disturbance {name} must be one value or 3 (F1, F2, T), got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"disturbance {name} must be finite, got {arr.tolist()}")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
@@ -35,7 +37,9 @@ def _triple(name: str, value: Any) -> tuple[float, float, float]:
 
 @dataclasses.dataclass(frozen=True)
 class Disturbance:
-    """``d_i(t) = constant_i + step_i [t >= step_time_i] + sin_amp_i sin(sin_freq_i t + sin_phase_i)``.
+    """Input disturbance, for each input i:
+
+    ``d_i(t) = constant_i + step_i [t >= step_time_i] + sin_amp_i sin(sin_freq_i t + sin_phase_i)``.
 
     Each field is one value (the same for every input) or three, for ``(F1 [N], F2 [N], T [N·m])``.
     ``step_time`` is in s, ``sin_freq`` in rad/s, ``sin_phase`` in rad. The disturbance is added to
@@ -56,7 +60,8 @@ class Disturbance:
     def as_array(self) -> npt.NDArray[np.float64]:
         """Shape (18,): for each input, the six fields in ``DISTURBANCE_FIELDS`` order."""
         table = np.array([getattr(self, f) for f in DISTURBANCE_FIELDS], dtype=np.float64)  # (6, 3)
-        return np.ascontiguousarray(table.T.reshape(-1))
+        out: npt.NDArray[np.float64] = np.ascontiguousarray(table.T.reshape(-1))
+        return out
 
     def __call__(self, t: float) -> npt.NDArray[np.float64]:
         """d(t), shape (3,)."""

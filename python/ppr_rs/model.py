@@ -43,7 +43,9 @@ def stiffness_matrix(params: RobotParams) -> FloatArray:
     return np.asarray(_core.stiffness_matrix(_p(params)))
 
 
-def forward_dynamics(params: RobotParams, q: npt.ArrayLike, qdot: npt.ArrayLike, u: npt.ArrayLike) -> FloatArray:
+def forward_dynamics(
+    params: RobotParams, q: npt.ArrayLike, qdot: npt.ArrayLike, u: npt.ArrayLike
+) -> FloatArray:
     """Accelerations ``qddot`` (4,) for inputs ``u = (F1 [N], F2 [N], T [N·m])``."""
     return np.asarray(
         _core.forward_dynamics(_p(params), _vec("q", q, 4), _vec("qdot", qdot, 4), _vec("u", u, 3))

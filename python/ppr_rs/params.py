@@ -18,7 +18,9 @@ PARAM_NAMES: tuple[str, ...] = ("M", "m", "l", "I", "K")
 
 def check_real(name: str, value: Any) -> float:
     """Return ``value`` as a float, or raise ``TypeError`` naming ``name``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
         raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
     return float(value)
 
@@ -87,7 +89,9 @@ class RobotParams:
         """Build from five values ordered ``M, m, l, I, K``."""
         arr = np.asarray(values, dtype=np.float64)
         if arr.shape != (5,):
-            raise ValueError(f"plant parameters must have shape (5,) (M, m, l, I, K), got {arr.shape}")
+            raise ValueError(
+                f"plant parameters must have shape (5,) (M, m, l, I, K), got {arr.shape}"
+            )
         return cls(*(float(v) for v in arr))
 
     @classmethod
@@ -95,5 +99,7 @@ class RobotParams:
         """Build from a mapping with keys among ``M, m, l, I, K`` (others rejected)."""
         unknown = sorted(set(values) - set(PARAM_NAMES))
         if unknown:
-            raise ValueError(f"unknown parameter name(s) {unknown}; expected among {list(PARAM_NAMES)}")
+            raise ValueError(
+                f"unknown parameter name(s) {unknown}; expected among {list(PARAM_NAMES)}"
+            )
         return cls(**{k: values[k] for k in values})

@@ -27,7 +27,7 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from .params import RobotParams
 
-__all__ = ["REST_STEP", "Feedforward", "Trajectory", "rest_to_rest", "waypoints"]
+__all__ = ["REST_STEP", "Feedforward", "Trajectory", "feedforward", "rest_to_rest", "waypoints"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -65,7 +65,9 @@ class Trajectory:
         breaks = np.array(self.breaks, dtype=np.float64, copy=True)
         coeffs = np.array(self.coeffs, dtype=np.float64, copy=True)
         if breaks.ndim != 1 or breaks.size < 2:
-            raise ValueError(f"breaks must be a 1-D array of at least 2 times, got shape {breaks.shape}")
+            raise ValueError(
+                f"breaks must be a 1-D array of at least 2 times, got shape {breaks.shape}"
+            )
         if not np.all(np.isfinite(breaks)):
             raise ValueError("breaks must be finite")
         if not np.all(np.diff(breaks) > 0):
@@ -73,7 +75,8 @@ class Trajectory:
         nseg = breaks.size - 1
         if coeffs.ndim != 3 or coeffs.shape[0] != nseg or coeffs.shape[1] != 3:
             raise ValueError(
-                f"coeffs must have shape ({nseg}, 3, ncoef) for {nseg} segment(s), got {coeffs.shape}"
+                f"coeffs must have shape ({nseg}, 3, ncoef) for {nseg} segment(s), "
+                f"got {coeffs.shape}"
             )
         if not 1 <= coeffs.shape[2] <= MAX_COEFFS:
             raise ValueError(f"coeffs must have 1..{MAX_COEFFS} coefficients per segment")
@@ -288,3 +291,28 @@ def waypoints(
         ]
     )
     return Trajectory(tms, coeffs, start=pts[0], goal=pts[-1])
+
+
+def feedforward(
+    traj: Trajectory, params: RobotParams, t: npt.ArrayLike | None = None
+) -> Feedforward:
+    """Open-loop inputs and deflection along ``traj``: the same as ``traj.feedforward(params, t)``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The plan of the flat outputs.
+    params : RobotParams
+        The model to invert (flatness map (4.1)).
+    t : array_like, shape (n,), optional
+        Times [s]; by default 2001 points over the motion with a 5 % margin on each side.
+
+    Returns
+    -------
+    Feedforward
+        ``theta``, ``phi`` [rad], ``F1``, ``F2`` [N], ``T`` [N·m] at ``t``; ``.peaks()`` gives
+        the largest magnitudes, a quick check of whether a maneuver asks too much.
+    """
+    if not isinstance(traj, Trajectory):
+        raise TypeError(f"traj must be a Trajectory, got {type(traj).__name__}")
+    return traj.feedforward(params, t)

@@ -35,9 +35,14 @@ def core_controller(controller: PassivityController | FlatnessController) -> Any
     if isinstance(controller, PassivityController):
         core = _core.CoreController.pbc(*args, _f64(controller.lam), _f64(controller.kv))
     elif isinstance(controller, FlatnessController):
-        core = _core.CoreController.flatness(*args, _f64(controller.beta), _f64(controller.extension0))
+        core = _core.CoreController.flatness(
+            *args, _f64(controller.beta), _f64(controller.extension0)
+        )
     else:  # pragma: no cover - guarded by callers
-        raise TypeError(f"controller must be a PassivityController or FlatnessController, got {type(controller).__name__}")
+        raise TypeError(
+            "controller must be a PassivityController or FlatnessController, "
+            f"got {type(controller).__name__}"
+        )
     controller.__dict__["_core_cache"] = core
     return core
 
@@ -56,7 +61,9 @@ def check_disturbance(disturbance: Any) -> Disturbance | None:
     if disturbance is None:
         return None
     if not isinstance(disturbance, Disturbance):
-        raise TypeError(f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}")
+        raise TypeError(
+            f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}"
+        )
     return disturbance
 
 
@@ -117,10 +124,14 @@ def simulate(
         cfg.state_bound,
         None if dist is None else dist.as_array(),
     )
-    return finish(out, cfg.dt, cfg.record_every, strict, {"plant": cfg.plant, "t_final": cfg.t_final})
+    return finish(
+        out, cfg.dt, cfg.record_every, strict, {"plant": cfg.plant, "t_final": cfg.t_final}
+    )
 
 
-def finish(out: dict[str, Any], dt: float, record_every: int, strict: bool, meta: dict[str, Any]) -> SimResult:
+def finish(
+    out: dict[str, Any], dt: float, record_every: int, strict: bool, meta: dict[str, Any]
+) -> SimResult:
     """Build the ``SimResult`` from the core's arrays and apply ``strict``."""
     status = str(out["status"])
     t_div = out.get("t_diverged")
