@@ -5,11 +5,13 @@
 
 use rayon::prelude::*;
 
-use crate::control::Controller;
+use crate::control::{Controller, LoopState};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{Error, Result};
+use crate::model::Consts;
 use crate::params::Params;
-use crate::sim::{run, Metrics, MetricsAcc, Options};
+use crate::real::{Real, F4, LANES};
+use crate::sim::{run, Metrics, MetricsAcc, Options, Outcome};
 
 /// Number of disturbance values per sample.
 pub const DIST_LEN: usize = 3 * PER_INPUT;
@@ -79,36 +81,183 @@ pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Metrics {
     acc.finish(out)
 }
 
+/// Which integration kernel a batch uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// One sample at a time.
+    Scalar,
+    /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
+    /// chosen at run time). Bitwise identical to [`Kernel::Scalar`].
+    Lanes,
+}
+
+/// Metrics of up to four samples advanced together, lane `i` holding `group[i]` (the last
+/// sample fills unused lanes, whose results are dropped).
+#[inline(always)]
+fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<Metrics> {
+    let n = group.len();
+    debug_assert!((1..=LANES).contains(&n));
+    let lane = |i: usize| &group[i.min(n - 1)];
+    let dim = <C::State as LoopState>::DIM;
+    let plant = Consts::<F4>::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
+    let dists: [Disturbance; LANES] = std::array::from_fn(|i| lane(i).dist);
+    let any_dist = dists.iter().any(Disturbance::is_active);
+    let zero = F4::splat(0.0);
+    let mut z = [zero; 12];
+    for i in 0..LANES {
+        let z0 = ctrl.initial(&lane(i).x0);
+        for (j, v) in z0.as_slice().iter().enumerate() {
+            z[j].0[i] = *v;
+        }
+    }
+    let deriv = |t: f64, r: &C::Ref, z: &[F4; 12]| -> ([F4; 12], [F4; 3]) {
+        let (s, c) = z[3].sin_cos();
+        let (u, ext_dot) = ctrl.law(r, z, s, c);
+        let mut up = u;
+        if any_dist {
+            for (i, d) in dists.iter().enumerate() {
+                let dv = d.eval(t);
+                for j in 0..3 {
+                    up[j].0[i] = u[j].0[i] + dv[j];
+                }
+            }
+        }
+        let qdd = plant.accel(
+            &[z[0], z[1], z[2], z[3]],
+            &[z[4], z[5], z[6], z[7]],
+            &up,
+            s,
+            c,
+        );
+        let mut zd = [zero; 12];
+        zd[..4].copy_from_slice(&z[4..8]);
+        zd[4..8].copy_from_slice(&qdd);
+        zd[8..].copy_from_slice(&ext_dot);
+        (zd, u)
+    };
+    let axpy = |z: &[F4; 12], k: &[F4; 12], h: f64| -> [F4; 12] {
+        let h = F4::splat(h);
+        std::array::from_fn(|j| z[j] + k[j] * h)
+    };
+    let mut acc = [MetricsAcc::new(opts.dt); LANES];
+    let mut outcome = [Outcome::Completed; LANES];
+    let mut alive = [true; LANES];
+    let observe = |acc: &mut [MetricsAcc; LANES],
+                   alive: &[bool; LANES],
+                   z: &[F4; 12],
+                   r: &C::Ref,
+                   u: &[F4; 3]| {
+        let qr = C::q_ref(r);
+        for i in (0..n).filter(|&i| alive[i]) {
+            let q = [z[0].0[i], z[1].0[i], z[2].0[i], z[3].0[i]];
+            acc[i].push(
+                [q[0] - qr[0], q[1] - qr[1], q[3] - qr[3]],
+                [u[0].0[i], u[1].0[i], u[2].0[i]],
+                q[3] - q[2],
+            );
+        }
+    };
+    let h = opts.dt;
+    let half = 0.5 * h;
+    let two = F4::splat(2.0);
+    let h6 = F4::splat(h / 6.0);
+    let mut r_now = ctrl.reference(0.0);
+    for k in 0..opts.n_steps {
+        let t = k as f64 * h;
+        let t_mid = t + half;
+        let t_next = (k + 1) as f64 * h;
+        let (k1, u) = deriv(t, &r_now, &z);
+        observe(&mut acc, &alive, &z, &r_now, &u);
+        let r_mid = ctrl.reference(t_mid);
+        let r_next = ctrl.reference(t_next);
+        let (k2, _) = deriv(t_mid, &r_mid, &axpy(&z, &k1, half));
+        let (k3, _) = deriv(t_mid, &r_mid, &axpy(&z, &k2, half));
+        let (k4, _) = deriv(t_next, &r_next, &axpy(&z, &k3, h));
+        z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
+        r_now = r_next;
+        for i in 0..LANES {
+            if alive[i] && !z[..dim].iter().all(|v| v.0[i].abs() <= opts.state_bound) {
+                alive[i] = false;
+                outcome[i] = Outcome::Diverged {
+                    step: k + 1,
+                    t: t_next,
+                };
+                // Park the lane on a harmless state so it costs nothing more.
+                for v in z.iter_mut() {
+                    v.0[i] = 0.0;
+                }
+            }
+        }
+        if !alive[..n].iter().any(|a| *a) {
+            break;
+        }
+    }
+    if alive[..n].iter().any(|a| *a) {
+        let t = opts.n_steps as f64 * h;
+        let (_, u) = deriv(t, &r_now, &z);
+        observe(&mut acc, &alive, &z, &r_now, &u);
+    }
+    (0..n).map(|i| acc[i].finish(outcome[i])).collect()
+}
+
+/// [`run_lanes`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_lanes_avx2<C: Controller>(
+    ctrl: &C,
+    group: &[Sample],
+    opts: &Options,
+) -> Vec<Metrics> {
+    run_lanes(ctrl, group, opts)
+}
+
+/// The lanes kernel for the best instruction set this CPU has.
+fn run_lanes_best<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<Metrics> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: both features were just detected on this CPU.
+            return unsafe { run_lanes_avx2(ctrl, group, opts) };
+        }
+    }
+    run_lanes(ctrl, group, opts)
+}
+
 /// Metrics of every sample, computed on `threads` worker threads (1 = the calling thread).
 pub fn run_batch<C: Controller>(
     ctrl: &C,
     samples: &[Sample],
     opts: &Options,
     threads: usize,
+    kernel: Kernel,
 ) -> Result<Vec<Metrics>> {
     if threads == 0 {
         return Err(Error::invalid("threads", "must be >= 1"));
     }
+    let work = |s: &[Sample]| -> Vec<Metrics> {
+        match kernel {
+            Kernel::Scalar => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
+            Kernel::Lanes => run_lanes_best(ctrl, s, opts),
+        }
+    };
     if threads == 1 {
-        return Ok(samples.iter().map(|s| run_one(ctrl, s, opts)).collect());
+        return Ok(samples.chunks(LANES).flat_map(work).collect());
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| Error::invalid("threads", format!("could not start a thread pool: {e}")))?;
-    Ok(pool.install(|| {
-        samples
-            .par_iter()
-            .with_min_len(1)
-            .map(|s| run_one(ctrl, s, opts))
-            .collect()
-    }))
+    Ok(pool.install(|| samples.par_chunks(LANES).flat_map_iter(work).collect()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::control::Passivity;
+    use crate::disturbance::PER_INPUT;
     use crate::trajectory::Trajectory;
 
     #[test]
@@ -131,8 +280,8 @@ mod tests {
         }
         let s = samples(&plants, &x0, None).unwrap();
         let opts = Options::new(1e-2, 300, 1e6).unwrap();
-        let a = run_batch(&c, &s, &opts, 1).unwrap();
-        let b = run_batch(&c, &s, &opts, 2).unwrap();
+        let a = run_batch(&c, &s, &opts, 1, Kernel::Scalar).unwrap();
+        let b = run_batch(&c, &s, &opts, 2, Kernel::Scalar).unwrap();
         for (x, y) in a.iter().zip(&b) {
             assert_eq!(
                 x.to_array().map(f64::to_bits),
@@ -140,6 +289,49 @@ mod tests {
             );
         }
         assert!(a[0].rms_error != a[6].rms_error);
+    }
+
+    #[test]
+    fn lanes_kernel_is_bitwise_identical_to_scalar() {
+        use crate::control::Flatness;
+        use crate::trajectory::rest_to_rest_tour;
+        let p = Params::default();
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]);
+        let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let fl =
+            Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.1, 0.0, -0.1, 0.0]).unwrap();
+        let n = 7;
+        let (mut plants, mut x0, mut dist) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            let f = 1.0 + 0.07 * i as f64;
+            // Sample 5 has an absurd initial rate and diverges; the others must not notice.
+            let w = if i == 5 { 1e7 } else { 0.1 * i as f64 };
+            plants.extend_from_slice(&[5.0 * f, 0.5, 0.4 / f, 0.2, 2.0 * f]);
+            x0.extend_from_slice(&[0.4, 0.4, 0.6, 0.6 - 0.02 * i as f64, 0.0, 0.0, 0.0, w]);
+            let mut d = [0.0; DIST_LEN];
+            d[0] = 0.05 * i as f64;
+            d[PER_INPUT + 1] = 0.2;
+            d[PER_INPUT + 2] = 1.0;
+            d[2 * PER_INPUT + 3] = 0.01;
+            d[2 * PER_INPUT + 4] = 3.0;
+            dist.extend_from_slice(&d);
+        }
+        let s = samples(&plants, &x0, Some(&dist)).unwrap();
+        let opts = Options::new(2e-3, 1000, 1e6).unwrap();
+        let bits = |m: &[Metrics]| {
+            m.iter()
+                .map(|x| x.to_array().map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let a = run_batch(&pbc, &s, &opts, 1, Kernel::Scalar).unwrap();
+        let b = run_batch(&pbc, &s, &opts, 2, Kernel::Lanes).unwrap();
+        assert_eq!(bits(&a), bits(&b));
+        assert!(a[5].diverged && !a[4].diverged && !a[6].diverged);
+        let a = run_batch(&fl, &s, &opts, 1, Kernel::Scalar).unwrap();
+        for k in 1..=n {
+            let b = run_batch(&fl, &s[..k], &opts, 1, Kernel::Lanes).unwrap();
+            assert_eq!(bits(&a[..k]), bits(&b));
+        }
     }
 
     #[test]

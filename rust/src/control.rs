@@ -4,8 +4,10 @@
 use nalgebra::{SVector, Vector3, Vector4};
 
 use crate::error::{Error, Result};
-use crate::flatness::{desired_q, extension_inverse, flat_from_state};
+use crate::flatness::{desired_q, extension_inverse_g, flat_from_state_g};
+use crate::model::Consts;
 use crate::params::Params;
+use crate::real::Real;
 use crate::trajectory::{Flat, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
@@ -87,9 +89,10 @@ pub struct ControlEval {
 /// A feedback law evaluated along the closed loop.
 ///
 /// The law is split into its time-only part ([`Controller::reference`], the plan and what the
-/// flatness map makes of it) and its state-dependent part ([`Controller::eval_ref`]), so that
-/// RK4 can evaluate the reference once per distinct time: stages 2 and 3 share `t + h/2`, and
-/// stage 4's time is the next step's first.
+/// flatness map makes of it) and its state-dependent part ([`Controller::law`]), so that RK4
+/// can evaluate the reference once per distinct time: stages 2 and 3 share `t + h/2`, and stage
+/// 4's time is the next step's first. The state-dependent part is written over any [`Real`]
+/// (one trajectory, or four in SIMD lanes sharing the reference).
 pub trait Controller: Sync {
     /// Closed-loop state type.
     type State: LoopState;
@@ -101,8 +104,23 @@ pub trait Controller: Sync {
     fn initial(&self, x0: &[f64; 8]) -> Self::State;
     /// The time-only part of the law at `t`.
     fn reference(&self, t: f64) -> Self::Ref;
+    /// The desired q in a reference.
+    fn q_ref(r: &Self::Ref) -> Vector4<f64>;
+    /// The law at closed-loop state `z = [q, qd, ext]` (ext zero without an extension) given
+    /// the reference and `(s, c)` = (sin, cos) of theta2: `(u, ext_dot)`.
+    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]);
     /// The law at state `z` given the reference and `(sin theta2, cos theta2)` of `z`.
-    fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval;
+    #[inline]
+    fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval {
+        let mut zz = [0.0; 12];
+        zz[..Self::State::DIM].copy_from_slice(z.as_slice());
+        let (u, ext_dot) = self.law(r, &zz, s, c);
+        ControlEval {
+            u: Vector3::from(u),
+            ext_dot: Vector4::from(ext_dot),
+            q_ref: Self::q_ref(r),
+        }
+    }
     /// The control law at time `t` and closed-loop state `z`.
     #[inline]
     fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
@@ -115,9 +133,10 @@ pub trait Controller: Sync {
 #[derive(Clone, Debug)]
 pub struct Passivity {
     params: Params,
+    consts: Consts<f64>,
     traj: Trajectory,
-    lam: Vector4<f64>,
-    kv: Vector3<f64>,
+    lam: [f64; 4],
+    kv: [f64; 3],
 }
 
 impl Passivity {
@@ -137,9 +156,10 @@ impl Passivity {
         }
         Ok(Passivity {
             params,
+            consts: Consts::new(&params),
             traj,
-            lam: Vector4::from(lam),
-            kv: Vector3::from(kv),
+            lam,
+            kv,
         })
     }
 
@@ -152,36 +172,44 @@ impl Passivity {
         qd: &Vector4<f64>,
     ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
         let (s, c) = q[3].sin_cos();
-        self.law(&self.reference(t), q, qd, s, c)
+        let r = self.reference(t);
+        let (big_q, s_v) = self.full_law_g(&r, &(*q).into(), &(*qd).into(), s, c);
+        (Vector4::from(big_q), Vector4::from(s_v), r[0])
     }
 
-    /// (3.2) at `(q, qd)` for the desired `[q_d, qd_d, qdd_d]`: `(Q, s, q_d)`.
-    #[inline]
-    fn law(
+    /// (3.2) at `(q, qd)` for the desired `[q_d, qd_d, qdd_d]`: `(Q, s)`.
+    #[inline(always)]
+    fn full_law_g<T: Real>(
         &self,
         r: &[Vector4<f64>; 3],
-        q: &Vector4<f64>,
-        qd: &Vector4<f64>,
-        s: f64,
-        c: f64,
-    ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
-        let p = &self.params;
+        q: &[T; 4],
+        qd: &[T; 4],
+        s: T,
+        c: T,
+    ) -> ([T; 4], [T; 4]) {
+        let k = Consts::<T>::splat(&self.consts);
         let [q_d, qd_d, qdd_d] = *r;
-        let e = q - q_d;
-        let xi = qd_d - self.lam.component_mul(&e); // xi = qd_d - Lam e
-        let xid = qdd_d - self.lam.component_mul(&(qd - qd_d)); // xi' = qdd_d - Lam e'
-        let s_v = qd - xi;
-        let ml = p.ml();
-        let a = p.total_mass();
-        let spring = p.stiffness * (q[2] - q[3]);
+        let mut xi = [T::splat(0.0); 4];
+        let mut xid = [T::splat(0.0); 4];
+        let mut s_v = [T::splat(0.0); 4];
+        for i in 0..4 {
+            let lam = T::splat(self.lam[i]);
+            // xi = qd_d - Lam e, xi' = qdd_d - Lam e', s = qd - xi.
+            xi[i] = T::splat(qd_d[i]) - lam * (q[i] - T::splat(q_d[i]));
+            xid[i] = T::splat(qdd_d[i]) - lam * (qd[i] - T::splat(qd_d[i]));
+            s_v[i] = qd[i] - xi[i];
+        }
+        let (ml, a) = (k.ml, k.a);
+        let kv = self.kv.map(T::splat);
+        let spring = k.k * (q[2] - q[3]);
         // D xi' + C xi + K q - Kv s, row by row (C has only the fdot column in rows xB, yB).
-        let big_q = Vector4::new(
-            a * xid[0] - ml * s * xid[3] - ml * c * qd[3] * xi[3] - self.kv[0] * s_v[0],
-            a * xid[1] + ml * c * xid[3] - ml * s * qd[3] * xi[3] - self.kv[1] * s_v[1],
-            p.inertia * xid[2] + spring - self.kv[2] * s_v[2],
-            -ml * s * xid[0] + ml * c * xid[1] + p.ml2() * xid[3] - spring,
-        );
-        (big_q, s_v, q_d)
+        let big_q = [
+            a * xid[0] - ml * s * xid[3] - ml * c * qd[3] * xi[3] - kv[0] * s_v[0],
+            a * xid[1] + ml * c * xid[3] - ml * s * qd[3] * xi[3] - kv[1] * s_v[1],
+            k.inertia * xid[2] + spring - kv[2] * s_v[2],
+            -ml * s * xid[0] + ml * c * xid[1] + k.ml2 * xid[3] - spring,
+        ];
+        (big_q, s_v)
     }
 }
 
@@ -204,13 +232,16 @@ impl Controller for Passivity {
     }
 
     #[inline]
-    fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval {
-        let (big_q, _, q_ref) = self.law(r, &z.q(), &z.qd(), s, c);
-        ControlEval {
-            u: Vector3::new(big_q[0], big_q[1], big_q[2]),
-            ext_dot: Vector4::zeros(),
-            q_ref,
-        }
+    fn q_ref(r: &Self::Ref) -> Vector4<f64> {
+        r[0]
+    }
+
+    #[inline(always)]
+    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
+        let q = [z[0], z[1], z[2], z[3]];
+        let qd = [z[4], z[5], z[6], z[7]];
+        let (big_q, _) = self.full_law_g(r, &q, &qd, s, c);
+        ([big_q[0], big_q[1], big_q[2]], [T::splat(0.0); 4])
     }
 }
 
@@ -218,6 +249,7 @@ impl Controller for Passivity {
 #[derive(Clone, Debug)]
 pub struct Flatness {
     params: Params,
+    consts: Consts<f64>,
     traj: Trajectory,
     /// `beta[i] = (b0, b1, b2, b3)` for flat output i.
     beta: [[f64; 4]; 3],
@@ -253,6 +285,7 @@ impl Flatness {
         }
         Ok(Flatness {
             params,
+            consts: Consts::new(&params),
             traj,
             beta,
             ext0,
@@ -292,29 +325,31 @@ impl Controller for Flatness {
     }
 
     #[inline]
-    fn eval_ref(&self, r: &FlatRef, z: &Self::State, s: f64, c: f64) -> ControlEval {
-        let p = &self.params;
-        let q = z.q();
-        let qd = z.qd();
-        let ext = z.ext();
+    fn q_ref(r: &FlatRef) -> Vector4<f64> {
+        r.q_ref
+    }
+
+    #[inline(always)]
+    fn law<T: Real>(&self, r: &FlatRef, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
+        let k = Consts::<T>::splat(&self.consts);
+        let q = [z[0], z[1], z[2], z[3]];
+        let qd = [z[4], z[5], z[6], z[7]];
+        let ext = [z[8], z[9], z[10], z[11]];
         let star = &r.star;
-        let y = flat_from_state(p, &q, &qd, &ext, s, c);
+        let y = flat_from_state_g(&k, &q, &qd, &ext, s, c);
         // v = y*'''' - sum_k beta_k e^(k): the error obeys p(d/dt) e = 0.
-        let mut v = [0.0; 3];
+        let mut v = [T::splat(0.0); 3];
         for (i, vi) in v.iter_mut().enumerate() {
-            let b = &self.beta[i];
-            *vi = star[4][i]
-                - b[0] * (y[0][i] - star[0][i])
-                - b[1] * (y[1][i] - star[1][i])
-                - b[2] * (y[2][i] - star[2][i])
-                - b[3] * (y[3][i] - star[3][i]);
+            let b = self.beta[i].map(T::splat);
+            let st = |k: usize| T::splat(star[k][i]);
+            *vi = st(4)
+                - b[0] * (y[0][i] - st(0))
+                - b[1] * (y[1][i] - st(1))
+                - b[2] * (y[2][i] - st(2))
+                - b[3] * (y[3][i] - st(3));
         }
-        let inv = extension_inverse(p, &[y[0], y[1], y[2], y[3], v], s, c);
-        ControlEval {
-            u: Vector3::new(ext[0], ext[2], inv[2]),
-            ext_dot: Vector4::new(ext[1], inv[0], ext[3], inv[1]),
-            q_ref: r.q_ref,
-        }
+        let inv = extension_inverse_g(&k, &[y[0], y[1], y[2], y[3], v], s, c);
+        ([ext[0], ext[2], inv[2]], [ext[1], inv[0], ext[3], inv[1]])
     }
 }
 

@@ -6,8 +6,9 @@
 
 use nalgebra::{Vector3, Vector4};
 
-use crate::model::Block;
+use crate::model::Consts;
 use crate::params::Params;
+use crate::real::Real;
 use crate::trajectory::Flat;
 
 /// Derivatives 0..=3 of the flat outputs: `[k][i]`.
@@ -62,20 +63,43 @@ pub fn flat_from_state(
     s: f64,
     c: f64,
 ) -> Flat3 {
-    let ml = p.ml();
-    let k = p.stiffness;
+    flat_from_state_g(
+        &Consts::new(p),
+        &(*q).into(),
+        &(*qd).into(),
+        &(*ext).into(),
+        s,
+        c,
+    )
+}
+
+/// [`flat_from_state`] over any [`Real`], with precomputed model constants.
+#[inline(always)]
+pub fn flat_from_state_g<T: Real>(
+    k: &Consts<T>,
+    q: &[T; 4],
+    qd: &[T; 4],
+    ext: &[T; 4],
+    s: T,
+    c: T,
+) -> [[T; 3]; 4] {
+    let ml = k.ml;
+    let three = T::splat(3.0);
     let w = qd[3];
     let w2 = w * w;
-    let blk = Block::new(p, s, c);
-    let (x2, y2, th2) = blk.solve(
+    let (x2, y2, th2) = k.solve_block(
+        s,
+        c,
         ext[0] + ml * c * w2,
         ext[2] + ml * s * w2,
-        k * (q[2] - q[3]),
+        k.k * (q[2] - q[3]),
     );
-    let (x3, y3, th3) = blk.solve(
-        ext[1] + 3.0 * ml * c * w * th2 - ml * s * w2 * w,
-        ext[3] + 3.0 * ml * s * w * th2 + ml * c * w2 * w,
-        ml * c * w * x2 + ml * s * w * y2 + k * (qd[2] - qd[3]),
+    let (x3, y3, th3) = k.solve_block(
+        s,
+        c,
+        ext[1] + three * ml * c * w * th2 - ml * s * w2 * w,
+        ext[3] + three * ml * s * w * th2 + ml * c * w2 * w,
+        ml * c * w * x2 + ml * s * w * y2 + k.k * (qd[2] - qd[3]),
     );
     [
         [q[0], q[1], q[3]],
@@ -85,39 +109,48 @@ pub fn flat_from_state(
     ]
 }
 
-/// The torque T of (4.1) from flat derivatives 0..=4 (theta2 = theta + phi with theta from (4.2)).
-#[inline]
-fn torque(p: &Params, f: &Flat, s: f64, c: f64) -> f64 {
-    let ml = p.ml();
+/// The torque T of (4.1) from flat derivatives 0..=4 (theta from (4.2)).
+#[inline(always)]
+fn torque<T: Real>(k: &Consts<T>, f: &[[T; 3]; 5], s: T, c: T) -> T {
+    let ml = k.ml;
+    let two = T::splat(2.0);
     let [x2, y2, w2] = [f[2][0], f[2][1], f[2][2]];
     let [x3, y3] = [f[3][0], f[3][1]];
     let [x4, y4, w4] = [f[4][0], f[4][1], f[4][2]];
     let w = f[1][2];
     let ww = w * w;
-    (p.inertia + p.ml2()) * w2 - ml * s * x2
+    (k.inertia + k.ml2) * w2 - ml * s * x2
         + ml * c * y2
-        + ml * p.inertia / p.stiffness
-            * (p.length * w4 - s * (x4 - ww * x2 + w2 * y2 + 2.0 * w * y3)
-                + c * (y4 - ww * y2 - w2 * x2 - 2.0 * w * x3))
+        + k.mli_over_k
+            * (k.length * w4 - s * (x4 - ww * x2 + w2 * y2 + two * w * y3)
+                + c * (y4 - ww * y2 - w2 * x2 - two * w * x3))
 }
 
 /// (4.3) corrected: the dynamic-extension inverse (F1'', F2'', T) from flat derivatives 0..=4.
 #[inline]
 pub fn extension_inverse(p: &Params, f: &Flat, s: f64, c: f64) -> Vector3<f64> {
-    let ml = p.ml();
-    let a = p.total_mass();
+    Vector3::from(extension_inverse_g(&Consts::new(p), f, s, c))
+}
+
+/// [`extension_inverse`] over any [`Real`], with precomputed model constants.
+#[inline(always)]
+pub fn extension_inverse_g<T: Real>(k: &Consts<T>, f: &[[T; 3]; 5], s: T, c: T) -> [T; 3] {
+    let ml = k.ml;
+    let a = k.a;
     let w = f[1][2];
     let ww = w * w;
     let w2 = f[2][2];
     let w3 = f[3][2];
     let w4 = f[4][2];
-    let along = w4 - 6.0 * ww * w2; // theta2'''' - 6 theta2'^2 theta2''
-    let across = 4.0 * w * w3 + 3.0 * w2 * w2 - ww * ww; // 4 theta2' theta2''' + 3 theta2''^2 - theta2'^4
-    Vector3::new(
+    // theta2'''' - 6 theta2'^2 theta2''
+    let along = w4 - T::splat(6.0) * ww * w2;
+    // 4 theta2' theta2''' + 3 theta2''^2 - theta2'^4
+    let across = T::splat(4.0) * w * w3 + T::splat(3.0) * w2 * w2 - ww * ww;
+    [
         a * f[4][0] - ml * s * along - ml * c * across,
         a * f[4][1] + ml * c * along - ml * s * across,
-        torque(p, f, s, c),
-    )
+        torque(k, f, s, c),
+    ]
 }
 
 /// (4.1) corrected: open-loop (theta, F1, F2, T) along the flat plan.
@@ -133,7 +166,7 @@ pub fn feedforward(p: &Params, f: &Flat) -> [f64; 4] {
         th,
         a * f[2][0] - ml * s * w2 - ml * c * w * w,
         a * f[2][1] + ml * c * w2 - ml * s * w * w,
-        torque(p, f, s, c),
+        torque(&Consts::new(p), f, s, c),
     ]
 }
 

@@ -12,6 +12,7 @@ pub mod flatness;
 pub mod integrate;
 pub mod model;
 pub mod params;
+pub mod real;
 pub mod sim;
 pub mod trajectory;
 

@@ -7,50 +7,117 @@
 use nalgebra::{Matrix4, Vector3, Vector4};
 
 use crate::params::Params;
+use crate::real::{Real, F4, LANES};
 
-/// The symmetric positive-definite 3x3 block of D on (xB, yB, theta2):
-/// `[[a, 0, f1], [0, a, f2], [f1, f2, b]]` with a = M+m, f = (-ml sin theta2, ml cos theta2),
-/// b = ml^2.
+/// Constants of one parameter set used by the equations of motion, computed once.
+///
+/// The (xB, yB, theta2) block of D is `[[a, 0, f1], [0, a, f2], [f1, f2, b]]` with a = M+m,
+/// f = (-ml sin theta2, ml cos theta2), b = ml^2; it is solved in closed form with its Schur
+/// complement b - |f|^2 / a = ml^2 M / (M+m) > 0.
 #[derive(Clone, Copy, Debug)]
-pub struct Block {
-    a: f64,
-    f1: f64,
-    f2: f64,
-    inv_a: f64,
-    inv_schur: f64,
+pub struct Consts<T> {
+    /// M + m.
+    pub a: T,
+    /// m l.
+    pub ml: T,
+    /// m l^2.
+    pub ml2: T,
+    /// 1 / (M + m).
+    pub inv_a: T,
+    /// 1 / (ml^2 M / (M + m)).
+    pub inv_schur: T,
+    /// K.
+    pub k: T,
+    /// I.
+    pub inertia: T,
+    /// m l I / K, the gain of the 4th-derivative terms in T of (4.1).
+    pub mli_over_k: T,
+    /// l.
+    pub length: T,
 }
 
-impl Block {
-    /// The block at arm angle theta2 given `(sin theta2, cos theta2)`.
-    #[inline]
-    pub fn new(p: &Params, s: f64, c: f64) -> Self {
+impl Consts<f64> {
+    /// The constants of `p`.
+    pub fn new(p: &Params) -> Self {
         let a = p.total_mass();
-        let ml = p.ml();
         let inv_a = 1.0 / a;
-        // Schur complement b - |f|^2 / a = ml^2 - (ml)^2/(M+m) = ml^2 M/(M+m) > 0.
         let schur = p.ml2() * p.mass_base * inv_a;
-        Block {
+        Consts {
             a,
-            f1: -ml * s,
-            f2: ml * c,
+            ml: p.ml(),
+            ml2: p.ml2(),
             inv_a,
             inv_schur: 1.0 / schur,
+            k: p.stiffness,
+            inertia: p.inertia,
+            mli_over_k: p.ml() * p.inertia / p.stiffness,
+            length: p.length,
+        }
+    }
+}
+
+impl Consts<F4> {
+    /// Four parameter sets side by side.
+    pub fn lanes(c: &[Consts<f64>; LANES]) -> Self {
+        let g = |f: fn(&Consts<f64>) -> f64| F4([f(&c[0]), f(&c[1]), f(&c[2]), f(&c[3])]);
+        Consts {
+            a: g(|c| c.a),
+            ml: g(|c| c.ml),
+            ml2: g(|c| c.ml2),
+            inv_a: g(|c| c.inv_a),
+            inv_schur: g(|c| c.inv_schur),
+            k: g(|c| c.k),
+            inertia: g(|c| c.inertia),
+            mli_over_k: g(|c| c.mli_over_k),
+            length: g(|c| c.length),
+        }
+    }
+}
+
+impl<T: Real> Consts<T> {
+    /// Scalar constants broadcast to every lane.
+    pub fn splat(c: &Consts<f64>) -> Self {
+        Consts {
+            a: T::splat(c.a),
+            ml: T::splat(c.ml),
+            ml2: T::splat(c.ml2),
+            inv_a: T::splat(c.inv_a),
+            inv_schur: T::splat(c.inv_schur),
+            k: T::splat(c.k),
+            inertia: T::splat(c.inertia),
+            mli_over_k: T::splat(c.mli_over_k),
+            length: T::splat(c.length),
         }
     }
 
-    /// Solve the block system for `(xB, yB, theta2)` components.
-    #[inline]
-    pub fn solve(&self, r1: f64, r2: f64, r3: f64) -> (f64, f64, f64) {
-        let x3 = (r3 - (self.f1 * r1 + self.f2 * r2) * self.inv_a) * self.inv_schur;
-        let x1 = (r1 - self.f1 * x3) * self.inv_a;
-        let x2 = (r2 - self.f2 * x3) * self.inv_a;
+    /// Solve the (xB, yB, theta2) block at `(sin theta2, cos theta2) = (s, c)` for the
+    /// right-hand side `r`.
+    #[inline(always)]
+    pub fn solve_block(&self, s: T, c: T, r1: T, r2: T, r3: T) -> (T, T, T) {
+        let f1 = -self.ml * s;
+        let f2 = self.ml * c;
+        let x3 = (r3 - (f1 * r1 + f2 * r2) * self.inv_a) * self.inv_schur;
+        let x1 = (r1 - f1 * x3) * self.inv_a;
+        let x2 = (r2 - f2 * x3) * self.inv_a;
         (x1, x2, x3)
     }
 
-    /// M + m.
-    #[inline]
-    pub fn a(&self) -> f64 {
-        self.a
+    /// Accelerations from (2.2): the theta row decouples, the 3x3 block is solved in closed
+    /// form. `u = (F1, F2, T)`, `(s, c)` = (sin, cos) of theta2.
+    #[inline(always)]
+    pub fn accel(&self, q: &[T; 4], qd: &[T; 4], u: &[T; 3], s: T, c: T) -> [T; 4] {
+        let w2 = qd[3] * qd[3];
+        let spring = self.k * (q[2] - q[3]); // K (theta - theta2)
+                                             // Right-hand side Q - C qd - K q on (xB, yB, theta2).
+        let (xdd, ydd, th2dd) = self.solve_block(
+            s,
+            c,
+            u[0] + self.ml * c * w2,
+            u[1] + self.ml * s * w2,
+            spring,
+        );
+        let thdd = (u[2] - spring) / self.inertia;
+        [xdd, ydd, thdd, th2dd]
     }
 }
 
@@ -111,27 +178,7 @@ pub fn forward_dynamics(
     u: &Vector3<f64>,
 ) -> Vector4<f64> {
     let (s, c) = q[3].sin_cos();
-    forward_dynamics_sc(p, q, qd, u, s, c)
-}
-
-/// [`forward_dynamics`] with `(sin theta2, cos theta2)` supplied by the caller.
-#[inline]
-pub fn forward_dynamics_sc(
-    p: &Params,
-    q: &Vector4<f64>,
-    qd: &Vector4<f64>,
-    u: &Vector3<f64>,
-    s: f64,
-    c: f64,
-) -> Vector4<f64> {
-    let ml = p.ml();
-    let w2 = qd[3] * qd[3];
-    let spring = p.stiffness * (q[2] - q[3]); // K (theta - theta2)
-    let blk = Block::new(p, s, c);
-    // Right-hand side Q - C qd - K q on (xB, yB, theta2).
-    let (xdd, ydd, th2dd) = blk.solve(u[0] + ml * c * w2, u[1] + ml * s * w2, spring);
-    let thdd = (u[2] - spring) / p.inertia;
-    Vector4::new(xdd, ydd, thdd, th2dd)
+    Vector4::from(Consts::new(p).accel(&(*q).into(), &(*qd).into(), &(*u).into(), s, c))
 }
 
 /// Total energy: kinetic 1/2 qd^T D qd plus spring 1/2 K (theta - theta2)^2 [J].

@@ -6,7 +6,7 @@ use nalgebra::Vector4;
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
-use crate::model::forward_dynamics_sc;
+use crate::model::Consts;
 use crate::params::Params;
 
 /// Largest number of steps one run may take.
@@ -84,15 +84,15 @@ pub fn closed_loop<C: Controller>(
     t: f64,
     z: &C::State,
 ) -> (C::State, ControlEval) {
-    closed_loop_ref(ctrl, plant, dist, t, &ctrl.reference(t), z)
+    closed_loop_ref(ctrl, &Consts::new(plant), dist, t, &ctrl.reference(t), z)
 }
 
-/// [`closed_loop`] with the controller's reference at `t` already evaluated; one sincos of
-/// theta2 serves both the law and the plant.
+/// [`closed_loop`] with the plant's constants and the controller's reference at `t` already
+/// evaluated; one sincos of theta2 serves both the law and the plant.
 #[inline]
 pub fn closed_loop_ref<C: Controller>(
     ctrl: &C,
-    plant: &Params,
+    plant: &Consts<f64>,
     dist: &Disturbance,
     t: f64,
     r: &C::Ref,
@@ -107,7 +107,7 @@ pub fn closed_loop_ref<C: Controller>(
     } else {
         ev.u
     };
-    let qdd = forward_dynamics_sc(plant, &q, &qd, &u, s, c);
+    let qdd = Vector4::from(plant.accel(&q.into(), &qd.into(), &u.into(), s, c));
     (C::State::from_parts(&qd, &qdd, &ev.ext_dot), ev)
 }
 
@@ -122,6 +122,7 @@ pub fn run<C: Controller, O: Observer<C::State>>(
 ) -> Outcome {
     let h = opts.dt;
     let half = 0.5 * h;
+    let plant = &Consts::new(plant);
     let mut z = ctrl.initial(x0);
     let mut r_now = ctrl.reference(0.0);
     for k in 0..opts.n_steps {
@@ -382,12 +383,17 @@ mod tests {
             Self::State::from_column_slice(x0)
         }
         fn reference(&self, _t: f64) {}
-        fn eval_ref(&self, _r: &(), _z: &Self::State, _s: f64, _c: f64) -> ControlEval {
-            ControlEval {
-                u: nalgebra::Vector3::zeros(),
-                ext_dot: Vector4::zeros(),
-                q_ref: Vector4::zeros(),
-            }
+        fn q_ref(_r: &()) -> Vector4<f64> {
+            Vector4::zeros()
+        }
+        fn law<T: crate::real::Real>(
+            &self,
+            _r: &(),
+            _z: &[T; 12],
+            _s: T,
+            _c: T,
+        ) -> ([T; 3], [T; 4]) {
+            ([T::splat(0.0); 3], [T::splat(0.0); 4])
         }
     }
 

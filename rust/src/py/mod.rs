@@ -526,7 +526,9 @@ impl CoreController {
     /// Metrics of many runs, (n, 8): rms_error, max_error, final_error, effort_l2, effort_peak,
     /// max_deflection, diverged (0/1), t_diverged. `plants` (n, 5), `x0` (n, 8),
     /// `disturbance` (n, 18) or None.
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None))]
+    /// `kernel` is `"lanes"` (four samples per SIMD group, the default) or `"scalar"`; both give
+    /// bitwise-identical results.
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes"))]
     #[allow(clippy::too_many_arguments)]
     fn batch<'py>(
         &self,
@@ -538,7 +540,17 @@ impl CoreController {
         state_bound: f64,
         threads: usize,
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
+        kernel: &str,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let kernel = match kernel {
+            "lanes" => batch::Kernel::Lanes,
+            "scalar" => batch::Kernel::Scalar,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "kernel: expected \"lanes\" or \"scalar\", got {other:?}"
+                )))
+            }
+        };
         if plants.shape()[1] != 5 {
             return Err(PyValueError::new_err(format!(
                 "plant: expected shape (n, 5), got {:?}",
@@ -559,8 +571,8 @@ impl CoreController {
         let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
         let metrics = py
             .detach(|| match &self.law {
-                Law::Pbc(c) => batch::run_batch(c, &samples, &opts, threads),
-                Law::Flat(c) => batch::run_batch(c, &samples, &opts, threads),
+                Law::Pbc(c) => batch::run_batch(c, &samples, &opts, threads, kernel),
+                Law::Flat(c) => batch::run_batch(c, &samples, &opts, threads, kernel),
             })
             .map_err(ve)?;
         let n = metrics.len();
