@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::flatness::{desired_q, extension_inverse_g, flat_from_state_g};
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::Real;
+use crate::real::{sin_cos, Real};
 use crate::trajectory::{Flat, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
@@ -124,7 +124,7 @@ pub trait Controller: Sync {
     /// The control law at time `t` and closed-loop state `z`.
     #[inline]
     fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
-        let (s, c) = z.q()[3].sin_cos();
+        let (s, c) = sin_cos(z.q()[3]);
         self.eval_ref(&self.reference(t), z, s, c)
     }
 }
@@ -171,7 +171,7 @@ impl Passivity {
         q: &Vector4<f64>,
         qd: &Vector4<f64>,
     ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
-        let (s, c) = q[3].sin_cos();
+        let (s, c) = sin_cos(q[3]);
         let r = self.reference(t);
         let (big_q, s_v) = self.full_law_g(&r, &(*q).into(), &(*qd).into(), s, c);
         (Vector4::from(big_q), Vector4::from(s_v), r[0])

@@ -8,7 +8,7 @@ use nalgebra::{Vector3, Vector4};
 
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::Real;
+use crate::real::{sin_cos, Real};
 use crate::trajectory::Flat;
 
 /// Derivatives 0..=3 of the flat outputs: `[k][i]`.
@@ -17,7 +17,7 @@ pub type Flat3 = [[f64; 3]; 4];
 /// (4.2) theta_d and its first two time derivatives from flat derivatives 0..=4.
 #[inline]
 pub fn theta_d(p: &Params, f: &Flat) -> [f64; 3] {
-    let (s, c) = f[0][2].sin_cos();
+    let (s, c) = sin_cos(f[0][2]);
     theta_d_sc(p, f, s, c)
 }
 
@@ -156,7 +156,7 @@ pub fn extension_inverse_g<T: Real>(k: &Consts<T>, f: &[[T; 3]; 5], s: T, c: T) 
 /// (4.1) corrected: open-loop (theta, F1, F2, T) along the flat plan.
 #[inline]
 pub fn feedforward(p: &Params, f: &Flat) -> [f64; 4] {
-    let (s, c) = f[0][2].sin_cos();
+    let (s, c) = sin_cos(f[0][2]);
     let ml = p.ml();
     let a = p.total_mass();
     let th = theta_d_sc(p, f, s, c)[0];
@@ -215,7 +215,7 @@ mod tests {
         let th = theta_d(&p, &f);
         let ml = p.ml();
         let a = p.total_mass();
-        let (s, c) = f[0][2].sin_cos();
+        let (s, c) = sin_cos(f[0][2]);
         let (w, w2, w3) = (f[1][2], f[2][2], f[3][2]);
         let f1 = a * f[2][0] - ml * s * w2 - ml * c * w * w;
         let f2 = a * f[2][1] + ml * c * w2 - ml * s * w * w;
@@ -235,7 +235,7 @@ mod tests {
     fn extension_inverse_torque_matches_feedforward() {
         let p = Params::default();
         let f = flat_sample();
-        let (s, c) = f[0][2].sin_cos();
+        let (s, c) = sin_cos(f[0][2]);
         assert_eq!(extension_inverse(&p, &f, s, c)[2], feedforward(&p, &f)[3]);
     }
 }

@@ -7,7 +7,7 @@
 use nalgebra::{Matrix4, Vector3, Vector4};
 
 use crate::params::Params;
-use crate::real::{Real, F4, LANES};
+use crate::real::{sin_cos, Real, F4, LANES};
 
 /// Constants of one parameter set used by the equations of motion, computed once.
 ///
@@ -123,7 +123,7 @@ impl<T: Real> Consts<T> {
 
 /// (2.2) D(q), the inertia matrix.
 pub fn mass_matrix(p: &Params, q: &Vector4<f64>) -> Matrix4<f64> {
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     let a = p.total_mass();
     let ml = p.ml();
     Matrix4::new(
@@ -149,7 +149,7 @@ pub fn mass_matrix(p: &Params, q: &Vector4<f64>) -> Matrix4<f64> {
 /// (2.2) C(q, qd), the Christoffel-symbol Coriolis matrix (only the column of theta2 rates in
 /// the xB, yB rows is non-zero: fdot(theta2)).
 pub fn coriolis(p: &Params, q: &Vector4<f64>, qd: &Vector4<f64>) -> Matrix4<f64> {
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     let ml = p.ml();
     let mut m = Matrix4::zeros();
     m[(0, 3)] = -ml * c * qd[3];
@@ -177,13 +177,13 @@ pub fn forward_dynamics(
     qd: &Vector4<f64>,
     u: &Vector3<f64>,
 ) -> Vector4<f64> {
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     Vector4::from(Consts::new(p).accel(&(*q).into(), &(*qd).into(), &(*u).into(), s, c))
 }
 
 /// Total energy: kinetic 1/2 qd^T D qd plus spring 1/2 K (theta - theta2)^2 [J].
 pub fn energy(p: &Params, q: &Vector4<f64>, qd: &Vector4<f64>) -> f64 {
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     let ml = p.ml();
     let kin = 0.5 * p.total_mass() * (qd[0] * qd[0] + qd[1] * qd[1])
         + 0.5 * p.inertia * qd[2] * qd[2]

@@ -2,6 +2,9 @@
 //! four trajectories in SIMD lanes. Every operation is lane-wise IEEE arithmetic in the same
 //! order as the scalar code, so both paths give bitwise-identical results.
 
+// The sin/cos constants are kept at the precision they are published with (Cephes).
+#![allow(clippy::excessive_precision)]
+
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// A real number, or a bundle of them operated on lane-wise.
@@ -28,8 +31,67 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn sin_cos(self) -> (f64, f64) {
-        f64::sin_cos(self)
+        sin_cos(self)
     }
+}
+
+/// Beyond this magnitude [`sin_cos`] defers to the C library's range reduction.
+const SINCOS_DIRECT: f64 = 1.0e8;
+// pi/4 split in three parts for Cody-Waite reduction (Cephes DP1..DP3).
+const DP1: f64 = 7.853_981_256_484_985_351_56e-1;
+const DP2: f64 = 3.774_894_707_930_798_176_68e-8;
+const DP3: f64 = 2.695_151_429_079_059_526_45e-15;
+const FOUR_OVER_PI: f64 = 1.273_239_544_735_162_686_15;
+// Minimax polynomials on [-pi/4, pi/4] (Cephes sin.c).
+const SIN_C: [f64; 6] = [
+    1.589_623_015_765_465_680_60e-10,
+    -2.505_074_776_285_780_728_66e-8,
+    2.755_731_362_138_572_452_13e-6,
+    -1.984_126_982_958_953_859_96e-4,
+    8.333_333_333_322_118_588_78e-3,
+    -1.666_666_666_666_663_072_95e-1,
+];
+const COS_C: [f64; 6] = [
+    -1.135_853_652_138_768_173_00e-11,
+    2.087_570_084_197_473_167_78e-9,
+    -2.755_731_417_929_673_881_12e-7,
+    2.480_158_728_885_170_453_48e-5,
+    -1.388_888_888_887_305_641_16e-3,
+    4.166_666_666_666_659_292_18e-2,
+];
+
+#[inline(always)]
+fn horner(c: &[f64; 6], x: f64) -> f64 {
+    let mut acc = c[0];
+    for &ci in &c[1..] {
+        acc = acc * x + ci;
+    }
+    acc
+}
+
+/// `(sin x, cos x)` to within about one ulp, branch-free for |x| <= 1e8 so that four lanes
+/// vectorize; larger or non-finite arguments use the C library.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    let ax = x.abs();
+    if ax.is_nan() || ax > SINCOS_DIRECT {
+        return f64::sin_cos(x);
+    }
+    // Octant: y = floor(|x| 4/pi) rounded up to even, so z lies in [-pi/4, pi/4].
+    let mut y = (ax * FOUR_OVER_PI).floor();
+    let odd = y - 2.0 * (0.5 * y).floor();
+    y += odd;
+    let z = ((ax - y * DP1) - y * DP2) - y * DP3;
+    let zz = z * z;
+    let ps = z + z * zz * horner(&SIN_C, zz);
+    let pc = 1.0 - 0.5 * zz + zz * zz * horner(&COS_C, zz);
+    // Quadrant 0..3 of the reduced argument.
+    let quad = (y * 0.5) - 4.0 * (y * 0.125).floor();
+    let swap = quad == 1.0 || quad == 3.0;
+    let (s0, c0) = if swap { (pc, ps) } else { (ps, pc) };
+    let s_neg = (quad >= 2.0) != (x < 0.0);
+    let c_neg = quad == 1.0 || quad == 2.0;
+    (if s_neg { -s0 } else { s0 }, if c_neg { -c0 } else { c0 })
 }
 
 /// Number of lanes in [`F4`].
@@ -76,7 +138,7 @@ impl Real for F4 {
         let mut s = [0.0; LANES];
         let mut c = [0.0; LANES];
         for i in 0..LANES {
-            (s[i], c[i]) = self.0[i].sin_cos();
+            (s[i], c[i]) = sin_cos(self.0[i]);
         }
         (F4(s), F4(c))
     }
@@ -93,7 +155,45 @@ mod tests {
         let r = (a * b + a / b - -a).sin_cos().0;
         for i in 0..LANES {
             let (x, y) = (a.0[i], b.0[i]);
-            assert_eq!(r.0[i].to_bits(), (x * y + x / y - -x).sin().to_bits());
+            assert_eq!(r.0[i].to_bits(), sin_cos(x * y + x / y - -x).0.to_bits());
+        }
+    }
+
+    #[test]
+    fn sin_cos_is_accurate_to_an_ulp() {
+        // Dense sweep over several periods, both signs, and a few large arguments.
+        let mut worst: f64 = 0.0;
+        let n = 200_000;
+        for k in 0..n {
+            let x = -40.0 + 80.0 * (k as f64) / (n as f64) + 1e-7 * (k % 7) as f64;
+            for x in [x, x * 1e4, x * 2.4e6] {
+                let (s, c) = sin_cos(x);
+                let (se, ce) = x.sin_cos();
+                worst = worst.max((s - se).abs()).max((c - ce).abs());
+            }
+        }
+        assert!(worst <= 3.0 * f64::EPSILON, "worst abs error {worst:e}");
+        for x in [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            1e-300,
+            1e9,
+            -3e12,
+            f64::INFINITY,
+            f64::NAN,
+        ] {
+            let (s, c) = sin_cos(x);
+            let (se, ce) = x.sin_cos();
+            assert!(
+                s.to_bits() == se.to_bits()
+                    || (s - se).abs() <= 2.0 * f64::EPSILON * se.abs().max(1e-300),
+                "{x}"
+            );
+            assert!(
+                c.to_bits() == ce.to_bits() || (c - ce).abs() <= 2.0 * f64::EPSILON,
+                "{x}"
+            );
         }
     }
 }

@@ -8,6 +8,7 @@ use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
+use crate::real::sin_cos;
 
 /// Largest number of steps one run may take.
 pub const MAX_STEPS: u64 = 2_000_000_000;
@@ -100,7 +101,7 @@ pub fn closed_loop_ref<C: Controller>(
 ) -> (C::State, ControlEval) {
     let q = z.q();
     let qd = z.qd();
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     let ev = ctrl.eval_ref(r, z, s, c);
     let u = if dist.is_active() {
         ev.u + dist.eval(t)

@@ -18,6 +18,7 @@ use crate::flatness;
 use crate::integrate::rk4_step;
 use crate::model;
 use crate::params::Params;
+use crate::real::sin_cos;
 use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
 use crate::trajectory::{Flat, Trajectory, ORDER};
 
@@ -183,7 +184,7 @@ fn flat_from_state<'py>(
     let x = fixed::<8>("x", &x)?;
     let q = Vector4::new(x[0], x[1], x[2], x[3]);
     let qd = Vector4::new(x[4], x[5], x[6], x[7]);
-    let (s, c) = q[3].sin_cos();
+    let (s, c) = sin_cos(q[3]);
     let f = flatness::flat_from_state(&params(&params_)?, &q, &qd, &vec4("ext", &ext)?, s, c);
     let rows: Vec<Vec<f64>> = f.iter().map(|r| r.to_vec()).collect();
     Ok(PyArray2::from_vec2(py, &rows).expect("rectangular"))
@@ -197,7 +198,7 @@ fn extension_inverse<'py>(
     flat: PyReadonlyArray2<'py, f64>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let f = flat_from_py("flat", &flat)?;
-    let (s, c) = f[0][2].sin_cos();
+    let (s, c) = sin_cos(f[0][2]);
     Ok(flatness::extension_inverse(&params(&params_)?, &f, s, c)
         .as_slice()
         .to_vec()
