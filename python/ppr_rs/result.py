@@ -3,14 +3,49 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import json
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["SimResult", "SimulationDiverged"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["COLUMN_UNITS", "SimResult", "SimulationDiverged"]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Columns of ``SimResult.to_dataframe()`` and their units (the index is ``t`` [s]).
+COLUMN_UNITS: dict[str, str] = {
+    "xB": "m",
+    "yB": "m",
+    "theta": "rad",
+    "theta2": "rad",
+    "xB_dot": "m/s",
+    "yB_dot": "m/s",
+    "theta_dot": "rad/s",
+    "theta2_dot": "rad/s",
+    "F1": "N",
+    "F2": "N",
+    "T": "N·m",
+    "xB_ref": "m",
+    "yB_ref": "m",
+    "theta_ref": "rad",
+    "theta2_ref": "rad",
+    "phi": "rad",
+    "ext_F1": "N",
+    "ext_F1_dot": "N/s",
+    "ext_F2": "N",
+    "ext_F2_dot": "N/s",
+}
+
+#: Format tag written into ``SimResult.save`` files.
+NPZ_FORMAT = "ppr_rs.SimResult/1"
+_ARRAYS = ("t", "q", "qdot", "u", "q_ref")
 
 
 @dataclasses.dataclass(eq=False)
@@ -79,12 +114,231 @@ class SimResult:
 
     def __repr__(self) -> str:
         tail = f", t_diverged={self.t_diverged}" if self.t_diverged is not None else ""
-        return f"SimResult(n={len(self)}, t_end={self.t[-1] if len(self) else None}, status={self.status!r}{tail})"
+        t_end = self.t[-1] if len(self) else None
+        return f"SimResult(n={len(self)}, t_end={t_end}, status={self.status!r}{tail})"
+
+    def __eq__(self, other: object) -> bool:
+        """Field-by-field equality: arrays bitwise equal (NaN equals NaN), ``meta`` deeply equal."""
+        if not isinstance(other, SimResult):
+            return NotImplemented
+        return all(
+            _deep_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(self)
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # mutable, compared by value
+
+    # ------------------------------------------------------------------ tabular view
+    def to_dataframe(self, *, units: bool = False) -> pd.DataFrame:
+        """The recorded samples as a ``pandas.DataFrame`` (needs the ``dataframe`` extra).
+
+        Parameters
+        ----------
+        units : bool
+            Append the unit to every column name (``"xB [m]"``, index ``"t [s]"``); by default
+            the names are bare and the units are in ``df.attrs["units"]``.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per sample, indexed by time ``t`` [s]. Columns (``COLUMN_UNITS``):
+            ``xB, yB, theta, theta2`` (``q``), ``xB_dot ... theta2_dot`` (``qdot``),
+            ``F1, F2, T`` (``u``), ``xB_ref ... theta2_ref`` (``q_ref``), ``phi`` and, for the
+            flatness controller, ``ext_F1, ext_F1_dot, ext_F2, ext_F2_dot``.
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - exercised only without pandas
+            raise ImportError(
+                "SimResult.to_dataframe needs pandas: pip install 'ppr_rs[dataframe]'"
+            ) from exc
+        names = list(COLUMN_UNITS)
+        blocks = [self.q, self.qdot, self.u, self.q_ref, self.phi[:, None]]
+        if self.extension is not None:
+            blocks.append(self.extension)
+        else:
+            names = names[:-4]
+        data = np.hstack([np.asarray(b, dtype=np.float64).reshape(len(self), -1) for b in blocks])
+        cols = [f"{n} [{COLUMN_UNITS[n]}]" for n in names] if units else names
+        index = pd.Index(np.asarray(self.t, dtype=np.float64), name="t [s]" if units else "t")
+        df = pd.DataFrame(data, index=index, columns=cols)
+        df.attrs["units"] = {"t": "s", **{n: COLUMN_UNITS[n] for n in names}}
+        df.attrs["status"] = self.status
+        return df
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the result to a ``.npz`` file (arrays plus a JSON header).
+
+        The arrays ``t, q, qdot, u, q_ref`` (and ``extension``) are stored as they are; the
+        status, message, ``dt``, ``record_every`` and ``meta`` (the scenario, when the run came
+        from one) go into a JSON document stored in the same file. ``meta`` may hold numbers,
+        strings, booleans, None, lists, tuples, dicts with string keys, numpy arrays,
+        ``RobotParams`` and ``Disturbance``.
+
+        Parameters
+        ----------
+        path : str or path-like
+            Target file; ``.npz`` is appended when missing.
+
+        Returns
+        -------
+        Path
+            The file written.
+
+        Raises
+        ------
+        TypeError
+            ``meta`` holds a value that cannot be stored (the message names its key).
+        """
+        target = Path(path)
+        if target.suffix != ".npz":
+            target = target.with_name(target.name + ".npz")
+        header = {
+            "format": NPZ_FORMAT,
+            "status": self.status,
+            "t_diverged": self.t_diverged,
+            "message": self.message,
+            "dt": self.dt,
+            "record_every": self.record_every,
+            "has_extension": self.extension is not None,
+            "meta": self.meta,
+        }
+        text = json.dumps(_encode(header, "result"), allow_nan=False)
+        arrays: dict[str, Any] = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
+        if self.extension is not None:
+            arrays["extension"] = np.asarray(self.extension)
+        with open(target, "wb") as fh:
+            np.savez_compressed(fh, header=np.array(text), **arrays)
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> SimResult:
+        """Read a result written by :meth:`save`; the result compares equal to the saved one.
+
+        Raises
+        ------
+        ValueError
+            The file is not a ``SimResult`` archive.
+        """
+        with np.load(Path(path), allow_pickle=False) as data:
+            if "header" not in data.files:
+                raise ValueError(f"{path}: not a ppr_rs SimResult file (no header)")
+            header = _decode(json.loads(str(data["header"][()])))
+            if not isinstance(header, dict) or header.get("format") != NPZ_FORMAT:
+                raise ValueError(f"{path}: unsupported SimResult format {header.get('format')!r}")
+            missing = [n for n in _ARRAYS if n not in data.files]
+            if missing:
+                raise ValueError(f"{path}: missing array(s) {missing}")
+            arrays = {name: data[name] for name in _ARRAYS}
+            extension = data["extension"] if header["has_extension"] else None
+        t_div = header["t_diverged"]
+        return cls(
+            **arrays,
+            status=str(header["status"]),
+            t_diverged=None if t_div is None else float(t_div),
+            extension=extension,
+            message=str(header["message"]),
+            dt=float(header["dt"]),
+            record_every=int(header["record_every"]),
+            meta=dict(header["meta"]),
+        )
 
 
 class SimulationDiverged(RuntimeError):
-    """Raised by ``simulate(..., strict=True)`` when the run diverges; ``.result`` keeps the finite prefix."""
+    """Raised by ``simulate(..., strict=True)`` when the run diverges.
+
+    ``.result`` keeps the finite prefix of the run.
+    """
 
     def __init__(self, message: str, result: SimResult) -> None:
         super().__init__(message)
         self.result = result
+
+
+# ---------------------------------------------------------------------- helpers
+def _deep_equal(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)):
+            return False
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        if a.dtype.kind in "fc":
+            return bool(np.array_equal(a, b, equal_nan=True))
+        return bool(np.array_equal(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_deep_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return (
+            type(a) is type(b)
+            and len(a) == len(b)
+            and all(_deep_equal(x, y) for x, y in zip(a, b, strict=True))
+        )
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return bool(a == b)
+
+
+def _encode(value: Any, key: str) -> Any:
+    """JSON-ready form of ``value``; tags keep tuples, arrays, non-finite floats and params."""
+    from .disturbance import Disturbance
+    from .params import RobotParams
+
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)) and not isinstance(value, np.bool_):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else {"__float__": repr(v)}
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise TypeError(f"{key}: cannot store a numpy array of dtype {value.dtype}")
+        return {
+            "__ndarray__": _encode(value.tolist(), key),
+            "dtype": value.dtype.str,
+            "shape": list(value.shape),
+        }
+    if isinstance(value, RobotParams):
+        return {"__RobotParams__": dataclasses.asdict(value)}
+    if isinstance(value, Disturbance):
+        return {"__Disturbance__": {k: list(v) for k, v in dataclasses.asdict(value).items()}}
+    if isinstance(value, tuple):
+        return {"__tuple__": [_encode(v, f"{key}[{i}]") for i, v in enumerate(value)]}
+    if isinstance(value, list):
+        return [_encode(v, f"{key}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise TypeError(f"{key}: dict keys must be strings to be stored, got {k!r}")
+            if k.startswith("__") and k.endswith("__"):
+                raise TypeError(f"{key}: the key {k!r} is reserved")
+            out[k] = _encode(v, f"{key}.{k}")
+        return out
+    raise TypeError(f"{key}: cannot store a value of type {type(value).__name__}")
+
+
+def _decode(value: Any) -> Any:
+    """Inverse of :func:`_encode`."""
+    from .disturbance import Disturbance
+    from .params import RobotParams
+
+    if isinstance(value, list):
+        return [_decode(v) for v in value]
+    if not isinstance(value, dict):
+        return value
+    if "__float__" in value:
+        return float(value["__float__"])
+    if "__ndarray__" in value:
+        arr = np.array(_decode(value["__ndarray__"]), dtype=np.dtype(value["dtype"]))
+        return arr.reshape(value["shape"])
+    if "__RobotParams__" in value:
+        return RobotParams(**value["__RobotParams__"])
+    if "__Disturbance__" in value:
+        return Disturbance(**{k: tuple(v) for k, v in value["__Disturbance__"].items()})
+    if "__tuple__" in value:
+        return tuple(_decode(v) for v in value["__tuple__"])
+    return {k: _decode(v) for k, v in value.items()}

@@ -1,0 +1,885 @@
+"""Scenario files: one TOML document describing a complete study (see ``docs/scenarios.md``).
+
+A scenario fixes the model parameters, an optional plant that differs from the model, the plan of
+the flat outputs, one or more controllers with their gains, the initial state, the horizon and
+step, an optional input disturbance and optional input limits for the feasibility check.
+:func:`load_scenario` reads a file; :meth:`Scenario.from_dict` validates a mapping (the parsed
+TOML, or ``Scenario.to_dict()`` output). Every problem is reported as a :class:`ScenarioError`
+whose message is one line naming the offending key (``plan.goal: ...``). Unknown keys are
+rejected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import re
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal, NoReturn
+
+import numpy as np
+import numpy.typing as npt
+
+from ._validate import PAPER_X0, sim_config
+from .control import FlatnessController, PassivityController
+from .disturbance import DISTURBANCE_FIELDS, Disturbance
+from .params import PARAM_NAMES, RobotParams
+from .plan import Feedforward, Trajectory, rest_to_rest, waypoints
+from .result import SimResult
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[import-not-found, unused-ignore]
+
+__all__ = [
+    "RESERVED_LABELS",
+    "STATE_NAMES",
+    "FlatnessSpec",
+    "Limits",
+    "PassivitySpec",
+    "RestToRestPlan",
+    "Scenario",
+    "ScenarioError",
+    "WaypointsPlan",
+    "load_scenario",
+    "matched_state",
+    "paper_scenario",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Names of the 8 state entries, in order (accepted as keys of an ``x0`` table).
+STATE_NAMES: tuple[str, ...] = (
+    "xB",
+    "yB",
+    "theta",
+    "theta2",
+    "xB_dot",
+    "yB_dot",
+    "theta_dot",
+    "theta2_dot",
+)
+#: Controller labels that would collide with other entries of ``report.json``.
+RESERVED_LABELS: frozenset[str] = frozenset(
+    {
+        "scenario",
+        "setup",
+        "comparison",
+        "claims",
+        "feedforward",
+        "thresholds",
+        "summary",
+        "figures",
+        "notes",
+        "version",
+        "runs",
+    }
+)
+_LABEL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")
+_PI_4 = math.pi / 4
+
+
+class ScenarioError(ValueError):
+    """A scenario is invalid; ``key`` is the dotted path of the offending entry ('' if none)."""
+
+    def __init__(self, key: str, problem: str, source: str | None = None) -> None:
+        self.key = key
+        self.problem = problem
+        self.source = source
+        where = f"{key}: " if key else ""
+        prefix = f"{source}: " if source else ""
+        super().__init__(f"{prefix}{where}{problem}")
+
+
+# ---------------------------------------------------------------------- reading helpers
+_MISSING: Any = object()
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (list, tuple)):
+        return "an array"
+    if isinstance(value, Mapping):
+        return "a table"
+    return f"a {type(value).__name__}"
+
+
+class _Table:
+    """A mapping being read; remembers the keys used so the rest can be rejected as unknown."""
+
+    def __init__(self, data: Any, path: str) -> None:
+        if not isinstance(data, Mapping):
+            raise ScenarioError(path, f"expected a table, got {_type_name(data)}")
+        for k in data:
+            if not isinstance(k, str):
+                raise ScenarioError(path, f"keys must be strings, got {k!r}")
+        self.data: Mapping[str, Any] = data
+        self.path = path
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def fail(self, name: str, problem: str) -> NoReturn:
+        raise ScenarioError(self.key(name), problem)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def get(self, name: str, default: Any = _MISSING) -> Any:
+        self.used.add(name)
+        if name not in self.data:
+            if default is _MISSING:
+                self.fail(name, "required key is missing")
+            return default
+        return self.data[name]
+
+    def number(self, name: str, default: Any = _MISSING, *, positive: bool = False) -> float:
+        value = self.get(name, default)
+        return _number(self.key(name), value, positive=positive)
+
+    def integer(self, name: str, default: Any = _MISSING, *, minimum: int = 1) -> int:
+        value = self.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(name, f"expected an integer, got {_type_name(value)}")
+        if value < minimum:
+            self.fail(name, f"must be >= {minimum}, got {value}")
+        return int(value)
+
+    def string(self, name: str, default: Any = _MISSING) -> str:
+        value = self.get(name, default)
+        if not isinstance(value, str):
+            self.fail(name, f"expected a string, got {_type_name(value)}")
+        return value
+
+    def vector(
+        self, name: str, n: int | tuple[int, ...], default: Any = _MISSING
+    ) -> tuple[float, ...]:
+        value = self.get(name, default)
+        return _vector(self.key(name), value, n)
+
+    def table(self, name: str) -> _Table | None:
+        value = self.get(name, None)
+        if value is None:
+            return None
+        return _Table(value, self.key(name))
+
+    def allow(self, *names: str) -> None:
+        """Reject any key not in ``names`` at once (before reporting missing or invalid ones)."""
+        unknown = [k for k in self.data if k not in names]
+        if unknown:
+            allowed = ", ".join(names) or "none"
+            raise ScenarioError(self.key(unknown[0]), f"unknown key (allowed here: {allowed})")
+
+    def finish(self) -> None:
+        """Reject the keys that were never read."""
+        self.allow(*(k for k in self.data if k in self.used))
+
+
+def _number(key: str, value: Any, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ScenarioError(key, f"expected a number, got {_type_name(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ScenarioError(key, f"must be finite, got {v}")
+    if positive and v <= 0.0:
+        raise ScenarioError(key, f"must be > 0, got {v:g}")
+    return v
+
+
+def _vector(key: str, value: Any, n: int | tuple[int, ...]) -> tuple[float, ...]:
+    sizes = (n,) if isinstance(n, int) else n
+    want = " or ".join(str(k) for k in sizes)
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(key, f"expected an array of {want} numbers, got {_type_name(value)}")
+    if len(value) not in sizes:
+        raise ScenarioError(key, f"expected {want} numbers, got {len(value)}")
+    return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+def _pole(key: str, value: Any) -> complex:
+    if isinstance(value, str):
+        try:
+            z = complex(value.replace(" ", ""))
+        except ValueError:
+            raise ScenarioError(
+                key, f"expected a number or a complex string like '-1+2j', got {value!r}"
+            ) from None
+        if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+            raise ScenarioError(key, f"must be finite, got {value!r}")
+        return z
+    return complex(_number(key, value))
+
+
+# ---------------------------------------------------------------------- specifications
+@dataclasses.dataclass(frozen=True)
+class RestToRestPlan:
+    """``plan.kind = "rest_to_rest"``: ``ppr_rs.plan.rest_to_rest(start, goal, t0, t1)``.
+
+    ``start``, ``goal``: ``(xB [m], yB [m], theta2 [rad])``; ``t0 < t1`` [s].
+    """
+
+    start: tuple[float, float, float] = (0.5, 0.5, _PI_4)
+    goal: tuple[float, float, float] = (1.5, 1.5, _PI_4)
+    t0: float = 10.0
+    t1: float = 30.0
+    kind: Literal["rest_to_rest"] = "rest_to_rest"
+
+    def build(self) -> Trajectory:
+        """The plan as a :class:`ppr_rs.Trajectory`."""
+        return rest_to_rest(self.start, self.goal, self.t0, self.t1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML-ready description."""
+        return {
+            "kind": self.kind,
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "t0": self.t0,
+            "t1": self.t1,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class WaypointsPlan:
+    """``plan.kind = "waypoints"``: ``ppr_rs.plan.waypoints(points, times)``, at rest at each point.
+
+    ``points``: ``k >= 2`` rows ``(xB [m], yB [m], theta2 [rad])``; ``times``: ``k`` increasing [s].
+    """
+
+    points: tuple[tuple[float, float, float], ...]
+    times: tuple[float, ...]
+    kind: Literal["waypoints"] = "waypoints"
+
+    def build(self) -> Trajectory:
+        """The plan as a :class:`ppr_rs.Trajectory`."""
+        return waypoints(self.points, self.times)
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML-ready description."""
+        return {
+            "kind": self.kind,
+            "points": [list(p) for p in self.points],
+            "times": list(self.times),
+        }
+
+
+PlanSpec = RestToRestPlan | WaypointsPlan
+
+
+@dataclasses.dataclass(frozen=True)
+class PassivitySpec:
+    """A ``[controllers.<label>]`` table of kind ``"pbc"``: :class:`ppr_rs.PassivityController`.
+
+    ``lam``: Λ for ``(xB, yB, theta, theta2)`` [1/s], > 0; ``kv``: damping on ``(xB, yB, theta)``.
+    """
+
+    label: str = "pbc"
+    lam: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    kv: tuple[float, float, float] = (10.0, 10.0, 2.0)
+    kind: Literal["pbc"] = "pbc"
+
+    def build(self, params: RobotParams, traj: Trajectory) -> PassivityController:
+        """The controller for the model ``params`` and the plan ``traj``."""
+        return PassivityController(params, traj, lam=self.lam, kv=self.kv)
+
+    def gains(self) -> dict[str, Any]:
+        """The gains as a TOML-ready table."""
+        return {"lam": list(self.lam), "kv": list(self.kv)}
+
+
+@dataclasses.dataclass(frozen=True)
+class FlatnessSpec:
+    """A ``[controllers.<label>]`` table of kind ``"flatness"``: :class:`ppr_rs.FlatnessController`.
+
+    Either ``poles`` (4 values, or 3 rows of 4, one per flat output; complex poles as strings
+    such as ``"-1+0.5j"``) or ``beta`` (``b0..b3``, 4 values or 3 rows); ``extension0`` the
+    initial ``(F1 [N], F1dot [N/s], F2 [N], F2dot [N/s])``.
+    """
+
+    label: str = "flatness"
+    poles: tuple[tuple[complex, ...], ...] | None = ((-2.0, -2.0, -2.0, -2.0),)
+    beta: tuple[tuple[float, ...], ...] | None = None
+    extension0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    kind: Literal["flatness"] = "flatness"
+
+    def build(self, params: RobotParams, traj: Trajectory) -> FlatnessController:
+        """The controller for the model ``params`` and the plan ``traj``."""
+        if self.beta is not None:
+            beta = np.array(self.beta[0] if len(self.beta) == 1 else self.beta, dtype=np.float64)
+            return FlatnessController(params, traj, beta=beta, extension0=self.extension0)
+        assert self.poles is not None
+        poles = np.array(self.poles[0] if len(self.poles) == 1 else self.poles, dtype=np.complex128)
+        return FlatnessController(params, traj, poles, extension0=self.extension0)
+
+    def gains(self) -> dict[str, Any]:
+        """The gains as a TOML-ready table (complex poles as strings)."""
+        out: dict[str, Any] = {}
+        if self.beta is not None:
+            rows: list[list[Any]] = [list(r) for r in self.beta]
+            out["beta"] = rows[0] if len(rows) == 1 else rows
+        elif self.poles is not None:
+            prows = [[_pole_out(z) for z in r] for r in self.poles]
+            out["poles"] = prows[0] if len(prows) == 1 else prows
+        out["extension0"] = list(self.extension0)
+        return out
+
+
+ControllerSpec = PassivitySpec | FlatnessSpec
+
+
+def _pole_out(z: complex) -> float | str:
+    z = complex(z)
+    if z.imag == 0.0:
+        return float(z.real)
+    return f"{z.real!r}{z.imag:+}j"
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Optional actuator/deflection limits checked against the plan's feedforward peaks.
+
+    ``F1``, ``F2`` [N], ``T`` [N·m], ``phi`` [rad]; ``None`` means unchecked.
+    """
+
+    F1: float | None = None
+    F2: float | None = None
+    T: float | None = None
+    phi: float | None = None
+
+    def check(self, peaks: Mapping[str, float]) -> dict[str, bool]:
+        """For each limited quantity, whether the peak exceeds the limit."""
+        out: dict[str, bool] = {}
+        for name in ("F1", "F2", "T", "phi"):
+            lim = getattr(self, name)
+            if lim is not None:
+                out[name] = bool(peaks[name] > lim)
+        return out
+
+    def to_dict(self) -> dict[str, float]:
+        """TOML-ready table of the limits that are set."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A complete study: model, plant, plan, controllers, initial state and horizon.
+
+    Attributes
+    ----------
+    plan : RestToRestPlan or WaypointsPlan
+        The flat-output plan.
+    controllers : tuple of PassivitySpec / FlatnessSpec
+        One or more controllers, each with a unique label (file names, report keys).
+    name, description : str
+        Free text for the report.
+    params : RobotParams
+        The model the controllers use (and plan with).
+    plant : RobotParams or None
+        The simulated plant when it differs from ``params`` (model mismatch).
+    x0 : tuple of 8 floats, or "matched"
+        Initial state ``[q, qdot]`` (m, rad, m/s, rad/s); ``"matched"`` starts exactly on the
+        plan at ``t = 0`` (see :func:`matched_state`).
+    t_final, dt : float
+        Horizon and RK4 step [s].
+    record_every : int
+        Recording decimation.
+    disturbance : Disturbance or None
+        Additive input disturbance at the plant.
+    limits : Limits or None
+        Limits for the feasibility check of the feedforward.
+    source : str or None
+        The file the scenario came from (not compared).
+    """
+
+    plan: PlanSpec = dataclasses.field(default_factory=RestToRestPlan)
+    controllers: tuple[ControllerSpec, ...] = (PassivitySpec(), FlatnessSpec())
+    name: str = "scenario"
+    description: str = ""
+    params: RobotParams = dataclasses.field(default_factory=RobotParams)
+    plant: RobotParams | None = None
+    x0: tuple[float, ...] | Literal["matched"] = PAPER_X0
+    t_final: float = 40.0
+    dt: float = 1e-3
+    record_every: int = 1
+    disturbance: Disturbance | None = None
+    limits: Limits | None = None
+    source: str | None = dataclasses.field(default=None, compare=False)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(
+        cls, data: Mapping[str, Any], *, source: str | None = None, name: str | None = None
+    ) -> Scenario:
+        """Validate a mapping (parsed TOML) and build the scenario.
+
+        Parameters
+        ----------
+        data : mapping
+            The document; see ``docs/scenarios.md`` for the keys.
+        source : str, optional
+            Where it came from, prefixed to error messages.
+        name : str, optional
+            Default for a missing ``name`` key.
+
+        Raises
+        ------
+        ScenarioError
+            Any problem, with the dotted key in ``.key`` and a one-line message.
+        """
+        try:
+            return _parse(data, name)._with_source(source)
+        except ScenarioError as exc:
+            raise ScenarioError(exc.key, exc.problem, source) from None
+
+    def _with_source(self, source: str | None) -> Scenario:
+        return dataclasses.replace(self, source=source)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain mapping that :meth:`from_dict` turns back into an equal scenario."""
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["t_final"] = self.t_final
+        out["dt"] = self.dt
+        if self.record_every != 1:
+            out["record_every"] = self.record_every
+        out["x0"] = self.x0 if isinstance(self.x0, str) else list(self.x0)
+        out["params"] = dataclasses.asdict(self.params)
+        if self.plant is not None:
+            out["plant"] = {
+                k: getattr(self.plant, k)
+                for k in PARAM_NAMES
+                if getattr(self.plant, k) != getattr(self.params, k)
+            }
+        out["plan"] = self.plan.to_dict()
+        out["controllers"] = {c.label: {"kind": c.kind, **c.gains()} for c in self.controllers}
+        if self.disturbance is not None:
+            out["disturbance"] = {k: list(getattr(self.disturbance, k)) for k in DISTURBANCE_FIELDS}
+        if self.limits is not None:
+            out["limits"] = self.limits.to_dict()
+        return out
+
+    # ------------------------------------------------------------------ use
+    @property
+    def plant_params(self) -> RobotParams:
+        """The parameters actually simulated (``plant`` or, if None, ``params``)."""
+        return self.params if self.plant is None else self.plant
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Controller labels, in file order."""
+        return tuple(c.label for c in self.controllers)
+
+    def trajectory(self) -> Trajectory:
+        """The plan."""
+        return self.plan.build()
+
+    def build_controllers(
+        self, traj: Trajectory | None = None
+    ) -> dict[str, PassivityController | FlatnessController]:
+        """The controllers by label, each using the model ``params``."""
+        tr = self.trajectory() if traj is None else traj
+        return {c.label: c.build(self.params, tr) for c in self.controllers}
+
+    def initial_state(self, traj: Trajectory | None = None) -> FloatArray:
+        """``x0`` as an (8,) array (``"matched"`` resolved on the model ``params``)."""
+        if isinstance(self.x0, str):
+            return matched_state(self.trajectory() if traj is None else traj, self.params, 0.0)
+        return np.array(self.x0, dtype=np.float64)
+
+    def time_grid(self) -> FloatArray:
+        """The recorded time grid ``t[i] = i * dt * record_every`` [s], shape (n,)."""
+        cfg = sim_config(self.params, np.zeros(8), self.t_final, self.dt, None, self.record_every)
+        return np.arange(cfg.n_records, dtype=np.float64) * (cfg.dt * cfg.record_every)
+
+    def feedforward(self) -> Feedforward:
+        """Open-loop inputs and deflection the plan asks of the model, on the simulation grid."""
+        return self.trajectory().feedforward(self.params, self.time_grid())
+
+    def run(self, labels: Sequence[str] | None = None) -> dict[str, SimResult]:
+        """Simulate the chosen controllers (default all) with the Rust core.
+
+        Returns
+        -------
+        dict of str to SimResult
+            By label, in file order; each ``meta`` holds ``scenario`` (``to_dict()``),
+            ``controller`` (label), ``kind`` and ``gains``.
+        """
+        from .sim import simulate
+
+        traj = self.trajectory()
+        ctrls = self.build_controllers(traj)
+        chosen = list(ctrls) if labels is None else list(labels)
+        for lab in chosen:
+            if lab not in ctrls:
+                raise KeyError(f"no controller labelled {lab!r}; the scenario has {list(ctrls)}")
+        x0 = self.initial_state(traj)
+        scen = self.to_dict()
+        out: dict[str, SimResult] = {}
+        for lab in chosen:
+            ctl = ctrls[lab]
+            res = simulate(
+                ctl,
+                x0=x0,
+                t_final=self.t_final,
+                dt=self.dt,
+                plant=self.plant,
+                record_every=self.record_every,
+                disturbance=self.disturbance,
+            )
+            res.meta.update(
+                {"scenario": scen, "controller": lab, "kind": ctl.kind, "gains": ctl.describe()}
+            )
+            out[lab] = res
+        return out
+
+
+def paper_scenario() -> Scenario:
+    """Section 5 of the paper with the defaults of the public API (both controllers).
+
+    ``RobotParams()`` defaults, ``plan.rest_to_rest()`` defaults, ``x0 = PAPER_X0``,
+    ``t_final = 40``, ``dt = 1e-3``, ``PassivityController`` and ``FlatnessController`` defaults.
+    """
+    return Scenario(
+        name="paper",
+        description="Section 5: rest-to-rest line from (0.5, 0.5) to (1.5, 1.5) m with the arm at "
+        "pi/4, from the paper's initial deviation; both controllers.",
+    )
+
+
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Read and validate a TOML scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, is not valid TOML, or fails validation (one-line message naming the
+        key).
+    """
+    p = Path(path)
+    src = str(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError("", "scenario file not found", src) from None
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read the file ({exc.strerror})", src) from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError("", "not UTF-8 text", src) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("", f"invalid TOML: {' '.join(str(exc).split())}", src) from None
+    return Scenario.from_dict(data, source=src, name=p.stem)
+
+
+# ---------------------------------------------------------------------- parsing
+_TOP_KEYS = (
+    "name",
+    "description",
+    "t_final",
+    "dt",
+    "record_every",
+    "x0",
+    "params",
+    "plant",
+    "plan",
+    "controllers",
+    "disturbance",
+    "limits",
+)
+_PLAN_KEYS = {
+    "rest_to_rest": ("kind", "start", "goal", "t0", "t1"),
+    "waypoints": ("kind", "points", "times"),
+}
+_CONTROLLER_KEYS = {
+    "pbc": ("kind", "lam", "kv"),
+    "flatness": ("kind", "poles", "beta", "extension0"),
+}
+_LIMIT_KEYS = ("F1", "F2", "T", "phi")
+
+
+def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
+    top = _Table(data, "")
+    top.allow(*_TOP_KEYS)
+    name = top.string("name", default_name or "scenario")
+    description = top.string("description", "")
+    t_final = top.number("t_final", 40.0, positive=True)
+    dt = top.number("dt", 1e-3, positive=True)
+    record_every = top.integer("record_every", 1)
+    if dt > t_final:
+        top.fail("dt", f"must not exceed t_final ({t_final:g} s), got {dt:g}")
+
+    params = _params(top.table("params"), RobotParams(), "params")
+    plant_tab = top.table("plant")
+    plant = None if plant_tab is None else _params(plant_tab, params, "plant")
+
+    x0 = _x0(top)
+    plan = _plan(top)
+    try:
+        traj = plan.build()
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError("plan", str(exc)) from None
+
+    ctrl_tab = top.table("controllers")
+    if ctrl_tab is None:
+        top.fail(
+            "controllers",
+            "required table is missing (add [controllers.pbc] and/or [controllers.flatness])",
+        )
+    controllers = _controllers(ctrl_tab, params, traj)
+
+    dist_tab = top.table("disturbance")
+    disturbance = None
+    if dist_tab is not None:
+        dist_tab.allow(*DISTURBANCE_FIELDS)
+        fields = {}
+        for f in DISTURBANCE_FIELDS:
+            if dist_tab.has(f):
+                v = dist_tab.get(f)
+                fields[f] = (
+                    _vector(dist_tab.key(f), v, 3)
+                    if isinstance(v, list)
+                    else _number(dist_tab.key(f), v)
+                )
+        dist_tab.finish()
+        disturbance = Disturbance(**fields)
+
+    lim_tab = top.table("limits")
+    limits = None
+    if lim_tab is not None:
+        lim_tab.allow(*_LIMIT_KEYS)
+        vals = {
+            k: lim_tab.number(k, positive=True) for k in ("F1", "F2", "T", "phi") if lim_tab.has(k)
+        }
+        lim_tab.finish()
+        limits = Limits(**vals)
+    top.finish()
+
+    scen = Scenario(
+        plan=plan,
+        controllers=controllers,
+        name=name,
+        description=description,
+        params=params,
+        plant=plant,
+        x0=x0,
+        t_final=t_final,
+        dt=dt,
+        record_every=record_every,
+        disturbance=disturbance,
+        limits=limits,
+    )
+    try:
+        sim_config(params, scen.initial_state(traj), t_final, dt, plant, record_every)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError("t_final", str(exc)) from None
+    return scen
+
+
+def _params(tab: _Table | None, base: RobotParams, path: str) -> RobotParams:
+    if tab is None:
+        return base
+    tab.allow(*PARAM_NAMES)
+    values = {k: tab.number(k, positive=True) for k in PARAM_NAMES if tab.has(k)}
+    tab.finish()
+    return base.replace(**values)
+
+
+def _x0(top: _Table) -> tuple[float, ...] | Literal["matched"]:
+    if not top.has("x0"):
+        top.used.add("x0")
+        return PAPER_X0
+    value = top.get("x0")
+    if isinstance(value, str):
+        if value != "matched":
+            top.fail("x0", f'expected 8 numbers, a table or "matched", got the string {value!r}')
+        return "matched"
+    if isinstance(value, Mapping):
+        tab = _Table(value, "x0")
+        tab.allow(*STATE_NAMES)
+        vals = tuple(tab.number(n, 0.0) for n in STATE_NAMES)
+        tab.finish()
+        return vals
+    return _vector("x0", value, 8)
+
+
+def _plan(top: _Table) -> PlanSpec:
+    tab = top.table("plan")
+    if tab is None:
+        top.fail("plan", "required table is missing")
+    kind = tab.string("kind")
+    if kind in _PLAN_KEYS:
+        tab.allow(*_PLAN_KEYS[kind])
+    plan: PlanSpec
+    if kind == "rest_to_rest":
+        start = tab.vector("start", 3)
+        goal = tab.vector("goal", 3)
+        t0 = tab.number("t0")
+        t1 = tab.number("t1")
+        if not t1 > t0:
+            tab.fail("t1", f"must be > plan.t0 ({t0:g} s), got {t1:g}")
+        plan = RestToRestPlan(start=_xyz(start), goal=_xyz(goal), t0=t0, t1=t1)
+    elif kind == "waypoints":
+        pts_raw = tab.get("points")
+        if not isinstance(pts_raw, list) or len(pts_raw) < 2:
+            tab.fail(
+                "points",
+                "expected an array of at least 2 points [xB, "
+                f"yB, theta2], got {_type_name(pts_raw)}"
+                + (f" of length {len(pts_raw)}" if isinstance(pts_raw, list) else ""),
+            )
+        points = tuple(
+            _xyz(_vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw)
+        )
+        times_raw = tab.get("times")
+        times = _vector(tab.key("times"), times_raw, len(points))
+        for i in range(1, len(times)):
+            if not times[i] > times[i - 1]:
+                raise ScenarioError(
+                    f"{tab.key('times')}[{i}]",
+                    f"times must increase, got {times[i]:g} after {times[i - 1]:g}",
+                )
+        plan = WaypointsPlan(points=points, times=times)
+    else:
+        tab.fail("kind", f'expected "rest_to_rest" or "waypoints", got {kind!r}')
+    tab.finish()
+    return plan
+
+
+def _xyz(v: tuple[float, ...]) -> tuple[float, float, float]:
+    return (v[0], v[1], v[2])
+
+
+def _controllers(tab: _Table, params: RobotParams, traj: Trajectory) -> tuple[ControllerSpec, ...]:
+    if not tab.data:
+        raise ScenarioError(
+            "controllers",
+            "no controller given (add [controllers.pbc] and/or [controllers.flatness])",
+        )
+    specs: list[ControllerSpec] = []
+    for label in list(tab.data):
+        if not _LABEL_RE.match(label):
+            raise ScenarioError(
+                tab.key(label),
+                "labels must start with a letter and use letters, digits, '_' or '-'",
+            )
+        if label in RESERVED_LABELS:
+            raise ScenarioError(tab.key(label), f"the label {label!r} is reserved; choose another")
+        sub = tab.table(label)
+        assert sub is not None
+        default_kind = label if label in ("pbc", "flatness") else _MISSING
+        kind = sub.string("kind", default_kind)
+        if kind in _CONTROLLER_KEYS:
+            sub.allow(*_CONTROLLER_KEYS[kind])
+        spec: ControllerSpec
+        if kind == "pbc":
+            lam = sub.vector("lam", 4, [1.0, 1.0, 1.0, 1.0])
+            kv = sub.vector("kv", 3, [10.0, 10.0, 2.0])
+            for i, v in enumerate(lam):
+                if v <= 0:
+                    raise ScenarioError(f"{sub.key('lam')}[{i}]", f"must be > 0, got {v:g}")
+            for i, v in enumerate(kv):
+                if v < 0:
+                    raise ScenarioError(f"{sub.key('kv')}[{i}]", f"must be >= 0, got {v:g}")
+            spec = PassivitySpec(
+                label=label, lam=(lam[0], lam[1], lam[2], lam[3]), kv=(kv[0], kv[1], kv[2])
+            )
+        elif kind == "flatness":
+            if sub.has("poles") and sub.has("beta"):
+                sub.fail("beta", "give poles or beta, not both")
+            ext = sub.vector("extension0", 4, [0.0, 0.0, 0.0, 0.0])
+            extension0 = (ext[0], ext[1], ext[2], ext[3])
+            if sub.has("beta"):
+                beta = _rows(sub, "beta", real=True)
+                spec = FlatnessSpec(label=label, poles=None, beta=beta, extension0=extension0)
+            else:
+                poles = (
+                    _rows(sub, "poles", real=False)
+                    if sub.has("poles")
+                    else ((-2.0, -2.0, -2.0, -2.0),)
+                )
+                spec = FlatnessSpec(label=label, poles=poles, extension0=extension0)
+        else:
+            sub.fail("kind", f'expected "pbc" or "flatness", got {kind!r}')
+        sub.finish()
+        try:
+            spec.build(params, traj)
+        except (TypeError, ValueError) as exc:
+            field = "beta" if isinstance(spec, FlatnessSpec) and spec.beta is not None else "poles"
+            key = sub.key(field) if isinstance(spec, FlatnessSpec) else sub.path
+            raise ScenarioError(key, str(exc)) from None
+        specs.append(spec)
+    tab.finish()
+    return tuple(specs)
+
+
+def _rows(tab: _Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
+    value = tab.get(name)
+    key = tab.key(name)
+    if not isinstance(value, list):
+        tab.fail(name, f"expected 4 values or 3 rows of 4, got {_type_name(value)}")
+    rows = value if value and isinstance(value[0], list) else [value]
+    if len(rows) not in (1, 3):
+        tab.fail(name, f"expected 4 values or 3 rows of 4 (xB, yB, theta2), got {len(rows)} rows")
+    out: list[tuple[Any, ...]] = []
+    for r, row in enumerate(rows):
+        rkey = key if len(rows) == 1 else f"{key}[{r}]"
+        if not isinstance(row, list) or len(row) != 4:
+            raise ScenarioError(
+                rkey,
+                f"expected 4 values, got {_type_name(row)}"
+                + (f" of length {len(row)}" if isinstance(row, list) else ""),
+            )
+        if real:
+            out.append(tuple(_number(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
+        else:
+            out.append(tuple(_pole(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
+    if not real:
+        # Keep real poles as floats so that scenarios compare equal after a round trip.
+        return tuple(tuple(float(z.real) if z.imag == 0 else z for z in row) for row in out)
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------- matched state
+def matched_state(traj: Trajectory, params: RobotParams, t: float = 0.0) -> FloatArray:
+    """The state that lies exactly on the plan at time ``t``.
+
+    ``q = (xB*, yB*, theta*, theta2*)`` with ``theta*`` from (4.2) and ``qdot`` their rates
+    (``theta*dot`` is the time derivative of (4.2), which needs the third derivatives of the
+    plan). Started from this state with the feedforward inputs, the model follows the plan.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The plan.
+    params : RobotParams
+        The model (``m``, ``l``, ``K`` enter (4.2)).
+    t : float
+        Time [s].
+
+    Returns
+    -------
+    ndarray, shape (8,)
+        ``[xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot]``.
+    """
+    d = traj.eval(float(t), order=4)
+    x, y, w = d[:, 0], d[:, 1], d[:, 2]
+    _, m, l, _, k = params.as_tuple()  # noqa: E741
+    ml = m * l
+    s, c = math.sin(w[0]), math.cos(w[0])
+    g = ml * l * w[2] - ml * s * x[2] + ml * c * y[2]  # (4.2) numerator
+    g_dot = ml * l * w[3] - ml * (c * w[1] * x[2] + s * x[3]) + ml * (-s * w[1] * y[2] + c * y[3])
+    theta = w[0] + g / k
+    theta_dot = w[1] + g_dot / k
+    return np.array([x[0], y[0], theta, w[0], x[1], y[1], theta_dot, w[1]], dtype=np.float64)
