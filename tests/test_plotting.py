@@ -56,7 +56,7 @@ def test_plot_inputs_with_feedforward(runs: dict[str, SimResult]) -> None:
     assert len(fig.axes) == 3
     for j, (ax, unit) in enumerate(zip(fig.axes, ["[N]", "[N]", "[N$\\cdot$m]"], strict=True)):
         assert unit in ax.get_ylabel()
-        (line,) = _lines(ax, "actual")  # no label given and no controller in the metadata
+        (line,) = _lines(ax, "flatness")  # no label given: the kind simulate recorded in meta
         np.testing.assert_array_equal(line.get_ydata(), res.u[:, j])  # type: ignore[attr-defined]
         assert _lines(ax, "feedforward (plan, model)")
 
@@ -87,7 +87,7 @@ def test_long_runs_are_thinned_for_drawing() -> None:
     ctl = ppr_rs.PassivityController(ppr_rs.RobotParams(), ppr_rs.plan.rest_to_rest())
     res = ppr_rs.simulate(ctl)
     fig = plotting.plot_states(res)
-    (line,) = _lines(fig.axes[0], "actual")
+    (line,) = _lines(fig.axes[0], "pbc")
     x = np.asarray(line.get_xdata())  # type: ignore[attr-defined]
     assert x.size <= plotting.MAX_POINTS + 1
     assert x[0] == res.t[0] and x[-1] == res.t[-1]

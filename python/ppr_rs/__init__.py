@@ -50,7 +50,17 @@ __all__ = [
 
 def __getattr__(name: str) -> object:
     # Submodules with optional dependencies or a heavier import load on first use.
-    if name in {"reference", "plotting", "interop", "flatness", "metrics", "robustness"}:
+    if name in {
+        "cli",
+        "flatness",
+        "interop",
+        "metrics",
+        "plotting",
+        "reference",
+        "report",
+        "robustness",
+        "scenario",
+    }:
         import importlib
 
         return importlib.import_module(f".{name}", __name__)

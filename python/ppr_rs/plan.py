@@ -165,7 +165,8 @@ class Trajectory:
         params : RobotParams
             The model to invert.
         t : array_like, shape (n,), optional
-            Times [s]; default 2001 points over ``[t0 - 1, t1 + 1]``.
+            Times [s]; default 2001 points over the motion widened by 5 % of its
+            duration on each side.
         """
         from . import flatness
 

@@ -124,9 +124,8 @@ def simulate(
         cfg.state_bound,
         None if dist is None else dist.as_array(),
     )
-    return finish(
-        out, cfg.dt, cfg.record_every, strict, {"plant": cfg.plant, "t_final": cfg.t_final}
-    )
+    meta = {"controller": controller.kind, "plant": cfg.plant, "t_final": cfg.t_final}
+    return finish(out, cfg.dt, cfg.record_every, strict, meta)
 
 
 def finish(
