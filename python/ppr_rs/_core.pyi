@@ -73,4 +73,5 @@ class CoreController:
         state_bound: float,
         threads: int,
         disturbance: _F | None = None,
+        kernel: str = "lanes",
     ) -> _F: ...
