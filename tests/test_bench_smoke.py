@@ -1,0 +1,99 @@
+"""Smoke test of the side-by-side benchmark suite (``benches/suite.py --smoke``).
+
+The suite runs once, in a subprocess, on 0.2 s horizons with one repetition and a 3-sample
+batch; the tests then read its JSON results. They check that it starts and reports, and that
+every peer agrees with ppr_rs on the final states (and, for batches, the metrics). Nothing here
+looks at a timing.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SUITE = ROOT / "benches" / "suite.py"
+#: A same-RK4 peer's final state must match ppr_rs to this (absolute; states are O(1) here).
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Run the suite in smoke mode once; return its JSON results and its stdout."""
+    out = tmp_path_factory.mktemp("bench_smoke") / "smoke.json"
+    proc = subprocess.run(
+        [sys.executable, str(SUITE), "--smoke", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, (
+        f"suite --smoke exited {proc.returncode}\n"
+        f"stdout:\n{proc.stdout[-6000:]}\nstderr:\n{proc.stderr[-6000:]}"
+    )
+    results = json.loads(out.read_text())
+    return {"results": results, "stdout": proc.stdout}
+
+
+def _checks(smoke: dict[str, Any], prefix: str) -> list[dict[str, Any]]:
+    return [c for c in smoke["results"]["checks"] if c["peer"].startswith(prefix)]
+
+
+def test_suite_starts_and_reports(smoke: dict[str, Any]) -> None:
+    text = smoke["stdout"]
+    for heading in ("# ppr_rs side-by-side benchmark suite", "## One trajectory", "## Batches",
+                    "## Targets (reported, not asserted)", "## Agreement"):
+        assert heading in text
+    assert "suite.py --smoke" in text  # the exact command line is printed
+    machine = smoke["results"]["data"]["machine"]
+    assert machine["cpu"] and machine["numpy"]
+    assert smoke["results"]["config"]["mode"] == "smoke"
+
+
+def test_every_check_agrees(smoke: dict[str, Any]) -> None:
+    checks = smoke["results"]["checks"]
+    assert checks, "the suite ran no agreement check"
+    bad = [c for c in checks if not c["ok"]]
+    assert not bad, bad
+
+
+def test_reference_agrees_with_ppr_rs(smoke: dict[str, Any]) -> None:
+    checks = _checks(smoke, "ppr_rs.reference.simulate")
+    assert {c["controller"] for c in checks} == {"pbc", "flatness"}
+    assert all(c["diff"] <= TOL for c in checks), checks
+
+
+def test_threads_do_not_change_ppr_rs_batches(smoke: dict[str, Any]) -> None:
+    checks = [c for c in smoke["results"]["checks"] if c["what"] == "metrics vs 1 thread"]
+    assert len(checks) == 2
+    assert all(c["diff"] == 0.0 for c in checks), checks
+
+
+def test_numba_agrees_with_ppr_rs(smoke: dict[str, Any]) -> None:
+    pytest.importorskip("numba")
+    single = [c for c in _checks(smoke, "numba @njit RK4") if c["what"] == "final state"]
+    batch = _checks(smoke, "numba, loop over samples")
+    assert {c["controller"] for c in single} == {"pbc", "flatness"}
+    assert {c["what"] for c in batch} >= {"metrics", "final states of 3 samples"}
+    assert all(c["diff"] <= TOL for c in single + batch), single + batch
+
+
+def test_scipy_agrees_with_ppr_rs_to_its_tolerance(smoke: dict[str, Any]) -> None:
+    pytest.importorskip("scipy")
+    checks = _checks(smoke, "scipy solve_ivp")
+    assert {c["controller"] for c in checks} == {"pbc", "flatness"}
+    assert all(c["diff"] <= 1e-6 for c in checks), checks
+
+
+@pytest.mark.skipif(importlib.util.find_spec("jax") is None, reason="jax is not installed")
+def test_jax_agrees_with_ppr_rs(smoke: dict[str, Any]) -> None:
+    checks = _checks(smoke, "JAX")
+    assert {c["controller"] for c in checks} == {"pbc", "flatness"}
+    assert all(c["diff"] <= TOL for c in checks), checks
