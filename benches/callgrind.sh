@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Instructions per RK4 step per trajectory, counted by callgrind (noise-free, repeatable).
-# Two fixed runs of 4 trajectories (N1 and N2 steps) are counted; the difference divided by
-# 4 (N2 - N1) removes start-up. Usage: bash benches/callgrind.sh
+# Two fixed runs (N1 and N2 steps; 4 trajectories for the batch kernels) are counted; the
+# difference divided by trajectories x (N2 - N1) removes start-up. Usage: bash benches/callgrind.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --quiet --release --example paper_run
@@ -15,12 +15,19 @@ count() {
   callgrind_annotate "$out" 2>/dev/null | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}'
   rm -f "$out"
 }
-echo "| controller | kernel | instructions per RK4 step per trajectory |"
+echo "| controller | path | instructions per RK4 step per trajectory |"
 echo "|---|---|---:|"
 for kind in pbc flatness; do
-  for kernel in scalar lanes; do
-    a=$(count "$kind" "$n1" "$kernel")
-    b=$(count "$kind" "$n2" "$kernel")
-    echo "| $kind | $kernel | $(( (b - a) / (4 * (n2 - n1)) )) |"
+  for mode in record scalar lanes; do
+    a=$(count "$kind" "$n1" "$mode")
+    b=$(count "$kind" "$n2" "$mode")
+    per=4
+    [ "$mode" = record ] && per=1
+    case $mode in
+      record) label="simulate (1 trajectory, recorded every step)" ;;
+      scalar) label="batch, scalar kernel (metrics only)" ;;
+      lanes) label="batch, SIMD lanes kernel (metrics only)" ;;
+    esac
+    echo "| $kind | $label | $(( (b - a) / (per * (n2 - n1)) )) |"
   done
 done

@@ -1,12 +1,14 @@
 //! A fixed run of the paper scenario for instruction counting:
-//! `paper_run <pbc|flatness> <steps> [scalar|lanes]`. Prints the metrics so the work cannot be
+//! `paper_run <pbc|flatness> <steps> [scalar|lanes|record]` (`record`: one trajectory recorded
+//! at every step, as `ppr_rs.simulate` does). Prints the metrics so the work cannot be
 //! optimised away. Used by `benches/callgrind.sh`.
 
 use std::f64::consts::FRAC_PI_4;
 
 use _core::batch::{run_batch, samples, Kernel};
 use _core::control::{Flatness, Passivity};
-use _core::sim::Options;
+use _core::disturbance::Disturbance;
+use _core::sim::{run, Options, Recorder};
 use _core::{Params, Trajectory};
 
 const STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
@@ -15,9 +17,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let kind = args.get(1).map(String::as_str).unwrap_or("pbc");
     let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(40_000);
-    let kernel = match args.get(3).map(String::as_str) {
-        Some("lanes") => Kernel::Lanes,
-        _ => Kernel::Scalar,
+    let mode = args.get(3).map(String::as_str).unwrap_or("scalar");
+    let kernel = if mode == "lanes" {
+        Kernel::Lanes
+    } else {
+        Kernel::Scalar
     };
     let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
     let mut c = Vec::new();
@@ -37,6 +41,27 @@ fn main() {
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
+    if mode == "record" {
+        let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+        let none = Disturbance::none();
+        let n = match kind {
+            "flatness" => {
+                let ctl =
+                    Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).expect("gains");
+                let mut rec = Recorder::new(&opts, 1, true).expect("recorder");
+                run(&ctl, &p, &none, &x0, &opts, &mut rec);
+                rec.q[rec.q.len() - 1]
+            }
+            _ => {
+                let ctl = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).expect("gains");
+                let mut rec = Recorder::new(&opts, 1, false).expect("recorder");
+                run(&ctl, &p, &none, &x0, &opts, &mut rec);
+                rec.q[rec.q.len() - 1]
+            }
+        };
+        println!("{n}");
+        return;
+    }
     let m = match kind {
         "flatness" => {
             let ctl =

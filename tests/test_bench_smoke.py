@@ -48,8 +48,13 @@ def _checks(smoke: dict[str, Any], prefix: str) -> list[dict[str, Any]]:
 
 def test_suite_starts_and_reports(smoke: dict[str, Any]) -> None:
     text = smoke["stdout"]
-    for heading in ("# ppr_rs side-by-side benchmark suite", "## One trajectory", "## Batches",
-                    "## Targets (reported, not asserted)", "## Agreement"):
+    for heading in (
+        "# ppr_rs side-by-side benchmark suite",
+        "## One trajectory",
+        "## Batches",
+        "## Targets (reported, not asserted)",
+        "## Agreement",
+    ):
         assert heading in text
     assert "suite.py --smoke" in text  # the exact command line is printed
     machine = smoke["results"]["data"]["machine"]

@@ -561,3 +561,44 @@ def test_bad_controller_and_usable_after(pbc: Any) -> None:
         with pytest.raises(exc):
             ppr_rs.monte_carlo(pbc, **{"n": 4, "t_final": 0.1, **kwargs})
     tiny_run_works(pbc)
+
+
+# --------------------------------------------------------------------------- recorded trajectories
+
+
+@pytest.mark.parametrize("kind", ["pbc", "flatness"])
+def test_recorded_trajectories_match_single_runs(kind: str) -> None:
+    params = ppr_rs.RobotParams()
+    traj = ppr_rs.plan.rest_to_rest(start=(0.5, 0.5, 0.3), goal=(1.0, 0.8, 1.0), t0=0.2, t1=1.5)
+    ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController
+    if kind == "pbc":
+        ctrl = ppr_rs.PassivityController(params, traj)
+    else:
+        ctrl = ppr_rs.FlatnessController(params, traj)
+    kw = {"n": 9, "seed": 3, "plant": {"K": (1.5, 2.5), "m": (0.4, 0.6)}, "t_final": 2.0}
+    plain = ppr_rs.monte_carlo(ctrl, **kw, threads=2)  # type: ignore[arg-type]
+    rec = ppr_rs.monte_carlo(ctrl, **kw, threads=2, record_every=25)  # type: ignore[arg-type]
+    assert plain.trajectories is None
+    tr = rec.trajectories
+    assert tr is not None
+    assert tr.q.shape == (9, 81, 4) and tr.u.shape == (9, 81, 3) and tr.q_ref.shape == (81, 4)
+    for name in plain.metrics:
+        np.testing.assert_array_equal(plain.metrics[name], rec.metrics[name])
+    for i in (0, 4, 8):
+        one = ppr_rs.simulate(ctrl, **rec.sample_kwargs(i), t_final=2.0, record_every=25)
+        np.testing.assert_array_equal(tr.t, one.t)
+        np.testing.assert_array_equal(tr.q[i], one.q)
+        np.testing.assert_array_equal(tr.qdot[i], one.qdot)
+        np.testing.assert_array_equal(tr.u[i], one.u)
+        np.testing.assert_array_equal(tr.q_ref, one.q_ref)
+        np.testing.assert_array_equal(tr.flat_error[i], one.flat_error)
+
+
+def test_recording_is_capped_and_validated() -> None:
+    ctrl = ppr_rs.PassivityController(ppr_rs.RobotParams(), ppr_rs.plan.rest_to_rest())
+    with pytest.raises(ValueError, match="record_every"):
+        ppr_rs.monte_carlo(ctrl, n=100_000, t_final=40.0, record_every=1)
+    with pytest.raises(ValueError, match="record_every"):
+        ppr_rs.monte_carlo(ctrl, n=2, t_final=1.0, record_every=0)
+    with pytest.raises(TypeError, match="record_every"):
+        ppr_rs.monte_carlo(ctrl, n=2, t_final=1.0, record_every=2.5)  # type: ignore[arg-type]

@@ -75,3 +75,14 @@ class CoreController:
         disturbance: _F | None = None,
         kernel: str = "lanes",
     ) -> _F: ...
+    def batch_record(
+        self,
+        plants: _F,
+        x0: _F,
+        dt: float,
+        n_steps: int,
+        state_bound: float,
+        threads: int,
+        record_every: int,
+        disturbance: _F | None = None,
+    ) -> dict[str, _F]: ...

@@ -66,7 +66,7 @@ class Disturbance:
     def __call__(self, t: float) -> npt.NDArray[np.float64]:
         """d(t), shape (3,)."""
         tab = self.as_array().reshape(3, 6)
-        out = tab[:, 0].copy()
+        out: npt.NDArray[np.float64] = tab[:, 0].copy()
         out += np.where(t >= tab[:, 2], tab[:, 1], 0.0)
         out += tab[:, 3] * np.sin(tab[:, 4] * t + tab[:, 5])
         return out

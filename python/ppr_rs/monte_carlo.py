@@ -67,8 +67,10 @@ from .sim import check_controller, core_controller
 __all__ = [
     "DISTURBANCE_INPUTS",
     "DISTURBANCE_NAMES",
+    "MAX_RECORD_VALUES",
     "X0_NAMES",
     "MCResult",
+    "Trajectories",
     "disturbance_from_array",
     "monte_carlo",
     "relative_ranges",
@@ -121,6 +123,9 @@ _MIN_TASKS = 16
 _LANES = 4
 #: Largest ``threads`` accepted (more threads than cores only adds overhead).
 MAX_THREADS = 1024
+#: Largest number of recorded values one ``monte_carlo(record_every=...)`` call may hold
+#: (about 2 GB); the core enforces the same cap per call.
+MAX_RECORD_VALUES = 250_000_000
 _MAX_CHUNK = 1 << 14  # bounds the core's per-call copies (about 0.5 kB per sample)
 # Tag mixed into every stream's spawn key, so these streams never coincide with a user's own
 # ``SeedSequence(seed).spawn(k)`` children.
@@ -128,6 +133,36 @@ _STREAM_TAG = 0x5050_525F_4D43  # "PPR_MC"
 
 
 # ----------------------------------------------------------------------------- results
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trajectories:
+    """Decimated closed-loop trajectories of every sample (``monte_carlo(record_every=...)``).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_rec,)
+        Times [s], ``t[r] = r * record_every * dt``.
+    q, qdot : ndarray, shape (n, n_rec, 4)
+        Coordinates ``xB [m], yB [m], theta [rad], theta2 [rad]`` and their rates per sample;
+        NaN after a sample diverged.
+    u : ndarray, shape (n, n_rec, 3)
+        Inputs ``F1 [N], F2 [N], T [N·m]`` commanded by the controller.
+    q_ref : ndarray, shape (n_rec, 4)
+        The controller's desired ``q`` (the same for every sample).
+    """
+
+    t: FloatArray
+    q: FloatArray
+    qdot: FloatArray
+    u: FloatArray
+    q_ref: FloatArray
+
+    @property
+    def flat_error(self) -> FloatArray:
+        """Flat-output error ``(xB - xB*, yB - yB*, theta2 - theta2*)``, shape (n, n_rec, 3)."""
+        out: FloatArray = self.q[:, :, [0, 1, 3]] - self.q_ref[None, :, [0, 1, 3]]
+        return out
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -161,6 +196,8 @@ class MCResult:
         Divergence bound on the state entries.
     wall_time : float
         Wall-clock time of the integration [s].
+    trajectories : Trajectories or None
+        Decimated trajectories when ``record_every`` was given.
     """
 
     metrics: dict[str, npt.NDArray[Any]]
@@ -175,6 +212,7 @@ class MCResult:
     n_steps: int
     state_bound: float
     wall_time: float = float("nan")
+    trajectories: Trajectories | None = None
 
     def __len__(self) -> int:
         return self.n
@@ -634,7 +672,8 @@ def run_chunk(
     n_steps: int,
     state_bound: float,
     threads: int = 1,
-) -> FloatArray:
+    record_every: int | None = None,
+) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
     Parameters
@@ -655,14 +694,30 @@ def run_chunk(
         Divergence bound.
     threads : int
         Rayon threads for this chunk.
+    record_every : int, optional
+        Also keep every ``record_every``-th point of each trajectory.
 
     Returns
     -------
-    ndarray, shape (k, 8)
-        Metrics in ``ppr_rs.metrics.METRIC_NAMES`` order (``diverged`` as 0.0 / 1.0).
+    ndarray, shape (k, 8), or dict
+        Metrics in ``ppr_rs.metrics.METRIC_NAMES`` order (``diverged`` as 0.0 / 1.0); with
+        ``record_every``, a dict with those ``metrics`` and the arrays ``t (n_rec,)``,
+        ``q (k, n_rec, 4)``, ``qdot (k, n_rec, 4)``, ``u (k, n_rec, 3)``, ``q_ref (n_rec, 4)``.
     """
     core = core_controller(controller)
     dist = None if disturbance is None else _aligned(disturbance)
+    if record_every is not None:
+        rec: dict[str, Any] = core.batch_record(
+            _aligned(plant),
+            _aligned(x0),
+            float(dt),
+            int(n_steps),
+            float(state_bound),
+            int(threads),
+            int(record_every),
+            dist,
+        )
+        return rec
     out = core.batch(
         _aligned(plant),
         _aligned(x0),
@@ -710,6 +765,45 @@ def _progress_bar(enabled: bool, total: int, desc: str) -> Iterator[_Progress]:
         bar.close()
 
 
+class _Sink:
+    """Where chunk results go: metrics (metric-major) and, when recording, trajectories."""
+
+    def __init__(self, n: int, n_rec: int | None) -> None:
+        # Metric-major, so that each metric is a contiguous row: no copy when splitting.
+        self.metrics = np.empty((len(METRIC_NAMES), n), dtype=np.float64)
+        self.n_rec = n_rec
+        self.traj: dict[str, FloatArray] = {}
+        if n_rec is not None:
+            self.traj = {
+                "q": np.empty((n, n_rec, 4)),
+                "qdot": np.empty((n, n_rec, 4)),
+                "u": np.empty((n, n_rec, 3)),
+            }
+
+    def put(self, a: int, b: int, res: Any) -> None:
+        if isinstance(res, dict):
+            for name, arr in self.traj.items():
+                arr[a:b] = res[name]
+            self.traj.setdefault("t", np.asarray(res["t"]))
+            self.traj.setdefault("q_ref", np.asarray(res["q_ref"]))
+            res = res["metrics"]
+        res = np.asarray(res, dtype=np.float64)
+        if res.shape != (b - a, len(METRIC_NAMES)):
+            raise RuntimeError(
+                f"batch for samples {a}..{b} returned shape {res.shape}, "
+                f"expected {(b - a, len(METRIC_NAMES))}"
+            )
+        self.metrics[:, a:b] = res.T
+
+    def trajectories(self) -> Trajectories | None:
+        if self.n_rec is None:
+            return None
+        for arr in self.traj.values():
+            arr.setflags(write=False)
+        t = self.traj
+        return Trajectories(t=t["t"], q=t["q"], qdot=t["qdot"], u=t["u"], q_ref=t["q_ref"])
+
+
 def _run_local(
     controller: Controller,
     plant: FloatArray,
@@ -721,7 +815,8 @@ def _run_local(
     threads: int,
     chunk_size: int | None,
     bar: _Progress,
-    out: FloatArray,
+    sink: _Sink,
+    record_every: int | None,
 ) -> None:
     n = plant.shape[0]
     # Samples per second across the threads; refined from each chunk's wall time.
@@ -740,7 +835,7 @@ def _run_local(
             size = max(group, min(size, _MAX_CHUNK) // group * group)
         stop = min(n, pos + size)
         t0 = time.perf_counter()
-        out[:, pos:stop] = run_chunk(
+        res = run_chunk(
             controller,
             plant[pos:stop],
             x0[pos:stop],
@@ -749,7 +844,9 @@ def _run_local(
             n_steps,
             state_bound,
             threads,
-        ).T
+            record_every,
+        )
+        sink.put(pos, stop, res)
         elapsed = time.perf_counter() - t0
         if elapsed > 0:
             rate = (stop - pos) / elapsed
@@ -770,7 +867,8 @@ def _run_executor(
     threads: int,
     chunk_size: int | None,
     bar: _Progress,
-    out: FloatArray,
+    sink: _Sink,
+    record_every: int | None,
 ) -> None:
     n = plant.shape[0]
     if chunk_size is None:
@@ -778,8 +876,8 @@ def _run_executor(
         chunk_size = max(1, min(by_work, math.ceil(n / _MIN_TASKS), _MAX_CHUNK))
         if chunk_size > _LANES:
             chunk_size = chunk_size // _LANES * _LANES
-    futures: dict[cf.Future[FloatArray], tuple[int, int]] = {}
-    pending: set[cf.Future[FloatArray]] = set()
+    futures: dict[cf.Future[Any], tuple[int, int]] = {}
+    pending: set[cf.Future[Any]] = set()
     try:
         for a in range(0, n, chunk_size):
             b = min(n, a + chunk_size)
@@ -793,6 +891,7 @@ def _run_executor(
                 n_steps,
                 state_bound,
                 threads,
+                record_every,
             )
             futures[fut] = (a, b)
             pending.add(fut)
@@ -801,13 +900,7 @@ def _run_executor(
             done, pending = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             for fut in done:
                 a, b = futures[fut]
-                res = np.asarray(fut.result(), dtype=np.float64)
-                if res.shape != (b - a, len(METRIC_NAMES)):
-                    raise RuntimeError(
-                        f"executor task for samples {a}..{b} returned shape {res.shape}, "
-                        f"expected {(b - a, len(METRIC_NAMES))}"
-                    )
-                out[:, a:b] = res.T
+                sink.put(a, b, fut.result())
                 bar.update(b - a)
     except BaseException:
         for fut in pending:
@@ -830,6 +923,7 @@ def monte_carlo(
     chunk_size: int | None = None,
     progress: bool | None = None,
     state_bound: float = STATE_BOUND,
+    record_every: int | None = None,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -870,12 +964,16 @@ def monte_carlo(
         the run is expected to take more than about a second.
     state_bound : float
         A sample diverges when a state entry exceeds this magnitude or becomes non-finite.
+    record_every : int, optional
+        Also keep every ``record_every``-th grid point of every trajectory
+        (``MCResult.trajectories``; 11 values per sample and record, capped at
+        ``MAX_RECORD_VALUES``). Metrics are computed on every step either way.
 
     Returns
     -------
     MCResult
         ``metrics`` (dict of (n,) arrays), ``plant`` (n, 5), ``x0`` (n, 8), ``disturbance``
-        (n, 18) or None, ``summary()``.
+        (n, 18) or None, ``trajectories`` or None, ``summary()``.
 
     Raises
     ------
@@ -910,6 +1008,13 @@ def monte_carlo(
         if nthreads > MAX_THREADS:
             raise ValueError(f"threads must be <= {MAX_THREADS}, got {nthreads}")
     chunk = None if chunk_size is None else _int("chunk_size", chunk_size, 1)
+    rec_every = None if record_every is None else _int("record_every", record_every, 1)
+    n_rec = None if rec_every is None else n_steps // rec_every + 1
+    if n_rec is not None and nn * n_rec * 11 > MAX_RECORD_VALUES:
+        raise ValueError(
+            f"record_every: {nn} samples x {n_rec} records would hold more than "
+            f"{MAX_RECORD_VALUES:,} values; raise record_every or lower n"
+        )
     if progress is not None and not isinstance(progress, (bool, np.bool_)):
         raise TypeError(f"progress must be True, False or None, got {type(progress).__name__}")
 
@@ -924,8 +1029,7 @@ def monte_carlo(
     else:
         show = bool(progress)
 
-    # Metric-major, so that each metric is a contiguous row: no copy when splitting.
-    out = np.empty((len(METRIC_NAMES), nn), dtype=np.float64)
+    sink = _Sink(nn, n_rec)
     t_start = time.perf_counter()
     with _progress_bar(show, nn, f"monte_carlo[{controller.kind}]") as bar:
         if executor is None:
@@ -940,7 +1044,8 @@ def monte_carlo(
                 nthreads,
                 chunk,
                 bar,
-                out,
+                sink,
+                rec_every,
             )
         else:
             _run_executor(
@@ -955,10 +1060,12 @@ def monte_carlo(
                 nthreads,
                 chunk,
                 bar,
-                out,
+                sink,
+                rec_every,
             )
     wall = time.perf_counter() - t_start
 
+    out = sink.metrics
     metrics: dict[str, npt.NDArray[Any]] = {}
     for j, name in enumerate(METRIC_NAMES):
         metrics[name] = out[j] != 0.0 if name == "diverged" else out[j]
@@ -977,4 +1084,5 @@ def monte_carlo(
         n_steps=n_steps,
         state_bound=bound,
         wall_time=wall,
+        trajectories=sink.trajectories(),
     )

@@ -3,15 +3,19 @@
 //! Each sample is computed alone and written to its own index, so results are bitwise
 //! identical whatever the thread count or the chunking.
 
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
 use rayon::prelude::*;
 
+use crate::control::ControlEval;
 use crate::control::{Controller, LoopState};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
-use crate::sim::{run, Metrics, MetricsAcc, Options, Outcome};
+use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
 
 /// Number of disturbance values per sample.
 pub const DIST_LEN: usize = 3 * PER_INPUT;
@@ -246,11 +250,139 @@ pub fn run_batch<C: Controller>(
     if threads == 1 {
         return Ok(samples.chunks(LANES).flat_map(work).collect());
     }
-    let pool = rayon::ThreadPoolBuilder::new()
+    let pool = pool(threads)?;
+    Ok(pool.install(|| samples.par_chunks(LANES).flat_map_iter(work).collect()))
+}
+
+/// Decimated trajectories of a batch, row-major: `q[(i * n_rec + r) * 4 + j]` is coordinate
+/// `j` of sample `i` at record `r` (time `r * every * dt`). Entries after a sample diverged
+/// are NaN.
+#[derive(Clone, Debug, Default)]
+pub struct BatchRecord {
+    /// Records per sample.
+    pub n_rec: usize,
+    /// q, (n, n_rec, 4).
+    pub q: Vec<f64>,
+    /// qd, (n, n_rec, 4).
+    pub qd: Vec<f64>,
+    /// u, (n, n_rec, 3).
+    pub u: Vec<f64>,
+    /// The controller's desired q, (n_rec, 4) (the same for every sample).
+    pub q_ref: Vec<f64>,
+}
+
+/// One sample's (q, qd) and u output slices.
+type SampleSlices<'a> = ((&'a mut [f64], &'a mut [f64]), &'a mut [f64]);
+
+/// Metrics on every step plus every `every`-th point of one sample into its own slices.
+struct SampleRecorder<'a> {
+    acc: MetricsAcc,
+    every: u64,
+    q: &'a mut [f64],
+    qd: &'a mut [f64],
+    u: &'a mut [f64],
+}
+
+impl<S: LoopState> Observer<S> for SampleRecorder<'_> {
+    #[inline]
+    fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval) {
+        Observer::<S>::observe(&mut self.acc, k, t, z, ev);
+        if k % self.every != 0 {
+            return;
+        }
+        let r = (k / self.every) as usize;
+        self.q[4 * r..4 * r + 4].copy_from_slice(z.q().as_slice());
+        self.qd[4 * r..4 * r + 4].copy_from_slice(z.qd().as_slice());
+        self.u[3 * r..3 * r + 3].copy_from_slice(ev.u.as_slice());
+    }
+}
+
+/// Largest number of recorded values one batch may hold (about 2 GB).
+pub const MAX_RECORD_VALUES: u64 = 250_000_000;
+
+/// Like [`run_batch`], also keeping every `every`-th point of each trajectory.
+pub fn run_batch_record<C: Controller>(
+    ctrl: &C,
+    samples: &[Sample],
+    opts: &Options,
+    threads: usize,
+    every: u64,
+) -> Result<(Vec<Metrics>, BatchRecord)> {
+    if threads == 0 {
+        return Err(Error::invalid("threads", "must be >= 1"));
+    }
+    if every == 0 {
+        return Err(Error::invalid("record_every", "must be >= 1"));
+    }
+    let n_rec = opts.n_steps / every + 1;
+    let n = samples.len() as u64;
+    if n.saturating_mul(n_rec).saturating_mul(11) > MAX_RECORD_VALUES {
+        return Err(Error::invalid(
+            "record_every",
+            format!(
+                "{n} samples x {n_rec} records would exceed {MAX_RECORD_VALUES} values; \
+                 raise record_every or record fewer samples"
+            ),
+        ));
+    }
+    let n_rec = n_rec as usize;
+    let mut rec = BatchRecord {
+        n_rec,
+        q: vec![f64::NAN; samples.len() * n_rec * 4],
+        qd: vec![f64::NAN; samples.len() * n_rec * 4],
+        u: vec![f64::NAN; samples.len() * n_rec * 3],
+        q_ref: vec![f64::NAN; n_rec * 4],
+    };
+    let one = |(s, ((q, qd), u)): (&Sample, SampleSlices<'_>)| {
+        let mut obs = SampleRecorder {
+            acc: MetricsAcc::new(opts.dt),
+            every,
+            q,
+            qd,
+            u,
+        };
+        let out = run(ctrl, &s.plant, &s.dist, &s.x0, opts, &mut obs);
+        obs.acc.finish(out)
+    };
+    let metrics: Vec<Metrics> = {
+        let items: Vec<_> = samples
+            .iter()
+            .zip(
+                rec.q
+                    .chunks_mut(4 * n_rec)
+                    .zip(rec.qd.chunks_mut(4 * n_rec))
+                    .zip(rec.u.chunks_mut(3 * n_rec)),
+            )
+            .collect();
+        if threads == 1 {
+            items.into_iter().map(one).collect()
+        } else {
+            pool(threads)?.install(|| items.into_par_iter().map(one).collect())
+        }
+    };
+    // The reference depends on time only: the same grid times as the runs, k * dt.
+    for (r, row) in rec.q_ref.chunks_mut(4).enumerate() {
+        let t = (r as u64 * every) as f64 * opts.dt;
+        row.copy_from_slice(C::q_ref(&ctrl.reference(t)).as_slice());
+    }
+    Ok((metrics, rec))
+}
+
+/// A rayon pool with `threads` workers, built once per thread count and reused.
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
+    let mut map = pools.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = map.get(&threads) {
+        return Ok(Arc::clone(p));
+    }
+    let p = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| Error::invalid("threads", format!("could not start a thread pool: {e}")))?;
-    Ok(pool.install(|| samples.par_chunks(LANES).flat_map_iter(work).collect()))
+    let p = Arc::new(p);
+    map.insert(threads, Arc::clone(&p));
+    Ok(p)
 }
 
 #[cfg(test)]
@@ -332,6 +464,43 @@ mod tests {
             let b = run_batch(&fl, &s[..k], &opts, 1, Kernel::Lanes).unwrap();
             assert_eq!(bits(&a[..k]), bits(&b));
         }
+    }
+
+    #[test]
+    fn recorded_batch_matches_metrics_and_single_runs() {
+        use crate::sim::Recorder;
+        use crate::trajectory::rest_to_rest_tour;
+        let p = Params::default();
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]);
+        let c = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let plants: Vec<f64> = (0..3)
+            .flat_map(|i| [5.0 + i as f64, 0.5, 0.4, 0.2, 2.0])
+            .collect();
+        let mut x0: Vec<f64> = (0..3)
+            .flat_map(|i| [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.1 * i as f64])
+            .collect();
+        x0[8 + 7] = 1e7; // sample 1 diverges
+        let s = samples(&plants, &x0, None).unwrap();
+        let opts = Options::new(2e-3, 1000, 1e6).unwrap();
+        let (m, rec) = run_batch_record(&c, &s, &opts, 2, 10).unwrap();
+        let plain = run_batch(&c, &s, &opts, 1, Kernel::Scalar).unwrap();
+        for (a, b) in m.iter().zip(&plain) {
+            assert_eq!(
+                a.to_array().map(f64::to_bits),
+                b.to_array().map(f64::to_bits)
+            );
+        }
+        assert_eq!(rec.n_rec, 101);
+        // Sample 2 against a single recorded run.
+        let mut one = Recorder::new(&opts, 10, false).unwrap();
+        run(&c, &s[2].plant, &s[2].dist, &s[2].x0, &opts, &mut one);
+        assert_eq!(&rec.q[2 * 101 * 4..3 * 101 * 4], &one.q[..]);
+        assert_eq!(&rec.u[2 * 101 * 3..3 * 101 * 3], &one.u[..]);
+        assert_eq!(&rec.q_ref[..], &one.q_ref[..]);
+        // The diverged sample keeps its finite prefix, NaN after.
+        assert!(rec.q[101 * 4].is_finite());
+        assert!(rec.q[2 * 101 * 4 - 1].is_nan());
+        assert!(m[1].diverged);
     }
 
     #[test]

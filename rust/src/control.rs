@@ -135,6 +135,8 @@ pub struct Passivity {
     params: Params,
     consts: Consts<f64>,
     traj: Trajectory,
+    /// The reference while the plan rests before / after its motion.
+    held: [[Vector4<f64>; 3]; 2],
     lam: [f64; 4],
     kv: [f64; 3],
 }
@@ -154,10 +156,15 @@ impl Passivity {
                 format!("must be finite and >= 0, got {kv:?}"),
             ));
         }
+        let held = [
+            desired_q(&params, &traj.held(true)),
+            desired_q(&params, &traj.held(false)),
+        ];
         Ok(Passivity {
             params,
             consts: Consts::new(&params),
             traj,
+            held,
             lam,
             kv,
         })
@@ -228,7 +235,14 @@ impl Controller for Passivity {
 
     #[inline]
     fn reference(&self, t: f64) -> Self::Ref {
-        desired_q(&self.params, &self.traj.eval(t))
+        let (t0, t1) = self.traj.bounds();
+        if t < t0 {
+            self.held[0]
+        } else if t >= t1 {
+            self.held[1]
+        } else {
+            desired_q(&self.params, &self.traj.eval(t))
+        }
     }
 
     #[inline]
@@ -251,6 +265,8 @@ pub struct Flatness {
     params: Params,
     consts: Consts<f64>,
     traj: Trajectory,
+    /// The reference while the plan rests before / after its motion.
+    held: [FlatRef; 2],
     /// `beta[i] = (b0, b1, b2, b3)` for flat output i.
     beta: [[f64; 4]; 3],
     ext0: [f64; 4],
@@ -283,10 +299,15 @@ impl Flatness {
         if !ext0.iter().all(|v| v.is_finite()) {
             return Err(Error::invalid("extension0", "must be finite"));
         }
+        let held = [
+            FlatRef::new(&params, traj.held(true)),
+            FlatRef::new(&params, traj.held(false)),
+        ];
         Ok(Flatness {
             params,
             consts: Consts::new(&params),
             traj,
+            held,
             beta,
             ext0,
         })
@@ -298,6 +319,15 @@ impl Flatness {
 pub struct FlatRef {
     star: Flat,
     q_ref: Vector4<f64>,
+}
+
+impl FlatRef {
+    fn new(p: &Params, star: Flat) -> Self {
+        FlatRef {
+            star,
+            q_ref: desired_q(p, &star)[0],
+        }
+    }
 }
 
 impl Controller for Flatness {
@@ -317,10 +347,13 @@ impl Controller for Flatness {
 
     #[inline]
     fn reference(&self, t: f64) -> FlatRef {
-        let star = self.traj.eval(t);
-        FlatRef {
-            star,
-            q_ref: desired_q(&self.params, &star)[0],
+        let (t0, t1) = self.traj.bounds();
+        if t < t0 {
+            self.held[0]
+        } else if t >= t1 {
+            self.held[1]
+        } else {
+            FlatRef::new(&self.params, self.traj.eval(t))
         }
     }
 

@@ -37,11 +37,15 @@ impl Real for f64 {
 
 /// Beyond this magnitude [`sin_cos`] defers to the C library's range reduction.
 const SINCOS_DIRECT: f64 = 1.0e8;
-// pi/4 split in three parts for Cody-Waite reduction (Cephes DP1..DP3).
-const DP1: f64 = 7.853_981_256_484_985_351_56e-1;
-const DP2: f64 = 3.774_894_707_930_798_176_68e-8;
-const DP3: f64 = 2.695_151_429_079_059_526_45e-15;
-const FOUR_OVER_PI: f64 = 1.273_239_544_735_162_686_15;
+// pi/2 split in three parts for Cody-Waite reduction (twice Cephes' DP1..DP3), so that
+// j * PIO2_1 is exact for the quadrant counts reached below SINCOS_DIRECT.
+const PIO2_1: f64 = 1.570_796_251_296_997_070_31;
+const PIO2_2: f64 = 7.549_789_415_861_596_353_36e-8;
+const PIO2_3: f64 = 5.390_302_858_158_119_052_90e-15;
+const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
+/// 1.5 * 2^52: adding it rounds a double below 2^51 to the nearest integer, whose low bits
+/// then sit in the low bits of the sum's representation.
+const ROUNDER: f64 = 6_755_399_441_055_744.0;
 // Minimax polynomials on [-pi/4, pi/4] (Cephes sin.c).
 const SIN_C: [f64; 6] = [
     1.589_623_015_765_465_680_60e-10,
@@ -70,27 +74,26 @@ fn horner(c: &[f64; 6], x: f64) -> f64 {
 }
 
 /// `(sin x, cos x)` to within about one ulp, branch-free for |x| <= 1e8 so that four lanes
-/// vectorize; larger or non-finite arguments use the C library.
+/// vectorize (no libm `floor`, no integer conversion); larger or non-finite arguments use the C
+/// library.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     let ax = x.abs();
     if ax.is_nan() || ax > SINCOS_DIRECT {
         return f64::sin_cos(x);
     }
-    // Octant: y = floor(|x| 4/pi) rounded up to even, so z lies in [-pi/4, pi/4].
-    let mut y = (ax * FOUR_OVER_PI).floor();
-    let odd = y - 2.0 * (0.5 * y).floor();
-    y += odd;
-    let z = ((ax - y * DP1) - y * DP2) - y * DP3;
+    // Nearest quadrant count j = round(|x| 2/pi); z = |x| - j pi/2 lies in [-pi/4, pi/4].
+    let t = ax * TWO_OVER_PI + ROUNDER;
+    let j = t - ROUNDER;
+    let quad = t.to_bits() & 3;
+    let z = ((ax - j * PIO2_1) - j * PIO2_2) - j * PIO2_3;
     let zz = z * z;
     let ps = z + z * zz * horner(&SIN_C, zz);
     let pc = 1.0 - 0.5 * zz + zz * zz * horner(&COS_C, zz);
-    // Quadrant 0..3 of the reduced argument.
-    let quad = (y * 0.5) - 4.0 * (y * 0.125).floor();
-    let swap = quad == 1.0 || quad == 3.0;
+    let swap = quad & 1 == 1;
     let (s0, c0) = if swap { (pc, ps) } else { (ps, pc) };
-    let s_neg = (quad >= 2.0) != (x < 0.0);
-    let c_neg = quad == 1.0 || quad == 2.0;
+    let s_neg = (quad >= 2) != (x < 0.0);
+    let c_neg = quad == 1 || quad == 2;
     (if s_neg { -s0 } else { s0 }, if c_neg { -c0 } else { c0 })
 }
 

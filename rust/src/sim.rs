@@ -159,6 +159,8 @@ pub fn run<C: Controller, O: Observer<C::State>>(
 #[derive(Clone, Debug, Default)]
 pub struct Recorder {
     every: u64,
+    /// Grid points until the next recorded one (avoids a division per step).
+    countdown: u64,
     dt: f64,
     has_ext: bool,
     /// Times [s], (n,).
@@ -191,6 +193,7 @@ impl Recorder {
         let n = n as usize;
         Ok(Recorder {
             every,
+            countdown: 0,
             dt: opts.dt,
             has_ext,
             t: Vec::with_capacity(n),
@@ -215,11 +218,14 @@ impl Recorder {
 
 impl<S: LoopState> Observer<S> for Recorder {
     #[inline]
-    fn observe(&mut self, k: u64, _t: f64, z: &S, ev: &ControlEval) {
-        if k % self.every != 0 {
+    fn observe(&mut self, _k: u64, _t: f64, z: &S, ev: &ControlEval) {
+        if self.countdown != 0 {
+            self.countdown -= 1;
             return;
         }
-        let i = k / self.every;
+        self.countdown = self.every - 1;
+        // Grid points arrive in order 0, 1, 2, ...: this is record i = len.
+        let i = self.t.len();
         self.t.push(i as f64 * self.dt * self.every as f64);
         self.q.extend_from_slice(z.q().as_slice());
         self.qd.extend_from_slice(z.qd().as_slice());

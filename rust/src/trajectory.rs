@@ -114,6 +114,19 @@ impl Trajectory {
         Trajectory::new(&[0.0, 1.0], &coeffs, 1).expect("a constant plan is valid")
     }
 
+    /// First and last break [s]: the plan rests outside `[t0, t1)`.
+    #[inline]
+    pub fn bounds(&self) -> (f64, f64) {
+        (self.breaks[0], self.breaks[self.breaks.len() - 1])
+    }
+
+    /// What [`Trajectory::eval`] returns before the first break (`before`) or after the last.
+    pub fn held(&self, before: bool) -> Flat {
+        let mut out = [[0.0; 3]; ORDER + 1];
+        out[0] = if before { self.start } else { self.goal };
+        out
+    }
+
     /// Number of segments.
     pub fn segments(&self) -> usize {
         self.breaks.len() - 1

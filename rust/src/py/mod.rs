@@ -344,6 +344,36 @@ fn simulate_with<C: Controller>(
     Ok((rec, out))
 }
 
+/// Validate the arrays of a batch call into core samples and options.
+fn batch_inputs(
+    plants: &PyReadonlyArray2<'_, f64>,
+    x0: &PyReadonlyArray2<'_, f64>,
+    dt: f64,
+    n_steps: u64,
+    state_bound: f64,
+    disturbance: Option<PyReadonlyArray2<'_, f64>>,
+) -> PyResult<(Vec<batch::Sample>, Options)> {
+    if plants.shape()[1] != 5 {
+        return Err(PyValueError::new_err(format!(
+            "plant: expected shape (n, 5), got {:?}",
+            plants.shape()
+        )));
+    }
+    if x0.shape()[1] != 8 || x0.shape()[0] != plants.shape()[0] {
+        return Err(PyValueError::new_err(format!(
+            "x0: expected shape ({}, 8), got {:?}",
+            plants.shape()[0],
+            x0.shape()
+        )));
+    }
+    let pl: Vec<f64> = plants.as_array().iter().copied().collect();
+    let xs: Vec<f64> = x0.as_array().iter().copied().collect();
+    let ds: Option<Vec<f64>> = disturbance.map(|d| d.as_array().iter().copied().collect());
+    let samples = batch::samples(&pl, &xs, ds.as_deref()).map_err(ve)?;
+    let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+    Ok((samples, opts))
+}
+
 #[pymethods]
 impl CoreController {
     /// The passivity-based controller (3.2).
@@ -552,24 +582,7 @@ impl CoreController {
                 )))
             }
         };
-        if plants.shape()[1] != 5 {
-            return Err(PyValueError::new_err(format!(
-                "plant: expected shape (n, 5), got {:?}",
-                plants.shape()
-            )));
-        }
-        if x0.shape()[1] != 8 || x0.shape()[0] != plants.shape()[0] {
-            return Err(PyValueError::new_err(format!(
-                "x0: expected shape ({}, 8), got {:?}",
-                plants.shape()[0],
-                x0.shape()
-            )));
-        }
-        let pl: Vec<f64> = plants.as_array().iter().copied().collect();
-        let xs: Vec<f64> = x0.as_array().iter().copied().collect();
-        let ds: Option<Vec<f64>> = disturbance.map(|d| d.as_array().iter().copied().collect());
-        let samples = batch::samples(&pl, &xs, ds.as_deref()).map_err(ve)?;
-        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
         let metrics = py
             .detach(|| match &self.law {
                 Law::Pbc(c) => batch::run_batch(c, &samples, &opts, threads, kernel),
@@ -579,6 +592,49 @@ impl CoreController {
         let n = metrics.len();
         let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
         flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])
+    }
+
+    /// Metrics (n, 8) plus every `record_every`-th point of each trajectory:
+    /// `(metrics, t (n_rec,), q (n, n_rec, 4), qdot (n, n_rec, 4), u (n, n_rec, 3),
+    /// q_ref (n_rec, 4))`; entries after a sample diverged are NaN.
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn batch_record<'py>(
+        &self,
+        py: Python<'py>,
+        plants: PyReadonlyArray2<'py, f64>,
+        x0: PyReadonlyArray2<'py, f64>,
+        dt: f64,
+        n_steps: u64,
+        state_bound: f64,
+        threads: usize,
+        record_every: u64,
+        disturbance: Option<PyReadonlyArray2<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        let (metrics, rec) = py
+            .detach(|| match &self.law {
+                Law::Pbc(c) => batch::run_batch_record(c, &samples, &opts, threads, record_every),
+                Law::Flat(c) => batch::run_batch_record(c, &samples, &opts, threads, record_every),
+            })
+            .map_err(ve)?;
+        let n = metrics.len();
+        let n_rec = rec.n_rec;
+        let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
+        let t: Vec<f64> = (0..n_rec)
+            .map(|r| r as f64 * dt * record_every as f64)
+            .collect();
+        let d = PyDict::new(py);
+        d.set_item(
+            "metrics",
+            flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])?,
+        )?;
+        d.set_item("t", t.into_pyarray(py))?;
+        d.set_item("q", rec.q.into_pyarray(py).reshape([n, n_rec, 4])?)?;
+        d.set_item("qdot", rec.qd.into_pyarray(py).reshape([n, n_rec, 4])?)?;
+        d.set_item("u", rec.u.into_pyarray(py).reshape([n, n_rec, 3])?)?;
+        d.set_item("q_ref", rec.q_ref.into_pyarray(py).reshape([n_rec, 4])?)?;
+        Ok(d)
     }
 }
 
