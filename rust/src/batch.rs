@@ -95,6 +95,44 @@ pub enum Kernel {
     Lanes,
 }
 
+/// Closed-loop derivative of four lanes and the commanded inputs (a function rather than a
+/// closure so that it is always inlined into the AVX2 build of the caller).
+#[inline(always)]
+fn lane_deriv<C: Controller>(
+    ctrl: &C,
+    plant: &Consts<F4>,
+    dists: &[Disturbance; LANES],
+    any_dist: bool,
+    t: f64,
+    r: &C::Ref,
+    z: &[F4; 12],
+) -> ([F4; 12], [F4; 3]) {
+    let (s, c) = z[3].sin_cos();
+    let (u, ext_dot) = ctrl.law(r, z, s, c);
+    let mut up = u;
+    if any_dist {
+        for (i, d) in dists.iter().enumerate() {
+            let dv = d.eval(t);
+            for j in 0..3 {
+                up[j].0[i] = u[j].0[i] + dv[j];
+            }
+        }
+    }
+    let qdd = plant.accel(
+        &[z[0], z[1], z[2], z[3]],
+        &[z[4], z[5], z[6], z[7]],
+        &up,
+        s,
+        c,
+    );
+    let zero = F4::splat(0.0);
+    let mut zd = [zero; 12];
+    zd[..4].copy_from_slice(&z[4..8]);
+    zd[4..8].copy_from_slice(&qdd);
+    zd[8..].copy_from_slice(&ext_dot);
+    (zd, u)
+}
+
 /// Metrics of up to four samples advanced together, lane `i` holding `group[i]` (the last
 /// sample fills unused lanes, whose results are dropped).
 #[inline(always)]
@@ -114,31 +152,8 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
             z[j].0[i] = *v;
         }
     }
-    let deriv = |t: f64, r: &C::Ref, z: &[F4; 12]| -> ([F4; 12], [F4; 3]) {
-        let (s, c) = z[3].sin_cos();
-        let (u, ext_dot) = ctrl.law(r, z, s, c);
-        let mut up = u;
-        if any_dist {
-            for (i, d) in dists.iter().enumerate() {
-                let dv = d.eval(t);
-                for j in 0..3 {
-                    up[j].0[i] = u[j].0[i] + dv[j];
-                }
-            }
-        }
-        let qdd = plant.accel(
-            &[z[0], z[1], z[2], z[3]],
-            &[z[4], z[5], z[6], z[7]],
-            &up,
-            s,
-            c,
-        );
-        let mut zd = [zero; 12];
-        zd[..4].copy_from_slice(&z[4..8]);
-        zd[4..8].copy_from_slice(&qdd);
-        zd[8..].copy_from_slice(&ext_dot);
-        (zd, u)
-    };
+    let deriv =
+        |t: f64, r: &C::Ref, z: &[F4; 12]| lane_deriv(ctrl, &plant, &dists, any_dist, t, r, z);
     let axpy = |z: &[F4; 12], k: &[F4; 12], h: f64| -> [F4; 12] {
         let h = F4::splat(h);
         std::array::from_fn(|j| z[j] + k[j] * h)

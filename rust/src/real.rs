@@ -78,10 +78,23 @@ fn horner(c: &[f64; 6], x: f64) -> f64 {
 /// library.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    let ax = x.abs();
-    if ax.is_nan() || ax > SINCOS_DIRECT {
-        return f64::sin_cos(x);
+    if in_direct_range(x) {
+        sin_cos_direct(x)
+    } else {
+        f64::sin_cos(x)
     }
+}
+
+/// Whether [`sin_cos_direct`] is accurate for `x` (false for NaN and infinities).
+#[inline(always)]
+fn in_direct_range(x: f64) -> bool {
+    x.abs() <= SINCOS_DIRECT
+}
+
+/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8.
+#[inline(always)]
+fn sin_cos_direct(x: f64) -> (f64, f64) {
+    let ax = x.abs();
     // Nearest quadrant count j = round(|x| 2/pi); z = |x| - j pi/2 lies in [-pi/4, pi/4].
     let t = ax * TWO_OVER_PI + ROUNDER;
     let j = t - ROUNDER;
@@ -140,8 +153,14 @@ impl Real for F4 {
     fn sin_cos(self) -> (F4, F4) {
         let mut s = [0.0; LANES];
         let mut c = [0.0; LANES];
+        // Branch-free over all lanes (so it vectorizes); rare out-of-range lanes fixed after.
         for i in 0..LANES {
-            (s[i], c[i]) = sin_cos(self.0[i]);
+            (s[i], c[i]) = sin_cos_direct(self.0[i]);
+        }
+        if !self.0.iter().all(|x| in_direct_range(*x)) {
+            for i in 0..LANES {
+                (s[i], c[i]) = sin_cos(self.0[i]);
+            }
         }
         (F4(s), F4(c))
     }
