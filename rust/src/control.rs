@@ -233,7 +233,7 @@ impl Controller for Passivity {
         SVector::<f64, 8>::from_column_slice(x0)
     }
 
-    #[inline]
+    #[inline(always)]
     fn reference(&self, t: f64) -> Self::Ref {
         let (t0, t1) = self.traj.bounds();
         if t < t0 {
@@ -345,7 +345,7 @@ impl Controller for Flatness {
         z
     }
 
-    #[inline]
+    #[inline(always)]
     fn reference(&self, t: f64) -> FlatRef {
         let (t0, t1) = self.traj.bounds();
         if t < t0 {

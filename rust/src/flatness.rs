@@ -15,14 +15,14 @@ use crate::trajectory::Flat;
 pub type Flat3 = [[f64; 3]; 4];
 
 /// (4.2) theta_d and its first two time derivatives from flat derivatives 0..=4.
-#[inline]
+#[inline(always)]
 pub fn theta_d(p: &Params, f: &Flat) -> [f64; 3] {
     let (s, c) = sin_cos(f[0][2]);
     theta_d_sc(p, f, s, c)
 }
 
 /// [`theta_d`] with `(sin theta2, cos theta2)` supplied.
-#[inline]
+#[inline(always)]
 pub fn theta_d_sc(p: &Params, f: &Flat, s: f64, c: f64) -> [f64; 3] {
     let ml = p.ml();
     let ml2 = p.ml2();
@@ -41,7 +41,7 @@ pub fn theta_d_sc(p: &Params, f: &Flat, s: f64, c: f64) -> [f64; 3] {
 }
 
 /// Desired generalized coordinates (q_d, qd_d, qdd_d) from the flat plan (4.2).
-#[inline]
+#[inline(always)]
 pub fn desired_q(p: &Params, f: &Flat) -> [Vector4<f64>; 3] {
     let th = theta_d(p, f);
     [

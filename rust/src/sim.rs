@@ -113,7 +113,46 @@ pub fn closed_loop_ref<C: Controller>(
 }
 
 /// Integrate the closed loop from `x0`, feeding every grid point to `obs`.
+///
+/// On x86-64 CPUs with AVX2 the loop runs in a build compiled for it (chosen at run time, the
+/// same IEEE operations in the same order, so the results do not depend on the choice).
 pub fn run<C: Controller, O: Observer<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    obs: &mut O,
+) -> Outcome {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: both features were just detected on this CPU.
+            return unsafe { run_avx2(ctrl, plant, dist, x0, opts, obs) };
+        }
+    }
+    run_impl(ctrl, plant, dist, x0, opts, obs)
+}
+
+/// [`run_impl`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_avx2<C: Controller, O: Observer<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    obs: &mut O,
+) -> Outcome {
+    run_impl(ctrl, plant, dist, x0, opts, obs)
+}
+
+#[inline(always)]
+fn run_impl<C: Controller, O: Observer<C::State>>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,

@@ -133,7 +133,7 @@ impl Trajectory {
     }
 
     /// Flat outputs and their derivatives 0..=4 at time t (rest outside the breaks).
-    #[inline]
+    #[inline(always)]
     pub fn eval(&self, t: f64) -> Flat {
         let mut out = [[0.0; 3]; ORDER + 1];
         let last = self.breaks.len() - 1;
