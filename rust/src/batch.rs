@@ -258,8 +258,9 @@ pub fn run_batch<C: Controller>(
     }
     let work = |s: &[Sample]| -> Vec<Metrics> {
         match kernel {
-            Kernel::Scalar => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
-            Kernel::Lanes => run_lanes_best(ctrl, s, opts),
+            // A lone sample gains nothing from lanes (the unused lanes would still be computed).
+            Kernel::Lanes if s.len() > 1 => run_lanes_best(ctrl, s, opts),
+            _ => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
         }
     };
     if threads == 1 {

@@ -1,7 +1,7 @@
 //! Python bindings (`ppr_rs._core`): convert numpy arrays to core types, call the core with the
 //! GIL released, and map core errors to `ValueError`.
 
-use nalgebra::{Matrix4, SVector, Vector3, Vector4};
+use nalgebra::{Matrix4, Vector3, Vector4};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyReadonlyArray3, PyUntypedArrayMethods,
@@ -260,6 +260,16 @@ fn trajectory_eval<'py>(
 
 type Arr1<'py> = Bound<'py, PyArray1<f64>>;
 
+/// Evaluate `$body` with `$c` bound to the concrete controller inside a [`Law`].
+macro_rules! with_law {
+    ($law:expr, $c:ident => $body:expr) => {
+        match $law {
+            Law::Pbc($c) => $body,
+            Law::Flat($c) => $body,
+        }
+    };
+}
+
 enum Law {
     Pbc(Passivity),
     Flat(Flatness),
@@ -326,6 +336,20 @@ fn record_dict<'py>(
         }
     }
     Ok(d)
+}
+
+/// One RK4 step of the closed loop from the flat state `zs`.
+fn step_once<C: Controller>(
+    c: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    t: f64,
+    zs: &[f64],
+    dt: f64,
+) -> PyResult<Vec<f64>> {
+    let mut f = |t: f64, z: &C::State| closed_loop(c, plant, dist, t, z).0;
+    let z: C::State = state_from(zs)?;
+    Ok(rk4_step(&mut f, t, &z, dt).as_slice().to_vec())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -454,10 +478,7 @@ impl CoreController {
         let zs = z
             .as_slice()
             .map_err(|_| PyValueError::new_err("z: must be contiguous"))?;
-        let ev = match &self.law {
-            Law::Pbc(c) => c.eval(t, &state_from::<SVector<f64, 8>>(zs)?),
-            Law::Flat(c) => c.eval(t, &state_from::<SVector<f64, 12>>(zs)?),
-        };
+        let ev = with_law!(&self.law, c => c.eval(t, &state_from(zs)?));
         Ok((
             ev.u.as_slice().to_vec().into_pyarray(py),
             ev.ext_dot.as_slice().to_vec().into_pyarray(py),
@@ -503,20 +524,7 @@ impl CoreController {
         let zs = z
             .as_slice()
             .map_err(|_| PyValueError::new_err("z: must be contiguous"))?;
-        let out: Vec<f64> = match &self.law {
-            Law::Pbc(c) => {
-                let mut f = |t: f64, z: &SVector<f64, 8>| closed_loop(c, &plant, &dist, t, z).0;
-                rk4_step(&mut f, t, &state_from::<SVector<f64, 8>>(zs)?, dt)
-                    .as_slice()
-                    .to_vec()
-            }
-            Law::Flat(c) => {
-                let mut f = |t: f64, z: &SVector<f64, 12>| closed_loop(c, &plant, &dist, t, z).0;
-                rk4_step(&mut f, t, &state_from::<SVector<f64, 12>>(zs)?, dt)
-                    .as_slice()
-                    .to_vec()
-            }
-        };
+        let out = with_law!(&self.law, c => step_once(c, &plant, &dist, t, zs, dt)?);
         Ok(out.into_pyarray(py))
     }
 
@@ -541,16 +549,11 @@ impl CoreController {
         }
         let dist = self::disturbance(disturbance)?;
         let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
-        let (rec, out, ext) = match &self.law {
-            Law::Pbc(c) => {
-                let (r, o) = simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, false)?;
-                (r, o, false)
-            }
-            Law::Flat(c) => {
-                let (r, o) = simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, true)?;
-                (r, o, true)
-            }
-        };
+        let ext = self.state_dim() == 12;
+        let (rec, out) = with_law!(
+            &self.law,
+            c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext)?
+        );
         record_dict(py, rec, out, ext)
     }
 
@@ -584,10 +587,9 @@ impl CoreController {
         };
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
         let metrics = py
-            .detach(|| match &self.law {
-                Law::Pbc(c) => batch::run_batch(c, &samples, &opts, threads, kernel),
-                Law::Flat(c) => batch::run_batch(c, &samples, &opts, threads, kernel),
-            })
+            .detach(
+                || with_law!(&self.law, c => batch::run_batch(c, &samples, &opts, threads, kernel)),
+            )
             .map_err(ve)?;
         let n = metrics.len();
         let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
@@ -613,9 +615,11 @@ impl CoreController {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
         let (metrics, rec) = py
-            .detach(|| match &self.law {
-                Law::Pbc(c) => batch::run_batch_record(c, &samples, &opts, threads, record_every),
-                Law::Flat(c) => batch::run_batch_record(c, &samples, &opts, threads, record_every),
+            .detach(|| {
+                with_law!(
+                    &self.law,
+                    c => batch::run_batch_record(c, &samples, &opts, threads, record_every)
+                )
             })
             .map_err(ve)?;
         let n = metrics.len();
