@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import ppr_rs
-from ppr_rs import metrics
+from ppr_rs import cli, metrics
 from ppr_rs.cli import main
 from ppr_rs.result import SimResult
 from ppr_rs.scenario import load_scenario
@@ -259,3 +259,13 @@ def test_version_and_usage(tmp_path: Path) -> None:
     proc = _run_cli("frobnicate", cwd=tmp_path)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
+
+
+def test_paper_without_matplotlib_fails_cleanly(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(cli, "_have_matplotlib", lambda: False)
+    assert cli.main(["paper", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "matplotlib" in err[0] and "ppr_rs[plot]" in err[0]
+    assert not (tmp_path / "out").exists()

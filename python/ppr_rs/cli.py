@@ -330,6 +330,14 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _error(message: str) -> int:
     print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
     return 2
@@ -346,6 +354,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = robustness_main(args_list[1:])
         return int(status or 0)
     args = _parser().parse_args(args_list)
+    if (args.command == "paper" or args.out is not None) and not _have_matplotlib():
+        return _error("the figures need matplotlib: pip install 'ppr_rs[plot]'")
     try:
         if args.command == "paper":
             run_study(paper_scenario(), args.out, paper_names=True, save_results=args.save_results)
