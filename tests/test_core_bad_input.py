@@ -216,3 +216,17 @@ def test_core_rejects_bad_arrays_with_value_error() -> None:
     with pytest.raises(ValueError, match="disturbance"):
         core.simulate(good, np.zeros(8), 1e-3, 10, 1, 1e6, np.zeros(5))
     assert core.simulate(good, np.zeros(8), 1e-3, 10, 1, 1e6)["status"] == "ok"
+
+
+def test_trajectory_survives_pickling_read_only() -> None:
+    import pickle
+
+    traj = plan.waypoints([(0, 0, 0), (1, 0.5, 1.0), (0.2, 0.1, -0.5)], times=[0.0, 1.0, 2.5])
+    copy = pickle.loads(pickle.dumps(traj))
+    for name in ("breaks", "coeffs", "start", "goal"):
+        arr = getattr(copy, name)
+        np.testing.assert_array_equal(arr, getattr(traj, name))
+        assert not arr.flags.writeable
+    np.testing.assert_array_equal(
+        copy.eval(np.linspace(-1, 3, 9)), traj.eval(np.linspace(-1, 3, 9))
+    )

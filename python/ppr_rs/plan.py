@@ -88,6 +88,10 @@ class Trajectory:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Rebuild through __init__ on unpickling, so the copy is validated and read-only too.
+        return (Trajectory, (self.breaks, self.coeffs, self.start, self.goal))
+
     # ------------------------------------------------------------------ properties
     @property
     def t0(self) -> float:
