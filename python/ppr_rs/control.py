@@ -6,7 +6,6 @@ Rust core (``ppr_rs.simulate``) or by the pure-Python ``ppr_rs.reference``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -262,11 +261,3 @@ class FlatnessController:
 
 
 Controller = PassivityController | FlatnessController
-
-
-def _is_number(v: Any) -> bool:
-    return (
-        not isinstance(v, bool)
-        and isinstance(v, (int, float, np.integer, np.floating))
-        and math.isfinite(v)
-    )
