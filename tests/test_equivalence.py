@@ -207,3 +207,55 @@ def test_two_second_closed_loops_match_reference(scenario: tuple[object, ...]) -
     if rust.extension is not None:
         assert py.extension is not None
         close(rust.extension, py.extension, 1e-9)
+
+
+@st.composite
+def disturbances(draw: st.DrawFn) -> ppr_rs.Disturbance:
+    return ppr_rs.Disturbance(
+        constant=draw(vec(3, -0.3, 0.3)),
+        step=draw(vec(3, -0.5, 0.5)),
+        step_time=draw(vec(3, 0.0, 2.0)),
+        sin_amp=draw(vec(3, 0.0, 0.3)),
+        sin_freq=draw(vec(3, 0.0, 10.0)),
+        sin_phase=draw(vec(3, -3.0, 3.0)),
+    )
+
+
+@settings(max_examples=8)
+@given(scenarios(), disturbances())
+def test_disturbed_closed_loops_match_reference(
+    scenario: tuple[object, ...], dist: ppr_rs.Disturbance
+) -> None:
+    ctrl, x0, plant = scenario
+    kwargs = {"x0": x0, "t_final": 2.0, "dt": 5e-3, "plant": plant, "state_bound": 1e3}
+    rust = ppr_rs.simulate(ctrl, disturbance=dist, **kwargs)  # type: ignore[arg-type]
+    py = ref.simulate(ctrl, disturbance=dist, **kwargs)  # type: ignore[arg-type]
+    assert rust.status == py.status
+    for name in ("q", "qdot", "u"):
+        close(getattr(rust, name), getattr(py, name), 1e-9)
+    # The disturbance really acted: the undisturbed run differs.
+    calm = ppr_rs.simulate(ctrl, **kwargs)  # type: ignore[arg-type]
+    if dist.active and rust.status == "ok" and calm.status == "ok":
+        assert not np.array_equal(calm.q, rust.q)
+
+
+@given(
+    st.one_of(pbc_controllers(), flatness_controllers()),
+    finite(-1.0, 5.0),
+    q_states(),
+    rates(),
+    vec(4, -2.0, 2.0),
+    disturbances(),
+)
+def test_disturbed_rk4_step_matches_reference(
+    ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController,
+    t: float,
+    q: FloatArray,
+    qd: FloatArray,
+    ext: FloatArray,
+    dist: ppr_rs.Disturbance,
+) -> None:
+    z = np.concatenate([q, qd] if ctrl.kind == "pbc" else [q, qd, ext])
+    p = ctrl.params
+    rust = core_controller(ctrl).rk4_step(p.as_array(), t, z, 1e-2, dist.as_array())
+    close(rust, ref.rk4_step(ctrl, p, t, z, 1e-2, dist), 1e-12)

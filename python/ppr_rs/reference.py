@@ -30,6 +30,7 @@ import numpy.typing as npt
 
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
+from .disturbance import Disturbance
 from .params import RobotParams
 from .result import SimResult, SimulationDiverged
 
@@ -636,7 +637,11 @@ def _evaluate(
 
 
 def closed_loop_rhs(
-    controller: Controller, plant: RobotParams, t: float, z: ArrayLike
+    controller: Controller,
+    plant: RobotParams,
+    t: float,
+    z: ArrayLike,
+    disturbance: Disturbance | None = None,
 ) -> FloatArray:
     """Closed-loop state derivative.
 
@@ -650,6 +655,8 @@ def closed_loop_rhs(
         Time [s].
     z : array_like, shape (8,) or (12,)
         ``[q, q̇]`` for the PBC, ``[q, q̇, ext]`` for the flatness controller.
+    disturbance : Disturbance, optional
+        Added to the controller's command at the plant.
 
     Returns
     -------
@@ -658,6 +665,8 @@ def closed_loop_rhs(
     za = np.asarray(z, dtype=np.float64)
     _check_q("z", za, 12 if isinstance(controller, FlatnessController) else 8)
     u, ctrl_dot, _ = _evaluate(controller, t, za)
+    if disturbance is not None:
+        u = u + disturbance(t)
     return np.concatenate([plant_rhs(plant, za[:8], u), ctrl_dot])
 
 
@@ -674,7 +683,12 @@ def rk4(
 
 
 def rk4_step(
-    controller: Controller, plant: RobotParams, t: float, z: ArrayLike, dt: float
+    controller: Controller,
+    plant: RobotParams,
+    t: float,
+    z: ArrayLike,
+    dt: float,
+    disturbance: Disturbance | None = None,
 ) -> FloatArray:
     """One RK4 step of the closed loop, the control law evaluated at each of the four stages.
 
@@ -694,7 +708,7 @@ def rk4_step(
     ndarray
         The state at ``t + dt``.
     """
-    return rk4(lambda tt, zz: closed_loop_rhs(controller, plant, tt, zz), t, z, dt)
+    return rk4(lambda tt, zz: closed_loop_rhs(controller, plant, tt, zz, disturbance), t, z, dt)
 
 
 # ============================================================================ simulation
@@ -710,6 +724,7 @@ def simulate(
     *,
     strict: bool = False,
     state_bound: float = STATE_BOUND,
+    disturbance: Disturbance | None = None,
 ) -> SimResult:
     """Closed-loop simulation with fixed-step RK4 (the reference for ``ppr_rs.simulate``).
 
@@ -735,6 +750,8 @@ def simulate(
         Raise :class:`~ppr_rs.result.SimulationDiverged` instead of returning a diverged result.
     state_bound : float
         A run diverges when a closed-loop state entry is non-finite or exceeds this magnitude.
+    disturbance : Disturbance, optional
+        Additive input disturbance at the plant (``u`` records the controller's command).
 
     Returns
     -------
@@ -757,6 +774,10 @@ def simulate(
             f"got {type(controller).__name__}"
         )
     cfg = sim_config(controller.params, x0, t_final, dt, plant, record_every, state_bound)
+    if disturbance is not None and not isinstance(disturbance, Disturbance):
+        raise TypeError(
+            f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}"
+        )
     with_ext = isinstance(controller, FlatnessController)
     if isinstance(controller, FlatnessController):
         z = np.concatenate([cfg.x0, controller.extension0])
@@ -771,7 +792,7 @@ def simulate(
     ext_rec = np.empty((n_rec, 4)) if with_ext else None
 
     def rhs(tt: float, zz: FloatArray) -> FloatArray:
-        return closed_loop_rhs(controller, cfg.plant, tt, zz)
+        return closed_loop_rhs(controller, cfg.plant, tt, zz, disturbance)
 
     n_kept = 0
     status, t_div, message = (
