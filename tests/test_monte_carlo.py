@@ -602,3 +602,23 @@ def test_recording_is_capped_and_validated() -> None:
         ppr_rs.monte_carlo(ctrl, n=2, t_final=1.0, record_every=0)
     with pytest.raises(TypeError, match="record_every"):
         ppr_rs.monte_carlo(ctrl, n=2, t_final=1.0, record_every=2.5)  # type: ignore[arg-type]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+@pytest.mark.parametrize("where", ["simulate", "one_long_sample"])
+def test_ctrl_c_stops_a_single_long_run_within_a_second(pbc: Any, where: str) -> None:
+    # One run of about 20 s (2e7 steps): the core itself must notice the signal.
+    timer = threading.Timer(0.3, os.kill, args=(os.getpid(), signal.SIGINT))
+    t0 = time.perf_counter()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            if where == "simulate":
+                ppr_rs.simulate(pbc, t_final=20_000.0, dt=1e-3, record_every=10_000)
+            else:
+                ppr_rs.monte_carlo(pbc, n=1, t_final=20_000.0, threads=1, progress=False)
+    finally:
+        timer.cancel()
+    assert time.perf_counter() - t0 < 1.3
+    tiny_run_works(pbc)
+    assert ppr_rs.simulate(pbc, t_final=0.5).status == "ok"

@@ -182,6 +182,10 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     let h6 = F4::splat(h / 6.0);
     let mut r_now = ctrl.reference(0.0);
     for k in 0..opts.n_steps {
+        if opts.cancelled_at(k) {
+            outcome = [Outcome::Cancelled { step: k }; LANES];
+            return (0..n).map(|i| acc[i].finish(outcome[i])).collect();
+        }
         let t = k as f64 * h;
         let t_mid = t + half;
         let t_next = (k + 1) as f64 * h;

@@ -1,6 +1,9 @@
 //! Closed-loop simulation: plant (2.2) + control law, integrated by RK4 with the law evaluated
 //! at every stage; observers record or summarise each step.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
 use nalgebra::Vector4;
 
 use crate::control::{ControlEval, Controller, LoopState};
@@ -15,8 +18,11 @@ pub const MAX_STEPS: u64 = 2_000_000_000;
 /// Largest number of recorded samples one run may hold.
 pub const MAX_RECORDS: u64 = 20_000_000;
 
+/// Steps between two looks at the cancellation flag (a power of two minus one, as a mask).
+pub const CANCEL_CHECK_MASK: u64 = 1023;
+
 /// Validated integration settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Options {
     /// Step [s].
     pub dt: f64,
@@ -24,6 +30,9 @@ pub struct Options {
     pub n_steps: u64,
     /// The run diverges when an entry of the closed-loop state exceeds this in magnitude.
     pub state_bound: f64,
+    /// When set and raised, runs stop early with [`Outcome::Cancelled`] (checked every 1024
+    /// steps).
+    pub cancel: Option<Arc<AtomicBool>>,
 }
 
 impl Options {
@@ -51,6 +60,7 @@ impl Options {
             dt,
             n_steps,
             state_bound,
+            cancel: None,
         })
     }
 }
@@ -67,6 +77,24 @@ pub enum Outcome {
         /// Its time [s].
         t: f64,
     },
+    /// Stopped at grid point `step` because [`Options::cancel`] was raised.
+    Cancelled {
+        /// The grid point reached.
+        step: u64,
+    },
+}
+
+impl Options {
+    /// Whether the run was asked to stop (looked at on grid points `k` with
+    /// `k & CANCEL_CHECK_MASK == 0` only).
+    #[inline(always)]
+    pub fn cancelled_at(&self, k: u64) -> bool {
+        k & CANCEL_CHECK_MASK == 0
+            && self
+                .cancel
+                .as_ref()
+                .is_some_and(|c| c.load(Ordering::Relaxed))
+    }
 }
 
 /// Receives the closed-loop state and the control evaluation at every grid time `k * dt`,
@@ -166,6 +194,9 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     let mut z = ctrl.initial(x0);
     let mut r_now = ctrl.reference(0.0);
     for k in 0..opts.n_steps {
+        if opts.cancelled_at(k) {
+            return Outcome::Cancelled { step: k };
+        }
         // Stage times t, t + h/2 (twice) and t + h; the reference is evaluated once per
         // distinct time and the last one is reused by the next step.
         let t = k as f64 * h;
@@ -371,6 +402,16 @@ impl MetricsAcc {
                 diverged: false,
                 t_diverged: f64::NAN,
             },
+            Outcome::Cancelled { .. } => Metrics {
+                rms_error: f64::NAN,
+                max_error: f64::NAN,
+                final_error: f64::NAN,
+                effort_l2: f64::NAN,
+                effort_peak: f64::NAN,
+                max_deflection: f64::NAN,
+                diverged: false,
+                t_diverged: f64::NAN,
+            },
             Outcome::Diverged { t, .. } => Metrics {
                 rms_error: f64::NAN,
                 max_error: f64::NAN,
@@ -528,8 +569,28 @@ mod tests {
                 assert!((t - 1.01).abs() < 1e-12);
                 assert_eq!(rec.len(), 101);
             }
-            Outcome::Completed => panic!("should diverge"),
+            other => panic!("should diverge, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_raised_flag_cancels_the_run() {
+        let p = Params::default();
+        let c = Passivity::new(p, paper_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let mut opts = Options::new(1e-3, 40_000, 1e6).unwrap();
+        let flag = Arc::new(AtomicBool::new(false));
+        opts.cancel = Some(Arc::clone(&flag));
+        let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+        let mut acc = MetricsAcc::new(1e-3);
+        assert_eq!(
+            run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc),
+            Outcome::Completed
+        );
+        flag.store(true, Ordering::Relaxed);
+        let mut acc = MetricsAcc::new(1e-3);
+        let out = run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc);
+        assert_eq!(out, Outcome::Cancelled { step: 0 });
+        assert!(acc.finish(out).rms_error.is_nan());
     }
 
     #[test]

@@ -6,7 +6,11 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyReadonlyArray3, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyValueError;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::time::Duration;
+
+use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -334,6 +338,9 @@ fn record_dict<'py>(
             d.set_item("t_diverged", t)?;
             d.set_item("step_diverged", step)?;
         }
+        Outcome::Cancelled { .. } => {
+            return Err(PyKeyboardInterrupt::new_err("the run was cancelled"));
+        }
     }
     Ok(d)
 }
@@ -364,8 +371,51 @@ fn simulate_with<C: Controller>(
     has_ext: bool,
 ) -> PyResult<(Recorder, Outcome)> {
     let mut rec = Recorder::new(opts, every, has_ext).map_err(ve)?;
-    let out = py.detach(|| sim::run(ctrl, plant, dist, x0, opts, &mut rec));
+    let out = interruptible(py, opts, |opts| {
+        sim::run(ctrl, plant, dist, x0, opts, &mut rec)
+    })?;
     Ok((rec, out))
+}
+
+/// Run `work` on a worker thread, the GIL released, while this thread looks for signals every
+/// 50 ms: on Ctrl-C it raises the run's cancel flag (the core stops within 1024 steps), waits for
+/// the worker and returns the `KeyboardInterrupt`, leaving the interpreter usable.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    opts: &Options,
+    work: impl FnOnce(&Options) -> T + Send,
+) -> PyResult<T> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let mut opts = opts.clone();
+    opts.cancel = Some(Arc::clone(&flag));
+    let opts = &opts;
+    let slot: (Mutex<Option<T>>, Condvar) = (Mutex::new(None), Condvar::new());
+    let slot = &slot;
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            let value = work(opts);
+            let (m, cv) = slot;
+            *m.lock().unwrap_or_else(PoisonError::into_inner) = Some(value);
+            cv.notify_all();
+        });
+        loop {
+            let done = py.detach(|| {
+                let (m, cv) = slot;
+                let guard = m.lock().unwrap_or_else(PoisonError::into_inner);
+                let (mut guard, _) = cv
+                    .wait_timeout_while(guard, Duration::from_millis(50), |v| v.is_none())
+                    .unwrap_or_else(PoisonError::into_inner);
+                guard.take()
+            });
+            if let Some(value) = done {
+                return Ok(value);
+            }
+            if let Err(e) = py.check_signals() {
+                flag.store(true, Ordering::Relaxed);
+                return Err(e);
+            }
+        }
+    })
 }
 
 /// Validate the arrays of a batch call into core samples and options.
@@ -586,11 +636,12 @@ impl CoreController {
             }
         };
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        let metrics = py
-            .detach(
-                || with_law!(&self.law, c => batch::run_batch(c, &samples, &opts, threads, kernel)),
-            )
-            .map_err(ve)?;
+        let metrics = interruptible(
+            py,
+            &opts,
+            |opts| with_law!(&self.law, c => batch::run_batch(c, &samples, opts, threads, kernel)),
+        )?
+        .map_err(ve)?;
         let n = metrics.len();
         let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
         flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])
@@ -614,14 +665,13 @@ impl CoreController {
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        let (metrics, rec) = py
-            .detach(|| {
-                with_law!(
-                    &self.law,
-                    c => batch::run_batch_record(c, &samples, &opts, threads, record_every)
-                )
-            })
-            .map_err(ve)?;
+        let (metrics, rec) = interruptible(py, &opts, |opts| {
+            with_law!(
+                &self.law,
+                c => batch::run_batch_record(c, &samples, opts, threads, record_every)
+            )
+        })?
+        .map_err(ve)?;
         let n = metrics.len();
         let n_rec = rec.n_rec;
         let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
