@@ -8,8 +8,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use rayon::prelude::*;
 
-use crate::control::ControlEval;
-use crate::control::{Controller, LoopState};
+use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{Error, Result};
 use crate::model::Consts;
