@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .params import RobotParams
+from .params import RobotParams, check_real
 
 __all__ = ["MAX_RECORDS", "MAX_STEPS", "PAPER_X0", "STATE_BOUND", "SimConfig", "sim_config"]
 
@@ -37,12 +37,34 @@ class SimConfig:
     plant: RobotParams
 
 
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    return float(value)
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """Return ``value`` as an int >= ``minimum``, or raise TypeError/ValueError naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__}")
+    v = int(value)
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+    return v
+
+
+def horizon(t_final: Any, dt: Any, state_bound: Any) -> tuple[float, float, int, float]:
+    """Check the horizon, the step and the divergence bound; return
+    ``(t_final, dt, n_steps, state_bound)``. Raises ValueError/TypeError naming the field."""
+    tf = check_real("t_final", t_final)
+    if not math.isfinite(tf) or tf <= 0:
+        raise ValueError(f"t_final must be finite and > 0, got {tf}")
+    h = check_real("dt", dt)
+    if not math.isfinite(h) or h <= 0:
+        raise ValueError(f"dt must be finite and > 0, got {h}")
+    bound = check_real("state_bound", state_bound)
+    if not bound > 0:
+        raise ValueError(f"state_bound must be > 0, got {bound}")
+    ratio = tf / h
+    if ratio > MAX_STEPS:
+        raise ValueError(
+            f"t_final/dt = {ratio:.3g} steps exceeds the cap of {MAX_STEPS:.3g} steps; raise dt"
+        )
+    return tf, h, steps_for(tf, h), bound
 
 
 def steps_for(t_final: float, dt: float) -> int:
@@ -77,28 +99,8 @@ def sim_config(
         raise ValueError(f"x0 must have 8 values (q and qdot), got shape {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError(f"x0 must be finite, got {x.tolist()}")
-    tf = _real("t_final", t_final)
-    if not math.isfinite(tf) or tf <= 0:
-        raise ValueError(f"t_final must be finite and > 0, got {tf}")
-    h = _real("dt", dt)
-    if not math.isfinite(h) or h <= 0:
-        raise ValueError(f"dt must be finite and > 0, got {h}")
-    if isinstance(record_every, (bool, np.bool_)) or not isinstance(
-        record_every, (int, np.integer)
-    ):
-        raise TypeError(f"record_every must be an int, got {type(record_every).__name__}")
-    rec = int(record_every)
-    if rec < 1:
-        raise ValueError(f"record_every must be >= 1, got {rec}")
-    bound = _real("state_bound", state_bound)
-    if not bound > 0:
-        raise ValueError(f"state_bound must be > 0, got {bound}")
-    ratio = tf / h
-    if ratio > MAX_STEPS:
-        raise ValueError(
-            f"t_final/dt = {ratio:.3g} steps exceeds the cap of {MAX_STEPS:.3g} steps; raise dt"
-        )
-    n_steps = steps_for(tf, h)
+    tf, h, n_steps, bound = horizon(t_final, dt, state_bound)
+    rec = check_int("record_every", record_every, 1)
     n_records = n_steps // rec + 1
     if n_records > MAX_RECORDS:
         raise ValueError(

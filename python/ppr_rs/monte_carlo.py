@@ -57,12 +57,12 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ._validate import MAX_STEPS, PAPER_X0, STATE_BOUND, steps_for
+from ._validate import PAPER_X0, STATE_BOUND, check_int, horizon
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .metrics import METRIC_NAMES
-from .params import PARAM_NAMES, RobotParams
-from .sim import check_controller, core_controller
+from .params import PARAM_NAMES, RobotParams, check_real
+from .sim import check_controller, core_array, core_controller
 
 __all__ = [
     "DISTURBANCE_INPUTS",
@@ -375,7 +375,7 @@ def relative_ranges(
     """
     if not isinstance(nominal, RobotParams):
         raise TypeError(f"nominal must be a RobotParams, got {type(nominal).__name__}")
-    f = _real("fraction", fraction)
+    f = check_real("fraction", fraction)
     if not (math.isfinite(f) and 0.0 <= f < 1.0):
         raise ValueError(f"fraction must be in [0, 1), got {f}")
     unknown = sorted(set(names) - set(PARAM_NAMES))
@@ -385,23 +385,6 @@ def relative_ranges(
 
 
 # ----------------------------------------------------------------------------- validation
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    return float(value)
-
-
-def _int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__}")
-    v = int(value)
-    if v < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {v}")
-    return v
 
 
 def _seed_sequence(seed: Any) -> tuple[np.random.SeedSequence, int | np.random.SeedSequence]:
@@ -488,8 +471,8 @@ def _draw(
     if isinstance(spec, (tuple, list)):
         if len(spec) != 2:
             raise ValueError(f"{label}: a range must be (low, high), got {len(spec)} values")
-        low = _real(f"{label} low", spec[0])
-        high = _real(f"{label} high", spec[1])
+        low = check_real(f"{label} low", spec[0])
+        high = check_real(f"{label} high", spec[1])
         if not (math.isfinite(low) and math.isfinite(high)):
             raise ValueError(f"{label}: range bounds must be finite, got ({low}, {high})")
         if low > high:
@@ -651,7 +634,7 @@ def sample_inputs(
     disturbance : ndarray, shape (n, 18), or None
     """
     check_controller(controller)
-    nn = _int("n", n, 1)
+    nn = check_int("n", n, 1)
     root, _ = _seed_sequence(seed)
     return (
         _plant_table(plant, controller.params, nn, root),
@@ -705,11 +688,11 @@ def run_chunk(
         ``q (k, n_rec, 4)``, ``qdot (k, n_rec, 4)``, ``u (k, n_rec, 3)``, ``q_ref (n_rec, 4)``.
     """
     core = core_controller(controller)
-    dist = None if disturbance is None else _aligned(disturbance)
+    dist = None if disturbance is None else core_array(disturbance)
     if record_every is not None:
         rec: dict[str, Any] = core.batch_record(
-            _aligned(plant),
-            _aligned(x0),
+            core_array(plant),
+            core_array(x0),
             float(dt),
             int(n_steps),
             float(state_bound),
@@ -719,8 +702,8 @@ def run_chunk(
         )
         return rec
     out = core.batch(
-        _aligned(plant),
-        _aligned(x0),
+        core_array(plant),
+        core_array(x0),
         float(dt),
         int(n_steps),
         float(state_bound),
@@ -728,12 +711,6 @@ def run_chunk(
         dist,
     )
     return np.asarray(out, dtype=np.float64)
-
-
-def _aligned(a: npt.ArrayLike) -> FloatArray:
-    # Arrays deserialised from out-of-band buffers (Dask) can be unaligned; the core needs
-    # aligned, C-contiguous float64.
-    return np.require(a, dtype=np.float64, requirements=["C", "A"])
 
 
 class _Progress(Protocol):
@@ -983,20 +960,9 @@ def monte_carlo(
         Ctrl-C; the run stops after the chunk in flight (pending executor tasks are cancelled).
     """
     check_controller(controller)
-    nn = _int("n", n, 1)
+    nn = check_int("n", n, 1)
     root, seed_used = _seed_sequence(seed)
-    tf = _real("t_final", t_final)
-    if not (math.isfinite(tf) and tf > 0):
-        raise ValueError(f"t_final must be finite and > 0, got {tf}")
-    h = _real("dt", dt)
-    if not (math.isfinite(h) and h > 0):
-        raise ValueError(f"dt must be finite and > 0, got {h}")
-    if tf / h > MAX_STEPS:
-        raise ValueError(f"t_final/dt = {tf / h:.3g} steps exceeds the cap of {MAX_STEPS:.3g}")
-    n_steps = steps_for(tf, h)
-    bound = _real("state_bound", state_bound)
-    if not bound > 0:
-        raise ValueError(f"state_bound must be > 0, got {bound}")
+    tf, h, n_steps, bound = horizon(t_final, dt, state_bound)
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise TypeError(
             f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
@@ -1004,11 +970,11 @@ def monte_carlo(
     if threads is None:
         nthreads = 1 if executor is not None else max(1, os.cpu_count() or 1)
     else:
-        nthreads = _int("threads", threads, 1)
+        nthreads = check_int("threads", threads, 1)
         if nthreads > MAX_THREADS:
             raise ValueError(f"threads must be <= {MAX_THREADS}, got {nthreads}")
-    chunk = None if chunk_size is None else _int("chunk_size", chunk_size, 1)
-    rec_every = None if record_every is None else _int("record_every", record_every, 1)
+    chunk = None if chunk_size is None else check_int("chunk_size", chunk_size, 1)
+    rec_every = None if record_every is None else check_int("record_every", record_every, 1)
     n_rec = None if rec_every is None else n_steps // rec_every + 1
     if n_rec is not None and nn * n_rec * 11 > MAX_RECORD_VALUES:
         raise ValueError(
