@@ -39,21 +39,15 @@ def _state_without_core(state: dict[str, Any]) -> dict[str, Any]:
 
 
 def _restore_state(obj: object, state: dict[str, Any]) -> None:
-    # Serialisers with out-of-band buffers (Dask) may hand back arrays that are unaligned or
-    # not contiguous, which the core refuses: restore aligned, C-contiguous, read-only copies.
+    # Serialisers with out-of-band buffers (Dask) may hand back arrays that are unaligned, not
+    # contiguous or writeable: restore C-contiguous, read-only copies. (The plan rebuilds itself
+    # through its constructor, see Trajectory.__reduce__.)
     for key, value in state.items():
         if key == "_core_cache":
             continue
         if isinstance(value, np.ndarray):
             value = np.array(value, order="C", copy=True)
             value.setflags(write=False)
-        elif isinstance(value, Trajectory):
-            value = Trajectory(
-                np.array(value.breaks, order="C", copy=True),
-                np.array(value.coeffs, order="C", copy=True),
-                start=None if value.start is None else np.array(value.start, copy=True),
-                goal=None if value.goal is None else np.array(value.goal, copy=True),
-            )
         obj.__dict__[key] = value
 
 

@@ -12,11 +12,13 @@ from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
 from .result import SimResult, SimulationDiverged
 
-__all__ = ["core_controller", "simulate"]
+__all__ = ["core_array", "core_controller", "simulate"]
 
 
-def _f64(a: Any) -> np.ndarray[Any, np.dtype[np.float64]]:
-    return np.ascontiguousarray(a, dtype=np.float64)
+def core_array(a: Any) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """``a`` as the core takes arrays: aligned, C-contiguous float64 (a copy only when needed;
+    arrays deserialised from out-of-band buffers, as Dask sends them, can be unaligned)."""
+    return np.require(a, dtype=np.float64, requirements=["C", "A"])
 
 
 def core_controller(controller: PassivityController | FlatnessController) -> Any:
@@ -26,17 +28,18 @@ def core_controller(controller: PassivityController | FlatnessController) -> Any
         return cached
     tr = controller.traj
     args = (
-        _f64(controller.params.as_array()),
-        _f64(tr.breaks),
-        _f64(tr.coeffs),
-        _f64(tr.start),
-        _f64(tr.goal),
+        core_array(controller.params.as_array()),
+        core_array(tr.breaks),
+        core_array(tr.coeffs),
+        core_array(tr.start),
+        core_array(tr.goal),
     )
     if isinstance(controller, PassivityController):
-        core = _core.CoreController.pbc(*args, _f64(controller.lam), _f64(controller.kv))
+        gains = (core_array(controller.lam), core_array(controller.kv))
+        core = _core.CoreController.pbc(*args, *gains)
     elif isinstance(controller, FlatnessController):
         core = _core.CoreController.flatness(
-            *args, _f64(controller.beta), _f64(controller.extension0)
+            *args, core_array(controller.beta), core_array(controller.extension0)
         )
     else:  # pragma: no cover - guarded by callers
         raise TypeError(
@@ -116,7 +119,7 @@ def simulate(
     dist = check_disturbance(disturbance)
     core = core_controller(controller)
     out = core.simulate(
-        _f64(cfg.plant.as_array()),
+        core_array(cfg.plant.as_array()),
         cfg.x0,
         cfg.dt,
         cfg.n_steps,
