@@ -9,24 +9,14 @@ use _core::flatness::{extension_inverse, flat_from_state, theta_d};
 use _core::integrate::rk4_step;
 use _core::model::{forward_dynamics, mass_matrix};
 use _core::sim::{closed_loop, run, MetricsAcc, Options};
+use _core::trajectory::rest_to_rest_tour;
 use _core::{Params, Trajectory};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{SVector, Vector3, Vector4};
 
-const STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
-
 fn paper_plan() -> Trajectory {
     let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
-    let mut c = Vec::new();
-    for (x, y) in a.iter().zip(&b) {
-        for (j, s) in STEP.iter().enumerate() {
-            c.push(if j == 0 { *x } else { 0.0 } + (y - x) * s);
-        }
-    }
-    Trajectory::new(&[10.0, 30.0], &c, 10)
-        .unwrap()
-        .with_holds(a, b)
-        .unwrap()
+    rest_to_rest_tour(&[a, b], &[10.0, 30.0]).unwrap()
 }
 
 fn pieces(cr: &mut Criterion) {

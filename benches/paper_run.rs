@@ -9,9 +9,8 @@ use _core::batch::{run_batch, samples, Kernel};
 use _core::control::{Flatness, Passivity};
 use _core::disturbance::Disturbance;
 use _core::sim::{run, Options, Recorder};
-use _core::{Params, Trajectory};
-
-const STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+use _core::trajectory::rest_to_rest_tour;
+use _core::Params;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -24,15 +23,7 @@ fn main() {
         Kernel::Scalar
     };
     let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
-    let mut c = Vec::new();
-    for (x, y) in a.iter().zip(&b) {
-        for (j, s) in STEP.iter().enumerate() {
-            c.push(if j == 0 { *x } else { 0.0 } + (y - x) * s);
-        }
-    }
-    let traj = Trajectory::new(&[10.0, 30.0], &c, 10)
-        .and_then(|t| t.with_holds(a, b))
-        .expect("valid plan");
+    let traj = rest_to_rest_tour(&[a, b], &[10.0, 30.0]).expect("valid plan");
     let p = Params::default();
     // Four samples, so both kernels do the same work (one lane group).
     let plants: Vec<f64> = (0..4).flat_map(|_| p.to_array()).collect();

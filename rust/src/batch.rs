@@ -240,7 +240,7 @@ unsafe fn run_lanes_avx2<C: Controller>(
 fn run_lanes_best<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<Metrics> {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if crate::real::has_avx2_fma() {
             // SAFETY: both features were just detected on this CPU.
             return unsafe { run_lanes_avx2(ctrl, group, opts) };
         }
@@ -447,7 +447,7 @@ mod tests {
         use crate::control::Flatness;
         use crate::trajectory::rest_to_rest_tour;
         let p = Params::default();
-        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]);
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]).unwrap();
         let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
         let fl =
             Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.1, 0.0, -0.1, 0.0]).unwrap();
@@ -490,7 +490,7 @@ mod tests {
         use crate::sim::Recorder;
         use crate::trajectory::rest_to_rest_tour;
         let p = Params::default();
-        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]);
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]).unwrap();
         let c = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
         let plants: Vec<f64> = (0..3)
             .flat_map(|i| [5.0 + i as f64, 0.5, 0.4, 0.2, 2.0])

@@ -110,6 +110,14 @@ fn sin_cos_direct(x: f64) -> (f64, f64) {
     (if s_neg { -s0 } else { s0 }, if c_neg { -c0 } else { c0 })
 }
 
+/// Whether this x86-64 CPU has AVX2 and FMA, so that the builds compiled for them may run
+/// (detected once by the standard library, then cached).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub fn has_avx2_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
 /// Number of lanes in [`F4`].
 pub const LANES: usize = 4;
 

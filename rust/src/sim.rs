@@ -154,7 +154,7 @@ pub fn run<C: Controller, O: Observer<C::State>>(
 ) -> Outcome {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if crate::real::has_avx2_fma() {
             // SAFETY: both features were just detected on this CPU.
             return unsafe { run_avx2(ctrl, plant, dist, x0, opts, obs) };
         }
@@ -449,6 +449,7 @@ mod tests {
     fn paper_plan() -> Trajectory {
         let th = std::f64::consts::FRAC_PI_4;
         crate::trajectory::rest_to_rest_tour(&[[0.5, 0.5, th], [1.5, 1.5, th]], &[10.0, 30.0])
+            .unwrap()
     }
 
     struct Energy(Vec<f64>, Params);

@@ -165,14 +165,19 @@ impl Trajectory {
     }
 }
 
-/// Coefficients g^0..g^9 of the rest-to-rest step p(g) = 126g^5 - 420g^6 + 540g^7 - 315g^8 + 70g^9.
-#[cfg(test)]
-pub(crate) const REST_STEP: [f64; 10] =
-    [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+/// Coefficients g^0..g^9 of the rest-to-rest step p(g) = 126g^5 - 420g^6 + 540g^7 - 315g^8 + 70g^9
+/// (four vanishing derivatives at both ends; the Section 5 step, corrected).
+pub const REST_STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
 
-/// A rest-to-rest tour through `points` arriving at `times` (test helper).
-#[cfg(test)]
-pub(crate) fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Trajectory {
+/// A tour through `points` (flat outputs) arriving at `times`, at rest at each point: the same
+/// plan as the Python `plan.waypoints` (`plan.rest_to_rest` for two points).
+pub fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Result<Trajectory> {
+    if points.len() < 2 || points.len() != times.len() {
+        return Err(Error::invalid(
+            "points",
+            "need at least two points, one time per point",
+        ));
+    }
     let mut c = Vec::new();
     for w in points.windows(2) {
         for (a, b) in w[0].iter().zip(&w[1]) {
@@ -181,10 +186,7 @@ pub(crate) fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Trajector
             }
         }
     }
-    Trajectory::new(times, &c, REST_STEP.len())
-        .unwrap()
-        .with_holds(points[0], points[points.len() - 1])
-        .unwrap()
+    Trajectory::new(times, &c, REST_STEP.len())?.with_holds(points[0], points[points.len() - 1])
 }
 
 #[cfg(test)]
@@ -192,7 +194,7 @@ mod tests {
     use super::*;
 
     fn rest_to_rest(a: [f64; 3], b: [f64; 3], t0: f64, t1: f64) -> Trajectory {
-        rest_to_rest_tour(&[a, b], &[t0, t1])
+        rest_to_rest_tour(&[a, b], &[t0, t1]).unwrap()
     }
 
     #[test]
@@ -239,7 +241,7 @@ mod tests {
     fn segments_join_continuously() {
         // Two legs: breaks 0, 1, 3.
         let pts = [[0.0, 0.0, 0.0], [1.0, 2.0, 0.5], [-1.0, 0.0, 1.0]];
-        let tr = rest_to_rest_tour(&pts, &[0.0, 1.0, 3.0]);
+        let tr = rest_to_rest_tour(&pts, &[0.0, 1.0, 3.0]).unwrap();
         let a = tr.eval(1.0 - 1e-9);
         let b = tr.eval(1.0);
         for i in 0..3 {
@@ -251,6 +253,16 @@ mod tests {
 
     #[test]
     fn rejects_bad_plans() {
+        assert_eq!(
+            rest_to_rest_tour(&[[0.0; 3]], &[0.0]).unwrap_err().field(),
+            "points"
+        );
+        assert_eq!(
+            rest_to_rest_tour(&[[0.0; 3]; 2], &[1.0, 0.5])
+                .unwrap_err()
+                .field(),
+            "breaks"
+        );
         assert_eq!(
             Trajectory::new(&[1.0, 1.0], &[0.0; 3], 1)
                 .unwrap_err()
