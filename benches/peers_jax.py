@@ -77,8 +77,9 @@ def _make_plan(plan: FloatArray) -> Any:
     return ref
 
 
-def _plant_qdd(pp: Any, q2: Any, q3: Any, w: Any, s: Any, c: Any, f1: Any, f2: Any, tq: Any
-               ) -> tuple[Any, Any, Any, Any]:
+def _plant_qdd(
+    pp: Any, q2: Any, q3: Any, w: Any, s: Any, c: Any, f1: Any, f2: Any, tq: Any
+) -> tuple[Any, Any, Any, Any]:
     """(2.2) accelerations with the closed-form 3x3 block solve (plant parameters ``pp``)."""
     big_m, m, length, inertia, k = pp[0], pp[1], pp[2], pp[3], pp[4]
     ml = m * length
@@ -259,7 +260,13 @@ class JaxPeer:
                 jnp.maximum(peak, jnp.abs(u[0])), jnp.maximum(jnp.abs(u[1]), jnp.abs(u[2]))
             )
             return (
-                npts + 1, sum_e2 + ee, jnp.maximum(max_e, en), en, effort, u2, peak,
+                npts + 1,
+                sum_e2 + ee,
+                jnp.maximum(max_e, en),
+                en,
+                effort,
+                u2,
+                peak,
                 jnp.maximum(max_phi, jnp.abs(z[3] - z[2])),
             )
 
@@ -285,14 +292,22 @@ class JaxPeer:
             z, ok, t_div, acc = lax.fori_loop(0, n, body, (z0, jnp.bool_(True), jnp.nan, acc0))
             _, u, r = rhs(jnp.float64(n * h), z, pp)
             npts, sum_e2, max_e, last_e, effort, _, peak, max_phi = metrics_push(acc, z, u, r)
-            vals = jnp.stack([
-                jnp.sqrt(sum_e2 / npts.astype(jnp.float64)), max_e, last_e, jnp.sqrt(effort),
-                peak, max_phi,
-            ])
-            metrics = jnp.concatenate([
-                jnp.where(ok, vals, jnp.nan),
-                jnp.stack([jnp.where(ok, 0.0, 1.0), t_div]),
-            ])
+            vals = jnp.stack(
+                [
+                    jnp.sqrt(sum_e2 / npts.astype(jnp.float64)),
+                    max_e,
+                    last_e,
+                    jnp.sqrt(effort),
+                    peak,
+                    max_phi,
+                ]
+            )
+            metrics = jnp.concatenate(
+                [
+                    jnp.where(ok, vals, jnp.nan),
+                    jnp.stack([jnp.where(ok, 0.0, 1.0), t_div]),
+                ]
+            )
             return z, metrics
 
         self._fn = jax.jit(jax.vmap(one))

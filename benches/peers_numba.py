@@ -271,8 +271,16 @@ if HAVE_NUMBA:
 
         @njit(fastmath=False, cache=False)
         def simulate(
-            z0: Any, n_steps: int, h: float, bound: float, pc_a: Any, pp_a: Any, plan_a: Any,
-            gains_a: Any, rec_z: Any, rec_u: Any,
+            z0: Any,
+            n_steps: int,
+            h: float,
+            bound: float,
+            pc_a: Any,
+            pp_a: Any,
+            plan_a: Any,
+            gains_a: Any,
+            rec_z: Any,
+            rec_u: Any,
         ) -> int:
             """Record ``z`` and ``u`` at every grid time; return the number of records kept."""
             pc = to_fixed_tuple(pc_a, 5)
@@ -321,8 +329,16 @@ if HAVE_NUMBA:
         def make_batch(parallel: bool) -> Any:
             @njit(fastmath=False, cache=False, parallel=parallel)
             def batch(
-                plants: Any, z0s: Any, n_steps: int, h: float, bound: float, pc_a: Any,
-                plan_a: Any, gains_a: Any, final: Any, metrics: Any,
+                plants: Any,
+                z0s: Any,
+                n_steps: int,
+                h: float,
+                bound: float,
+                pc_a: Any,
+                plan_a: Any,
+                gains_a: Any,
+                final: Any,
+                metrics: Any,
             ) -> None:
                 """Final state and metrics (definitions of API.md) for every sample."""
                 pc = to_fixed_tuple(pc_a, 5)
@@ -425,8 +441,11 @@ class NumbaPeer:
         A run diverges when a state entry leaves ``[-state_bound, state_bound]`` or is not finite.
     """
 
-    def __init__(self, controller: ppr_rs.PassivityController | ppr_rs.FlatnessController,
-                 state_bound: float = ppr_rs.STATE_BOUND) -> None:
+    def __init__(
+        self,
+        controller: ppr_rs.PassivityController | ppr_rs.FlatnessController,
+        state_bound: float = ppr_rs.STATE_BOUND,
+    ) -> None:
         if not HAVE_NUMBA:
             raise ImportError("numba is not installed")
         self.controller = controller
@@ -481,8 +500,18 @@ class NumbaPeer:
         pp = self.pc if plant is None else plant.as_array()
         rec_z = np.empty((n_steps + 1, self.dim))
         rec_u = np.empty((n_steps + 1, 3))
-        kept = self._sim(self.initial(x0), int(n_steps), float(dt), self.bound, self.pc, pp,
-                         self.plan, self.gains, rec_z, rec_u)
+        kept = self._sim(
+            self.initial(x0),
+            int(n_steps),
+            float(dt),
+            self.bound,
+            self.pc,
+            pp,
+            self.plan,
+            self.gains,
+            rec_z,
+            rec_u,
+        )
         return rec_z[:kept], rec_u[:kept]
 
     def batch(
@@ -501,8 +530,18 @@ class NumbaPeer:
         final = np.empty((n, self.dim))
         metrics = np.empty((n, N_METRICS))
         fn = self._pbatch if parallel else self._batch
-        fn(np.ascontiguousarray(plants, dtype=np.float64), self.initial(x0), int(n_steps),
-           float(dt), self.bound, self.pc, self.plan, self.gains, final, metrics)
+        fn(
+            np.ascontiguousarray(plants, dtype=np.float64),
+            self.initial(x0),
+            int(n_steps),
+            float(dt),
+            self.bound,
+            self.pc,
+            self.plan,
+            self.gains,
+            final,
+            metrics,
+        )
         return final, metrics
 
 

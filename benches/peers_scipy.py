@@ -92,8 +92,9 @@ class ScipyPeer:
         rows += [[d[i] * p[k] * scale[k] for i in range(3)] for k in range(1, 5)]
         return rows
 
-    def _qdd(self, q2: float, q3: float, w: float, s: float, c: float,
-             f1: float, f2: float, tq: float) -> tuple[float, float, float, float]:
+    def _qdd(
+        self, q2: float, q3: float, w: float, s: float, c: float, f1: float, f2: float, tq: float
+    ) -> tuple[float, float, float, float]:
         """(2.2) plant accelerations, 3x3 block solved by its Schur complement."""
         big_m, m, length, inertia, k = self._pp
         ml = m * length
@@ -176,8 +177,13 @@ class ScipyPeer:
         f1dd = a * vx - ml * s * along - ml * c * across
         f2dd = a * vy + ml * c * along - ml * s * across
         tq = (
-            (inertia + ml2) * w2 - ml * s * x2 + ml * c * y2
-            + ml * inertia / k * (
+            (inertia + ml2) * w2
+            - ml * s * x2
+            + ml * c * y2
+            + ml
+            * inertia
+            / k
+            * (
                 length * vw
                 - s * (vx - ww * x2 + w2 * y2 + 2.0 * w * y3)
                 + c * (vy - ww * y2 - w2 * x2 - 2.0 * w * x3)

@@ -205,7 +205,10 @@ def machine_info() -> dict[str, str]:
     try:
         commit = subprocess.run(
             ["git", "describe", "--always", "--dirty"],
-            capture_output=True, text=True, check=True, timeout=10,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
             cwd=Path(__file__).resolve().parent,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -408,8 +411,17 @@ def ppr_batch_runner(
         extra["progress"] = False
 
     def mc_run(plants: FloatArray, x0: FloatArray, threads: int) -> FloatArray:
-        mc = monte_carlo(ctrl, n=x0.shape[0], seed=cfg.seed, plant=plants, x0=x0,
-                         t_final=cfg.t_final, dt=cfg.dt, threads=threads, **extra)
+        mc = monte_carlo(
+            ctrl,
+            n=x0.shape[0],
+            seed=cfg.seed,
+            plant=plants,
+            x0=x0,
+            t_final=cfg.t_final,
+            dt=cfg.dt,
+            threads=threads,
+            **extra,
+        )
         return np.column_stack([np.asarray(mc.metrics[k], dtype=np.float64) for k in METRIC_KEYS])
 
     try:
@@ -469,8 +481,10 @@ def single_section(kind: str, cfg: Config, rep: Report) -> dict[str, Any]:
 
     base = final_state(outs["ppr_rs.simulate"])
     ref_base = final_state(ppr_rs.simulate(ctrl, x0, cfg.ref_horizon, h))
-    finals = {"ppr_rs.simulate": base, "ppr_rs.reference.simulate": final_state(
-        outs["ppr_rs.reference.simulate"])}
+    finals = {
+        "ppr_rs.simulate": base,
+        "ppr_rs.reference.simulate": final_state(outs["ppr_rs.reference.simulate"]),
+    }
     if npeer is not None:
         finals["numba @njit RK4"] = outs["numba @njit RK4"][0][-1]
     if speer is not None:
@@ -483,24 +497,44 @@ def single_section(kind: str, cfg: Config, rep: Report) -> dict[str, Any]:
         if name == "ppr_rs.simulate":
             diff = "0 (itself)"
         elif name == "ppr_rs.reference.simulate":
-            diff = rep.check(kind, name, f"final state at {horizon:g} s",
-                             max_diff(finals[name], ref_base), EXACT_TOL * scale_of(ref_base))
+            diff = rep.check(
+                kind,
+                name,
+                f"final state at {horizon:g} s",
+                max_diff(finals[name], ref_base),
+                EXACT_TOL * scale_of(ref_base),
+            )
         elif name == ivp_name:
-            diff = rep.check(kind, name, "final state", max_diff(finals[name], base),
-                             IVP_TOL * scale_of(base))
+            diff = rep.check(
+                kind, name, "final state", max_diff(finals[name], base), IVP_TOL * scale_of(base)
+            )
         else:
-            diff = rep.check(kind, name, "final state", max_diff(finals[name], base),
-                             EXACT_TOL * scale_of(base))
-        rows.append([
-            name, f"{horizon:g} s", fmt_int(ns), fmt_rate(1e9 / (ns * n)),
-            f"{ns / ns_ppr:.2f}x", diff,
-        ])
+            diff = rep.check(
+                kind, name, "final state", max_diff(finals[name], base), EXACT_TOL * scale_of(base)
+            )
+        rows.append(
+            [
+                name,
+                f"{horizon:g} s",
+                fmt_int(ns),
+                fmt_rate(1e9 / (ns * n)),
+                f"{ns / ns_ppr:.2f}x",
+                diff,
+            ]
+        )
         out.setdefault("ns_per_step", {})[name] = ns
     rep.add(f"#### {kind}: one trajectory", "")
     rep.table(
-        ["peer", "horizon", "ns / RK4 step", f"trajectories/s ({cfg.t_final:g} s)",
-         "time vs ppr_rs.simulate", "max abs diff of final state vs ppr_rs.simulate"],
-        rows, "lrrrrr",
+        [
+            "peer",
+            "horizon",
+            "ns / RK4 step",
+            f"trajectories/s ({cfg.t_final:g} s)",
+            "time vs ppr_rs.simulate",
+            "max abs diff of final state vs ppr_rs.simulate",
+        ],
+        rows,
+        "lrrrrr",
     )
 
     # Accuracy against a fine RK4 reference.
@@ -512,8 +546,12 @@ def single_section(kind: str, cfg: Config, rep: Report) -> dict[str, Any]:
     if speer is not None:
         sol = outs[ivp_name]
         ys = sol.y.T
-        acc |= {"ivp_final": max_diff(ys[-1], fine[-1]), "ivp_grid": max_diff(ys, fine),
-                "ivp_nfev": int(sol.nfev), "ivp_name": ivp_name}
+        acc |= {
+            "ivp_final": max_diff(ys[-1], fine[-1]),
+            "ivp_grid": max_diff(ys, fine),
+            "ivp_nfev": int(sol.nfev),
+            "ivp_name": ivp_name,
+        }
     out["accuracy"] = acc
     if cfg.calibrate and speer is not None:
         cal = []
@@ -522,8 +560,16 @@ def single_section(kind: str, cfg: Config, rep: Report) -> dict[str, Any]:
             sol = speer.simulate(x0, float(t_grid[-1]), rt, at, t_eval=t_grid)
             el = time.perf_counter() - t0
             ys = sol.y.T
-            cal.append([f"{rt:.0e}", f"{at:.0e}", fmt_int(sol.nfev), f"{el:.2f}",
-                        fmt_e(max_diff(ys[-1], fine[-1])), fmt_e(max_diff(ys, fine))])
+            cal.append(
+                [
+                    f"{rt:.0e}",
+                    f"{at:.0e}",
+                    fmt_int(sol.nfev),
+                    f"{el:.2f}",
+                    fmt_e(max_diff(ys[-1], fine[-1])),
+                    fmt_e(max_diff(ys, fine)),
+                ]
+            )
         out["calibration"] = cal
     return out
 
@@ -558,7 +604,8 @@ def batch_section(kind: str, cfg: Config, rep: Report, jax_mod: Any) -> dict[str
             "ppr1": lambda p=plants, x=x0s: ppr_run(p, x, 1),
             "ppr2": lambda p=plants, x=x0s: ppr_run(p, x, thr),
             "loop": lambda x=x0s, m=m: np.stack(
-                [final_state(ppr_rs.simulate(ctrl, x[i], cfg.t_final, h)) for i in range(m)]),
+                [final_state(ppr_rs.simulate(ctrl, x[i], cfg.t_final, h)) for i in range(m)]
+            ),
         }
         counts = {"ppr1": n, "ppr2": n, "loop": m}
         threads = {"ppr1": "1", "ppr2": str(thr), "loop": "1"}
@@ -577,8 +624,12 @@ def batch_section(kind: str, cfg: Config, rep: Report, jax_mod: Any) -> dict[str
         per_traj = {k: tm.median[k] / counts[k] for k in tasks}
         base_m = outs["ppr1"]
         loop_final = outs["loop"]
-        size_out: dict[str, Any] = {"per_traj_s": per_traj, "times": tm.wall, "counts": counts,
-                                    "cpu_ratio": tm.cpu_ratio}
+        size_out: dict[str, Any] = {
+            "per_traj_s": per_traj,
+            "times": tm.wall,
+            "counts": counts,
+            "cpu_ratio": tm.cpu_ratio,
+        }
         for key in tasks:
             pt = per_traj[key]
             same = "ppr2" if threads[key] == str(thr) and key != "ppr1" else "ppr1"
@@ -587,30 +638,62 @@ def batch_section(kind: str, cfg: Config, rep: Report, jax_mod: Any) -> dict[str
             d_final = "—"
             label = names[key]
             if key == "ppr2":
-                d_metrics = rep.check(kind, f"{label} (n={n})", "metrics vs 1 thread",
-                                      max_diff(outs[key], base_m), 0.0)
+                d_metrics = rep.check(
+                    kind,
+                    f"{label} (n={n})",
+                    "metrics vs 1 thread",
+                    max_diff(outs[key], base_m),
+                    0.0,
+                )
             elif key in ("nb1", "nb2", "jax"):
                 fin, met = outs[key]
-                d_metrics = rep.check(kind, f"{label} (n={n})", "metrics",
-                                      max_diff(met[:, : len(METRIC_KEYS)], base_m),
-                                      EXACT_TOL * scale_of(base_m))
-                d_final = rep.check(kind, f"{label} (n={n})", f"final states of {m} samples",
-                                    max_diff(fin[:m], loop_final), EXACT_TOL * scale_of(loop_final))
+                d_metrics = rep.check(
+                    kind,
+                    f"{label} (n={n})",
+                    "metrics",
+                    max_diff(met[:, : len(METRIC_KEYS)], base_m),
+                    EXACT_TOL * scale_of(base_m),
+                )
+                d_final = rep.check(
+                    kind,
+                    f"{label} (n={n})",
+                    f"final states of {m} samples",
+                    max_diff(fin[:m], loop_final),
+                    EXACT_TOL * scale_of(loop_final),
+                )
             elif key == "loop" and m < n:
                 label += f" ({m} of {n} timed, scaled)"
-            rows.append([
-                str(n), label, threads[key], f"{tm.cpu_ratio[key]:.2f}", f"{pt * n:.3g}",
-                fmt_int(pt / n_steps * 1e9),
-                fmt_rate(1.0 / pt), "1 (itself)" if key in ("ppr1", "ppr2") and same == key
-                else f"{ratio:.2f}x", d_metrics, d_final,
-            ])
+            rows.append(
+                [
+                    str(n),
+                    label,
+                    threads[key],
+                    f"{tm.cpu_ratio[key]:.2f}",
+                    f"{pt * n:.3g}",
+                    fmt_int(pt / n_steps * 1e9),
+                    fmt_rate(1.0 / pt),
+                    "1 (itself)" if key in ("ppr1", "ppr2") and same == key else f"{ratio:.2f}x",
+                    d_metrics,
+                    d_final,
+                ]
+            )
         out["sizes"][n] = size_out
     rep.add(f"#### {kind}: batches", "")
     rep.table(
-        ["n", "peer", "threads", "CPU / wall", "time for n [s]", "ns / step / trajectory",
-         "trajectories/s", "time vs ppr_rs (same threads)", "max abs diff of metrics vs ppr_rs",
-         "max abs diff of final states vs ppr_rs.simulate"],
-        rows, "rlllrrrrrr",
+        [
+            "n",
+            "peer",
+            "threads",
+            "CPU / wall",
+            "time for n [s]",
+            "ns / step / trajectory",
+            "trajectories/s",
+            "time vs ppr_rs (same threads)",
+            "max abs diff of metrics vs ppr_rs",
+            "max abs diff of final states vs ppr_rs.simulate",
+        ],
+        rows,
+        "rlllrrrrrr",
     )
     return out
 
@@ -673,16 +756,29 @@ def run(cfg: Config) -> Report:
     rows = []
     for kind in ("pbc", "flatness"):
         acc = single[kind]["accuracy"]
-        rows.append([
-            kind, fmt_e(acc["rk4_final"]), fmt_e(acc["rk4_grid"]),
-            acc.get("ivp_name", "n/a"), fmt_e(acc.get("ivp_final", math.nan)),
-            fmt_e(acc.get("ivp_grid", math.nan)), fmt_int(acc.get("ivp_nfev", math.nan)),
-        ])
+        rows.append(
+            [
+                kind,
+                fmt_e(acc["rk4_final"]),
+                fmt_e(acc["rk4_grid"]),
+                acc.get("ivp_name", "n/a"),
+                fmt_e(acc.get("ivp_final", math.nan)),
+                fmt_e(acc.get("ivp_grid", math.nan)),
+                fmt_int(acc.get("ivp_nfev", math.nan)),
+            ]
+        )
     rep.table(
-        ["controller", f"RK4 error at {cfg.t_final:g} s", "RK4 max error on the grid",
-         "solve_ivp", f"solve_ivp error at {cfg.t_final:g} s", "solve_ivp max error on the grid",
-         "solve_ivp rhs evaluations"],
-        rows, "lrrlrrr",
+        [
+            "controller",
+            f"RK4 error at {cfg.t_final:g} s",
+            "RK4 max error on the grid",
+            "solve_ivp",
+            f"solve_ivp error at {cfg.t_final:g} s",
+            "solve_ivp max error on the grid",
+            "solve_ivp rhs evaluations",
+        ],
+        rows,
+        "lrrlrrr",
     )
     rep.add(
         f"Errors are max abs differences of the closed-loop state (extension included) from "
@@ -695,9 +791,18 @@ def run(cfg: Config) -> Report:
         for kind in ("pbc", "flatness"):
             if "calibration" in single[kind]:
                 rep.add(f"{kind}:", "")
-                rep.table(["rtol", "atol", "rhs evaluations", "seconds",
-                           f"error at {cfg.t_final:g} s", "max error on the grid"],
-                          single[kind]["calibration"], "rrrrrr")
+                rep.table(
+                    [
+                        "rtol",
+                        "atol",
+                        "rhs evaluations",
+                        "seconds",
+                        f"error at {cfg.t_final:g} s",
+                        "max error on the grid",
+                    ],
+                    single[kind]["calibration"],
+                    "rrrrrr",
+                )
 
     rep.add("## Batches", "")
     rep.add(
@@ -750,25 +855,47 @@ def targets_section(
 
     def add(name: str, kind: str, value: float, goal: float, detail: str) -> None:
         met = math.isfinite(value) and value >= goal
-        rep.targets.append({"target": name, "controller": kind, "value": value, "goal": goal,
-                            "met": met, "detail": detail})
-        rows.append([name, kind, f"{value:.2f}x", f">= {goal:g}x", "met" if met else "not met",
-                     detail])
+        rep.targets.append(
+            {
+                "target": name,
+                "controller": kind,
+                "value": value,
+                "goal": goal,
+                "met": met,
+                "detail": detail,
+            }
+        )
+        rows.append(
+            [name, kind, f"{value:.2f}x", f">= {goal:g}x", "met" if met else "not met", detail]
+        )
 
     for kind in ("pbc", "flatness"):
         ns = single[kind]["ns_per_step"]
         if "numba @njit RK4" in ns:
-            add("ppr_rs.simulate vs numba, one trajectory", kind,
-                ns["numba @njit RK4"] / ns["ppr_rs.simulate"], 2.0,
-                "numba time / ppr_rs.simulate time")
+            add(
+                "ppr_rs.simulate vs numba, one trajectory",
+                kind,
+                ns["numba @njit RK4"] / ns["ppr_rs.simulate"],
+                2.0,
+                "numba time / ppr_rs.simulate time",
+            )
         sizes = batch[kind]["sizes"]
         n = max(sizes)
         pt = sizes[n]["per_traj_s"]
-        add("batch throughput per core vs a Python loop over simulate", kind,
-            pt["loop"] / pt["ppr1"], 3.0, f"n = {n}, 1 thread")
-        add("batch throughput per core vs a Python loop over simulate", kind,
-            pt["loop"] / (pt["ppr2"] * cfg.threads), 3.0,
-            f"n = {n}, {cfg.threads} threads / {cfg.threads}")
+        add(
+            "batch throughput per core vs a Python loop over simulate",
+            kind,
+            pt["loop"] / pt["ppr1"],
+            3.0,
+            f"n = {n}, 1 thread",
+        )
+        add(
+            "batch throughput per core vs a Python loop over simulate",
+            kind,
+            pt["loop"] / (pt["ppr2"] * cfg.threads),
+            3.0,
+            f"n = {n}, {cfg.threads} threads / {cfg.threads}",
+        )
         add(f"{cfg.threads} threads vs 1", kind, pt["ppr1"] / pt["ppr2"], 1.8, f"n = {n}")
     rep.table(["target", "controller", "measured", "goal", "status", "how"], rows, "llrrll")
     if cfg.mode == "smoke":
@@ -778,15 +905,22 @@ def targets_section(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns 1 when an agreement check fails."""
     ap = argparse.ArgumentParser(
-        description="ppr_rs side-by-side benchmark suite (see the module docstring).")
+        description="ppr_rs side-by-side benchmark suite (see the module docstring)."
+    )
     ap.add_argument("--quick", action="store_true", help="batches 1, 8, 64 and 3 repetitions")
-    ap.add_argument("--smoke", action="store_true",
-                    help="0.2 s horizons, 1 repetition, tiny batches: checks, not timings")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="0.2 s horizons, 1 repetition, tiny batches: checks, not timings",
+    )
     ap.add_argument("--reps", type=int, default=None, help="interleaved repetitions (default 5)")
     ap.add_argument("--out", type=Path, default=None, help="also write the markdown here")
     ap.add_argument("--json", type=Path, default=None, help="write machine-readable results here")
-    ap.add_argument("--sizes", default=None,
-                    help="batch sizes, comma-separated (default 1,8,64,1000; --quick 1,8,64)")
+    ap.add_argument(
+        "--sizes",
+        default=None,
+        help="batch sizes, comma-separated (default 1,8,64,1000; --quick 1,8,64)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="seed of the batch x0 perturbations")
     ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer")
     ap.add_argument("--calibrate", action="store_true", help="sweep the solve_ivp tolerances")
