@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .params import RobotParams, check_real
+from ._checks import check_real
+from .params import RobotParams
 
 __all__ = ["MAX_RECORDS", "MAX_STEPS", "PAPER_X0", "STATE_BOUND", "SimConfig", "sim_config"]
 

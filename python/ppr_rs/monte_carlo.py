@@ -57,11 +57,12 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_real
 from ._validate import PAPER_X0, STATE_BOUND, check_int, horizon
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .metrics import METRIC_NAMES
-from .params import PARAM_NAMES, RobotParams, check_real
+from .params import PARAM_NAMES, RobotParams
 from .sim import check_controller, core_array, core_controller
 
 __all__ = [

@@ -3,34 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_positive
+
 __all__ = ["PARAM_NAMES", "RobotParams"]
 
 #: Order in which the parameters are stored in arrays (``RobotParams.as_array``, ``mc.plant``).
 PARAM_NAMES: tuple[str, ...] = ("M", "m", "l", "I", "K")
-
-
-def check_real(name: str, value: Any) -> float:
-    """Return ``value`` as a float, or raise ``TypeError`` naming ``name``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    return float(value)
-
-
-def check_positive(name: str, value: Any) -> float:
-    """Return ``value`` as a finite, strictly positive float or raise naming ``name``."""
-    v = check_real(name, value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {v!r}")
-    return v
 
 
 @dataclasses.dataclass(frozen=True)
