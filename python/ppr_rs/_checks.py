@@ -94,8 +94,9 @@ def real_array(
     else:
         raise TypeError(f"{name} must be {what}, got an array of {arr.dtype}")
     if shape is not None:
-        ok = out.ndim == len(shape) and all(
-            s is None or s == d for s, d in zip(shape, out.shape, strict=True)
+        got: tuple[int, ...] = out.shape
+        ok = len(got) == len(shape) and all(
+            want_n is None or want_n == got_n for want_n, got_n in zip(shape, got, strict=True)
         )
         if not ok:
             dims = ["n" if s is None else str(s) for s in shape]
