@@ -7,7 +7,7 @@
 * :func:`simulate_open_loop` integrates the plant under given inputs with the same fixed-step
   classical RK4 as ``ppr_rs.simulate`` and returns a :class:`ppr_rs.SimResult`.
 * :func:`feedforward_input` turns a plan into the open-loop inputs of the flatness map (4.1);
-  from :func:`ppr_rs.scenario.matched_state` they drive the model along the plan.
+  from :func:`ppr_rs.flatness.matched_state` they drive the model along the plan.
 """
 
 from __future__ import annotations
@@ -22,10 +22,11 @@ import numpy.typing as npt
 
 from . import _core
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
+from .flatness import matched_state
 from .params import RobotParams
 from .plan import Trajectory
 from .result import SimResult
-from .scenario import STATE_NAMES, matched_state
+from .scenario import STATE_NAMES
 
 if TYPE_CHECKING:
     import control

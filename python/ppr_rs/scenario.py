@@ -26,6 +26,7 @@ import numpy.typing as npt
 from ._validate import PAPER_X0, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
+from .flatness import matched_state
 from .params import PARAM_NAMES, RobotParams
 from .plan import Feedforward, Trajectory, rest_to_rest, waypoints
 from .result import SimResult
@@ -849,37 +850,3 @@ def _rows(tab: _Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
         # Keep real poles as floats so that scenarios compare equal after a round trip.
         return tuple(tuple(float(z.real) if z.imag == 0 else z for z in row) for row in out)
     return tuple(out)
-
-
-# ---------------------------------------------------------------------- matched state
-def matched_state(traj: Trajectory, params: RobotParams, t: float = 0.0) -> FloatArray:
-    """The state that lies exactly on the plan at time ``t``.
-
-    ``q = (xB*, yB*, theta*, theta2*)`` with ``theta*`` from (4.2) and ``qdot`` their rates
-    (``theta*dot`` is the time derivative of (4.2), which needs the third derivatives of the
-    plan). Started from this state with the feedforward inputs, the model follows the plan.
-
-    Parameters
-    ----------
-    traj : Trajectory
-        The plan.
-    params : RobotParams
-        The model (``m``, ``l``, ``K`` enter (4.2)).
-    t : float
-        Time [s].
-
-    Returns
-    -------
-    ndarray, shape (8,)
-        ``[xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot]``.
-    """
-    d = traj.eval(float(t), order=4)
-    x, y, w = d[:, 0], d[:, 1], d[:, 2]
-    _, m, l, _, k = params.as_tuple()  # noqa: E741
-    ml = m * l
-    s, c = math.sin(w[0]), math.cos(w[0])
-    g = ml * l * w[2] - ml * s * x[2] + ml * c * y[2]  # (4.2) numerator
-    g_dot = ml * l * w[3] - ml * (c * w[1] * x[2] + s * x[3]) + ml * (-s * w[1] * y[2] + c * y[3])
-    theta = w[0] + g / k
-    theta_dot = w[1] + g_dot / k
-    return np.array([x[0], y[0], theta, w[0], x[1], y[1], theta_dot, w[1]], dtype=np.float64)
