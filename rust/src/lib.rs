@@ -11,6 +11,7 @@ pub mod error;
 pub mod flatness;
 pub mod integrate;
 pub mod model;
+pub mod noise;
 pub mod params;
 pub mod real;
 pub mod sim;
