@@ -14,7 +14,15 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["check_positive", "check_real", "real_array"]
+__all__ = [
+    "check_bool",
+    "check_finite",
+    "check_instance",
+    "check_int",
+    "check_positive",
+    "check_real",
+    "real_array",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -44,12 +52,58 @@ def check_real(name: str, value: Any) -> float:
         raise ValueError(f"{name} is too large for a float ({len(str(value))} digits)") from None
 
 
+def check_finite(name: str, value: Any) -> float:
+    """Return ``value`` as a finite float or raise naming ``name``."""
+    v = check_real(name, value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    return v
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """Return ``value`` as an int >= ``minimum`` (Python or NumPy int; not bool, not a float,
+    even a whole one), or raise ``TypeError``/``ValueError`` naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {_kind(value)}")
+    v = int(value)
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+    return v
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """Return ``value`` as a bool (Python or NumPy bool only), or raise ``TypeError``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {_kind(value)}")
+    return bool(value)
+
+
+def check_instance(name: str, value: Any, cls: type[Any] | tuple[type[Any], ...], what: str) -> Any:
+    """Return ``value`` if it is an instance of ``cls``; else ``TypeError`` naming ``name``.
+
+    ``what`` describes the expected value (``"a RobotParams"``); a class passed where its
+    instance belongs is named as such.
+    """
+    if not isinstance(value, cls):
+        raise TypeError(f"{name} must be {what}, got {_kind(value)}")
+    return value
+
+
 def check_positive(name: str, value: Any) -> float:
     """Return ``value`` as a finite, strictly positive float or raise naming ``name``."""
     v = check_real(name, value)
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and > 0, got {v!r}")
     return v
+
+
+def _holds_bool(value: Any) -> bool:
+    """Whether a (nested) list or tuple holds a bool, which NumPy would take as 0 or 1."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_holds_bool(v) for v in value)
+    return False
 
 
 def real_array(
@@ -81,6 +135,8 @@ def real_array(
         arr = np.asarray(value)
     except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{name} must be {what}, got {_kind(value)}") from None
+    if not isinstance(value, np.ndarray) and arr.dtype.kind in "iuf" and _holds_bool(value):
+        raise TypeError(f"{name} must be {what}, got booleans")
     kind = arr.dtype.kind
     if kind == "O":
         flat = [check_real(f"{name} entry", v) for v in arr.reshape(-1)]

@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_finite, real_array
+
 __all__ = ["DISTURBANCE_FIELDS", "Disturbance"]
 
 #: Per-input fields, in the order the core stores them.
@@ -23,15 +25,11 @@ DISTURBANCE_FIELDS: tuple[str, ...] = (
 
 
 def _triple(name: str, value: Any) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape == ():
-        arr = np.full(3, float(arr))
-    if arr.shape != (3,):
-        raise ValueError(
-            f"disturbance {name} must be one value or 3 (F1, F2, T), got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"disturbance {name} must be finite, got {arr.tolist()}")
+    label = f"disturbance {name}"
+    if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) == 0:
+        v = check_finite(label, value)
+        return (v, v, v)
+    arr = real_array(label, value, (3,), what="one real number or 3 (F1, F2, T)")
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from ._checks import check_finite, check_instance, real_array
 from .params import RobotParams
 
 if TYPE_CHECKING:
@@ -54,17 +55,20 @@ def feedforward_from_flat(
 
     Raises
     ------
+    TypeError
+        ``params`` is not a ``RobotParams`` or ``derivs`` not real numbers.
     ValueError
-        ``derivs`` has the wrong shape.
+        ``derivs`` has the wrong shape or is not finite.
     """
-    d = np.asarray(derivs, dtype=np.float64)
+    p: RobotParams = check_instance("params", params, RobotParams, "a RobotParams")
+    d = real_array("derivs", derivs, what="finite real numbers, shape (..., k, 3)")
     if d.ndim < 2 or d.shape[-1] != 3 or d.shape[-2] < 5:
         raise ValueError(
             f"derivs must have shape (..., k, 3) with k >= 5 (derivatives 0..4), got {d.shape}"
         )
     lead = d.shape[:-2]
     flat = np.ascontiguousarray(d[..., :5, :].reshape(-1, 5, 3))
-    out = np.asarray(_core.feedforward(params.as_array(), flat)).reshape(*lead, 4)
+    out = np.asarray(_core.feedforward(p.as_array(), flat)).reshape(*lead, 4)
     return out[..., 0], out[..., 1], out[..., 2], out[..., 3]
 
 
@@ -88,10 +92,19 @@ def matched_state(traj: Trajectory, params: RobotParams, t: float = 0.0) -> Floa
     -------
     ndarray, shape (8,)
         ``[xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot]``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``traj``, ``params`` or ``t`` of the wrong kind, or ``t`` not finite.
     """
-    d = traj.eval(float(t), order=4)
+    from .plan import Trajectory
+
+    check_instance("traj", traj, Trajectory, "a Trajectory (see ppr_rs.plan)")
+    p: RobotParams = check_instance("params", params, RobotParams, "a RobotParams")
+    d = traj.eval(check_finite("t", t), order=4)
     x, y, w = d[:, 0], d[:, 1], d[:, 2]
-    _, m, l, _, k = params.as_tuple()  # noqa: E741
+    _, m, l, _, k = p.as_tuple()  # noqa: E741
     ml = m * l
     s, c = math.sin(w[0]), math.cos(w[0])
     g = ml * l * w[2] - ml * s * x[2] + ml * c * y[2]  # (4.2) numerator

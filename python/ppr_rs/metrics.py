@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_instance
 from .result import SimResult
 
 __all__ = ["METRIC_NAMES", "compute"]
@@ -38,7 +39,14 @@ METRIC_NAMES: tuple[str, ...] = (
 
 def compute(result: SimResult) -> dict[str, float | bool]:
     """The metrics of one simulation, on its recorded grid (use ``record_every=1`` for the
-    definitions above to match ``monte_carlo`` exactly)."""
+    definitions above to match ``monte_carlo`` exactly).
+
+    Raises
+    ------
+    TypeError
+        ``result`` is not a ``SimResult``.
+    """
+    check_instance("result", result, SimResult, "a SimResult")
     if result.status != "ok":
         out: dict[str, float | bool] = {name: float("nan") for name in METRIC_NAMES}
         out["diverged"] = True

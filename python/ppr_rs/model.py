@@ -1,4 +1,8 @@
-"""The robot model evaluated by the Rust core: D(q), C(q, qdot), stiffness, dynamics, energy."""
+"""The robot model evaluated by the Rust core: D(q), C(q, qdot), stiffness, dynamics, energy.
+
+Every function takes a ``RobotParams`` and finite real arrays (``q``, ``qdot`` of 4 values,
+``u`` of 3); anything else is a ``TypeError`` or ``ValueError`` naming the argument.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from ._checks import check_instance, real_array
 from .params import RobotParams
 
 __all__ = ["coriolis", "energy", "forward_dynamics", "mass_matrix", "stiffness_matrix"]
@@ -16,16 +21,12 @@ FloatArray = npt.NDArray[np.float64]
 
 
 def _vec(name: str, v: Any, n: int) -> FloatArray:
-    arr = np.ascontiguousarray(v, dtype=np.float64)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have {n} values, got shape {arr.shape}")
-    return arr
+    return real_array(name, v, (n,), what=f"{n} finite real numbers")
 
 
 def _p(params: RobotParams) -> FloatArray:
-    if not isinstance(params, RobotParams):
-        raise TypeError(f"params must be a RobotParams, got {type(params).__name__}")
-    return params.as_array()
+    p: RobotParams = check_instance("params", params, RobotParams, "a RobotParams")
+    return p.as_array()
 
 
 def mass_matrix(params: RobotParams, q: npt.ArrayLike) -> FloatArray:

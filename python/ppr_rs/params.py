@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import check_positive
+from ._checks import check_instance, check_positive, real_array
 
 __all__ = ["PARAM_NAMES", "RobotParams"]
 
@@ -65,25 +65,34 @@ class RobotParams:
         return (self.M, self.m, self.l, self.I, self.K)
 
     def replace(self, **changes: float) -> RobotParams:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again).
+
+        Raises
+        ------
+        ValueError
+            A name is not one of ``M, m, l, I, K``.
+        """
+        _check_names(changes)
         return dataclasses.replace(self, **changes)
 
     @classmethod
     def from_array(cls, values: Sequence[float] | npt.ArrayLike) -> RobotParams:
         """Build from five values ordered ``M, m, l, I, K``."""
-        arr = np.asarray(values, dtype=np.float64)
-        if arr.shape != (5,):
-            raise ValueError(
-                f"plant parameters must have shape (5,) (M, m, l, I, K), got {arr.shape}"
-            )
+        arr = real_array("values", values, (5,), what="5 real numbers (M, m, l, I, K)")
         return cls(*(float(v) for v in arr))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> RobotParams:
         """Build from a mapping with keys among ``M, m, l, I, K`` (others rejected)."""
-        unknown = sorted(set(values) - set(PARAM_NAMES))
-        if unknown:
-            raise ValueError(
-                f"unknown parameter name(s) {unknown}; expected among {list(PARAM_NAMES)}"
-            )
+        check_instance("values", values, Mapping, "a mapping from M, m, l, I, K to numbers")
+        _check_names(values)
         return cls(**{k: values[k] for k in values})
+
+
+def _check_names(names: Mapping[Any, Any]) -> None:
+    bad = [k for k in names if not isinstance(k, str)]
+    if bad:
+        raise TypeError(f"values: parameter names must be strings, got {bad[0]!r}")
+    unknown = sorted(set(names) - set(PARAM_NAMES))
+    if unknown:
+        raise ValueError(f"unknown parameter name(s) {unknown}; expected among {list(PARAM_NAMES)}")

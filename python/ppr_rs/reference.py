@@ -28,6 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_bool, check_instance
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
@@ -255,7 +256,7 @@ def _check_q(name: str, v: ArrayLike, n: int) -> FloatArray:
 
 def _tip_jacobian(params: RobotParams, theta2: float) -> tuple[FloatArray, FloatArray]:
     """Jacobian of the tip position w.r.t. q, and its derivative w.r.t. theta2, both (2, 4)."""
-    s, c = math.sin(theta2), math.cos(theta2)
+    s, c = np.sin(theta2), np.cos(theta2)  # NaN, not an exception, for a non-finite angle
     l = params.l  # noqa: E741
     jac = np.array([[1.0, 0.0, 0.0, -l * s], [0.0, 1.0, 0.0, l * c]])
     djac = np.array([[0.0, 0.0, 0.0, -l * c], [0.0, 0.0, 0.0, -l * s]])
@@ -713,6 +714,34 @@ def rk4_step(
 
 # ============================================================================ simulation
 
+#: What a step or an evaluation far outside the model's range may raise instead of returning
+#: non-finite numbers; the simulation reports these as divergence.
+_MATH_ERRORS = (ArithmeticError, np.linalg.LinAlgError)
+
+
+def _step(
+    f: Callable[[float, FloatArray], FloatArray], t: float, z: FloatArray, dt: float
+) -> FloatArray:
+    """One RK4 step in which overflow and invalid operations give non-finite values (not
+    warnings or exceptions, whatever the warning filters)."""
+    try:
+        with np.errstate(all="ignore"):
+            return rk4(f, t, z, dt)
+    except _MATH_ERRORS:
+        return np.full_like(z, np.nan)
+
+
+def _record_values(
+    controller: Controller, t: float, z: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """``(u, q_ref)`` at a recorded instant; NaN where they cannot be evaluated."""
+    try:
+        with np.errstate(all="ignore"):
+            u, _, q_ref = _evaluate(controller, t, z)
+    except _MATH_ERRORS:
+        return np.full(3, np.nan), np.full(4, np.nan)
+    return u, q_ref
+
 
 def simulate(
     controller: Controller,
@@ -736,12 +765,15 @@ def simulate(
     ----------
     controller : PassivityController or FlatnessController
         The control law; evaluated with its own ``params``.
-    x0 : array_like, shape (8,)
-        Initial ``[q, q̇]``; default the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``.
+    x0 : array_like, shape (8,), mapping or "matched"
+        Initial ``[q, q̇]``; default the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``. A mapping
+        from some of ``xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot`` keeps the
+        paper's values for the others; ``"matched"`` is at rest on the controller's plan at
+        ``t = 0`` (as in ``ppr_rs.simulate``).
     t_final : float
         Final time [s] (> 0).
     dt : float
-        RK4 step [s] (> 0).
+        RK4 step [s] (> 0, <= ``t_final``).
     plant : RobotParams, optional
         Plant parameters; default the controller's (no mismatch).
     record_every : int
@@ -749,7 +781,9 @@ def simulate(
     strict : bool
         Raise :class:`~ppr_rs.result.SimulationDiverged` instead of returning a diverged result.
     state_bound : float
-        A run diverges when a closed-loop state entry is non-finite or exceeds this magnitude.
+        A run diverges when a closed-loop state entry exceeds this magnitude or when a state
+        entry, the recorded input or the reference is non-finite (whatever the bound). Overflow
+        and invalid operations are divergence too, never an exception.
     disturbance : Disturbance, optional
         Additive input disturbance at the plant (``u`` records the controller's command).
 
@@ -757,7 +791,8 @@ def simulate(
     -------
     SimResult
         ``status`` ``"ok"`` or ``"diverged"`` (then the records stop at the last good state and
-        ``t_diverged`` is the end time of the failing step).
+        ``t_diverged`` is the end time of the failing step, or the recorded instant whose input
+        or reference is non-finite).
 
     Raises
     ------
@@ -768,16 +803,18 @@ def simulate(
     SimulationDiverged
         With ``strict=True``, when the run diverges; ``.result`` holds the partial result.
     """
-    if not isinstance(controller, (PassivityController, FlatnessController)):
-        raise TypeError(
-            "controller must be a PassivityController or a FlatnessController, "
-            f"got {type(controller).__name__}"
-        )
-    cfg = sim_config(controller.params, x0, t_final, dt, plant, record_every, state_bound)
-    if disturbance is not None and not isinstance(disturbance, Disturbance):
-        raise TypeError(
-            f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}"
-        )
+    check_instance(
+        "controller",
+        controller,
+        (PassivityController, FlatnessController),
+        "a PassivityController or FlatnessController",
+    )
+    cfg = sim_config(
+        controller.params, x0, t_final, dt, plant, record_every, state_bound, traj=controller.traj
+    )
+    if disturbance is not None:
+        check_instance("disturbance", disturbance, Disturbance, "a ppr_rs.Disturbance or None")
+    strict = check_bool("strict", strict)
     with_ext = isinstance(controller, FlatnessController)
     if isinstance(controller, FlatnessController):
         z = np.concatenate([cfg.x0, controller.extension0])
@@ -802,7 +839,14 @@ def simulate(
     )
     for k in range(cfg.n_steps + 1):
         if k % every == 0 and n_kept < n_rec:
-            u, _, q_ref = _evaluate(controller, k * h, z)
+            u, q_ref = _record_values(controller, k * h, z)
+            if not (np.all(np.isfinite(u)) and np.all(np.isfinite(q_ref))):
+                status, t_div = "diverged", k * h
+                message = (
+                    f"the input or the reference became non-finite at t = {t_div:g} s "
+                    f"(step {k} of {cfg.n_steps}); kept {n_kept} record(s)"
+                )
+                break
             q_rec[n_kept], qdot_rec[n_kept] = z[:4], z[4:8]
             u_rec[n_kept], ref_rec[n_kept] = u, q_ref
             if ext_rec is not None:
@@ -810,12 +854,14 @@ def simulate(
             n_kept += 1
         if k == cfg.n_steps:
             break
-        z_new = rk4(rhs, k * h, z, h)
-        if not np.all(np.abs(z_new) <= cfg.state_bound):  # also catches NaN
+        z_new = _step(rhs, k * h, z, h)
+        # Finiteness first, then the bound: an infinite bound still catches inf and NaN.
+        finite = bool(np.all(np.isfinite(z_new)))
+        if not finite or not np.all(np.abs(z_new) <= cfg.state_bound):
             status, t_div = "diverged", (k + 1) * h
             what = (
                 "became non-finite"
-                if not np.all(np.isfinite(z_new))
+                if not finite
                 else f"left the bound |z| <= {cfg.state_bound:g} "
                 f"(max |z| = {np.max(np.abs(z_new)):.3g})"
             )

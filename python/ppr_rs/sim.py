@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from ._checks import check_bool, check_instance
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
@@ -52,22 +53,22 @@ def core_controller(controller: PassivityController | FlatnessController) -> Any
 
 def check_controller(controller: Any) -> None:
     """Raise ``TypeError`` unless ``controller`` is one of the package's controllers."""
-    if not isinstance(controller, (PassivityController, FlatnessController)):
-        raise TypeError(
-            "controller must be a PassivityController or FlatnessController, "
-            f"got {type(controller).__name__}"
-        )
+    check_instance(
+        "controller",
+        controller,
+        (PassivityController, FlatnessController),
+        "a PassivityController or FlatnessController",
+    )
 
 
 def check_disturbance(disturbance: Any) -> Disturbance | None:
     """Normalise the ``disturbance`` argument."""
     if disturbance is None:
         return None
-    if not isinstance(disturbance, Disturbance):
-        raise TypeError(
-            f"disturbance must be a ppr_rs.Disturbance or None, got {type(disturbance).__name__}"
-        )
-    return disturbance
+    dist: Disturbance = check_instance(
+        "disturbance", disturbance, Disturbance, "a ppr_rs.Disturbance or None"
+    )
+    return dist
 
 
 def simulate(
@@ -88,35 +89,51 @@ def simulate(
     ----------
     controller : PassivityController or FlatnessController
         The control law, with its own model parameters and plan.
-    x0 : sequence of 8 floats
-        Initial ``[xB, yB, theta, theta2, xBdot, yBdot, thetadot, theta2dot]`` (m, rad, m/s,
-        rad/s). Default: the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``.
+    x0 : sequence of 8 floats, mapping or "matched"
+        Initial ``[xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot]`` (m, rad,
+        m/s, rad/s). Default: the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``. A mapping from
+        some of these names keeps the paper's values for the others; ``"matched"`` starts at
+        rest on the controller's plan at ``t = 0`` (:func:`ppr_rs.flatness.matched_state` on
+        the controller's params), from where the model tracks the plan exactly.
     t_final : float
         Horizon [s], > 0. The run takes ``ceil(t_final / dt)`` steps (exact multiples are not
         rounded up).
     dt : float
-        RK4 step [s], > 0.
+        RK4 step [s], > 0 and <= ``t_final``.
     plant : RobotParams, optional
         Plant parameters when they differ from the controller's (model mismatch).
     record_every : int
-        Keep every ``record_every``-th step: ``t[i] = i * dt * record_every``.
+        Keep every ``record_every``-th step: ``t[i] = i * dt * record_every``; at most the
+        number of steps.
     strict : bool
         Raise ``SimulationDiverged`` (carrying the partial result) instead of returning a
         result with ``status == "diverged"``.
     state_bound : float
         The run diverges when any state entry (extension included) exceeds this magnitude, or
-        becomes non-finite. Default 1e6.
+        when a state entry, an input or the reference becomes non-finite (whatever the bound,
+        ``inf`` included). Default 1e6.
     disturbance : Disturbance, optional
         Additive input disturbance at the plant.
 
     Returns
     -------
     SimResult
-        Arrays ``t (n,)``, ``q (n, 4)``, ``qdot (n, 4)``, ``u (n, 3)``, ``q_ref (n, 4)``.
+        Arrays ``t (n,)``, ``q (n, 4)``, ``qdot (n, 4)``, ``u (n, 3)``, ``q_ref (n, 4)``; a
+        diverged run keeps the finite prefix of every array.
+
+    Raises
+    ------
+    TypeError, ValueError
+        A bad argument (the message names it); nothing has run.
+    SimulationDiverged
+        With ``strict=True``, when the run diverges.
     """
     check_controller(controller)
-    cfg = sim_config(controller.params, x0, t_final, dt, plant, record_every, state_bound)
+    cfg = sim_config(
+        controller.params, x0, t_final, dt, plant, record_every, state_bound, traj=controller.traj
+    )
     dist = check_disturbance(disturbance)
+    strict = check_bool("strict", strict)
     core = core_controller(controller)
     out = core.simulate(
         core_array(cfg.plant.as_array()),
@@ -131,27 +148,50 @@ def simulate(
     return finish(out, cfg.dt, cfg.record_every, strict, meta)
 
 
+def _first_non_finite(arrays: list[Any]) -> int | None:
+    """Index of the first record holding a non-finite value in any of ``arrays``, or None."""
+    n = len(arrays[0])
+    bad = np.zeros(n, dtype=bool)
+    for a in arrays:
+        bad |= ~np.isfinite(np.asarray(a, dtype=np.float64).reshape(n, -1)).all(axis=1)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
 def finish(
     out: dict[str, Any], dt: float, record_every: int, strict: bool, meta: dict[str, Any]
 ) -> SimResult:
-    """Build the ``SimResult`` from the core's arrays and apply ``strict``."""
+    """Build the ``SimResult`` from the core's arrays and apply ``strict``.
+
+    Non-finite always means diverged: a record holding a non-finite value (state, input or
+    reference) ends the kept prefix there, whatever the core's bound check said.
+    """
+    names = ["t", "q", "qdot", "u", "q_ref"] + (
+        ["extension"] if out.get("extension") is not None else []
+    )
+    arrays = {name: out[name] for name in names}
     status = str(out["status"])
-    t_div = out.get("t_diverged")
+    t_div = None if out.get("t_diverged") is None else float(out["t_diverged"])
+    cut = _first_non_finite(list(arrays.values()))
+    if cut is not None:
+        t_cut = float(out["t"][cut])
+        arrays = {name: a[:cut] for name, a in arrays.items()}
+        status, t_div = "diverged", t_cut if t_div is None else min(t_div, t_cut)
+    n = len(arrays["t"])
     msg = (
         "reached t_final"
         if status == "ok"
-        else f"diverged at t = {t_div:.6g} s: the state became non-finite or left the bound; "
-        f"{len(out['t'])} finite sample(s) kept"
+        else f"diverged at t = {t_div:.6g} s: the state, the input or the reference became "
+        f"non-finite or the state left the bound; {n} finite sample(s) kept"
     )
     res = SimResult(
-        t=out["t"],
-        q=out["q"],
-        qdot=out["qdot"],
-        u=out["u"],
-        q_ref=out["q_ref"],
+        t=arrays["t"],
+        q=arrays["q"],
+        qdot=arrays["qdot"],
+        u=arrays["u"],
+        q_ref=arrays["q_ref"],
         status=status,
-        t_diverged=None if t_div is None else float(t_div),
-        extension=out.get("extension"),
+        t_diverged=t_div,
+        extension=arrays.get("extension"),
         message=msg,
         dt=dt,
         record_every=record_every,
