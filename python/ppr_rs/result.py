@@ -6,11 +6,15 @@ import dataclasses
 import json
 import math
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
+
+from ._io import atomic_file
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -190,6 +194,12 @@ class SimResult:
         ------
         TypeError
             ``meta`` holds a value that cannot be stored (the message names its key).
+
+        Notes
+        -----
+        The file is written to a temporary file in the same directory and renamed over
+        ``path`` when complete: a write that fails part-way (a full disk, a signal) leaves the
+        previous file as it was and no temporary file behind.
         """
         target = Path(path)
         if target.suffix != ".npz":
@@ -208,7 +218,7 @@ class SimResult:
         arrays: dict[str, Any] = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
         if self.extension is not None:
             arrays["extension"] = np.asarray(self.extension)
-        with open(target, "wb") as fh:
+        with atomic_file(target) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, header=np.array(text), **arrays)
         return target
 
@@ -218,31 +228,129 @@ class SimResult:
 
         Raises
         ------
+        OSError
+            The file cannot be opened (missing, a directory, no permission).
         ValueError
-            The file is not a ``SimResult`` archive.
+            The file is not a ``SimResult`` archive (truncated, corrupted, another kind of file)
+            or its content is inconsistent (shapes, dtypes, status, non-finite values in a run
+            labelled ok, times that do not match ``dt * record_every``); the message names the
+            file and the problem.
         """
-        with np.load(Path(path), allow_pickle=False) as data:
-            if "header" not in data.files:
-                raise ValueError(f"{path}: not a ppr_rs SimResult file (no header)")
-            header = _decode(json.loads(str(data["header"][()])))
-            if not isinstance(header, dict) or header.get("format") != NPZ_FORMAT:
-                raise ValueError(f"{path}: unsupported SimResult format {header.get('format')!r}")
-            missing = [n for n in _ARRAYS if n not in data.files]
-            if missing:
-                raise ValueError(f"{path}: missing array(s) {missing}")
-            arrays = {name: data[name] for name in _ARRAYS}
-            extension = data["extension"] if header["has_extension"] else None
-        t_div = header["t_diverged"]
-        return cls(
-            **arrays,
-            status=str(header["status"]),
-            t_diverged=None if t_div is None else float(t_div),
-            extension=extension,
-            message=str(header["message"]),
-            dt=float(header["dt"]),
-            record_every=int(header["record_every"]),
-            meta=dict(header["meta"]),
-        )
+        p = Path(path)
+        try:
+            data = np.load(p, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise _BadFile("a single .npy array, not an .npz archive")
+            with data:
+                return _from_archive(cls, data)
+        except _BadFile as exc:
+            raise ValueError(f"{p}: not a ppr_rs SimResult file: {exc}") from None
+        except (FileNotFoundError, IsADirectoryError, PermissionError):
+            raise
+        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+            raise ValueError(
+                f"{p}: not a ppr_rs SimResult file (truncated, corrupted or another "
+                f"kind of file): {type(exc).__name__}: {exc}"
+            ) from None
+
+
+class _BadFile(Exception):
+    """A ``SimResult`` file whose content is inconsistent (the message says how)."""
+
+
+_SHAPES: dict[str, tuple[int, ...]] = {
+    "t": (),
+    "q": (4,),
+    "qdot": (4,),
+    "u": (3,),
+    "q_ref": (4,),
+    "extension": (4,),
+}
+
+
+def _from_archive(cls: type[SimResult], data: Any) -> SimResult:
+    """Check and decode an open ``.npz`` archive (raises ``_BadFile``)."""
+    files = set(data.files)
+    if "header" not in files:
+        raise _BadFile("no header (an .npz file not written by SimResult.save)")
+    raw = data["header"]
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise _BadFile(f"the header is not a text (dtype {raw.dtype}, shape {raw.shape})")
+    try:
+        header = _decode(json.loads(str(raw[()])))
+    except (ValueError, TypeError, KeyError) as exc:
+        raise _BadFile(f"the header is not valid: {exc}") from None
+    if not isinstance(header, dict) or header.get("format") != NPZ_FORMAT:
+        fmt = header.get("format") if isinstance(header, dict) else None
+        raise _BadFile(f"unsupported format {fmt!r} (expected {NPZ_FORMAT!r})")
+    status = header.get("status")
+    if status not in ("ok", "diverged"):
+        raise _BadFile(f"unknown status {status!r} (expected 'ok' or 'diverged')")
+    t_div: Any = header.get("t_diverged")
+    if status == "ok" and t_div is not None:
+        raise _BadFile(f"status 'ok' with t_diverged = {t_div!r}")
+    if status == "diverged" and not (
+        _is_real(t_div) and math.isfinite(float(t_div)) and float(t_div) >= 0
+    ):
+        raise _BadFile(f"status 'diverged' needs a time t_diverged >= 0, got {t_div!r}")
+    dt: Any = header.get("dt")
+    if not _is_real(dt):
+        raise _BadFile(f"dt must be a number > 0, got {dt!r}")
+    dt = float(dt)
+    if not (math.isnan(dt) or (math.isfinite(dt) and dt > 0)):
+        raise _BadFile(f"dt must be a number > 0, got {dt!r}")
+    every = header.get("record_every")
+    if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+        raise _BadFile(f"record_every must be an int >= 1, got {every!r}")
+    has_ext = header.get("has_extension")
+    if not isinstance(has_ext, bool):
+        raise _BadFile(f"has_extension must be true or false, got {has_ext!r}")
+    message, meta = header.get("message"), header.get("meta")
+    if not isinstance(message, str) or not isinstance(meta, dict):
+        raise _BadFile("the header's message must be a text and its meta a table")
+
+    names = list(_ARRAYS) + (["extension"] if has_ext else [])
+    missing = [n for n in names if n not in files]
+    if missing:
+        raise _BadFile(f"missing array(s) {missing}")
+    arrays = {name: data[name] for name in names}
+    n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+    for name, arr in arrays.items():
+        want = (n, *_SHAPES[name])
+        if arr.dtype != np.float64:
+            raise _BadFile(f"array {name!r} has dtype {arr.dtype}, expected float64")
+        if n < 0 or arr.shape != want:
+            raise _BadFile(f"array {name!r} has shape {arr.shape}, expected {want}")
+    for name, arr in arrays.items():
+        if name == "q_ref" and np.all(np.isnan(arr)):
+            continue  # no plan recorded (an open-loop run)
+        if not np.all(np.isfinite(arr)):
+            raise _BadFile(
+                f"array {name!r} holds non-finite values in a run labelled {status!r} "
+                "(a result keeps only finite samples)"
+            )
+    if not math.isnan(dt) and n > 0:
+        expected = np.arange(n, dtype=np.float64) * dt * every
+        if not np.allclose(arrays["t"], expected, rtol=1e-9, atol=0.0):
+            raise _BadFile(f"t does not match t[i] = i * dt * record_every (dt = {dt}, {every})")
+    return cls(
+        t=arrays["t"],
+        q=arrays["q"],
+        qdot=arrays["qdot"],
+        u=arrays["u"],
+        q_ref=arrays["q_ref"],
+        status=status,
+        t_diverged=None if t_div is None else float(t_div),
+        extension=arrays.get("extension"),
+        message=message,
+        dt=float(dt),
+        record_every=every,
+        meta=meta,
+    )
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 class SimulationDiverged(RuntimeError):
