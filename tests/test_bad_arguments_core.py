@@ -182,6 +182,31 @@ def _cases() -> Iterator[Case]:
             for label, v, exc in _arrays(n):
                 yield (f"{fname}-{arg}-{label}", lambda c=call, a=arg, v=v: c(**{a: v}), exc, arg)
 
+    # ------------------------------------------------------------------ the reference's model
+    x8 = q4 + v4
+    ref_calls: dict[str, Callable[..., Any]] = {
+        "mass_matrix": lambda p=P, q=q4: ref.mass_matrix(p, q),
+        "coriolis": lambda p=P, q=q4, qdot=v4: ref.coriolis(p, q, qdot),
+        "stiffness_matrix": lambda p=P: ref.stiffness_matrix(p),
+        "forward_dynamics": lambda p=P, q=q4, qdot=v4, u=u3: ref.forward_dynamics(p, q, qdot, u),
+        "energy": lambda p=P, x=x8: ref.energy(p, x),
+    }
+    for fname, call in ref_calls.items():
+        for label, v, exc in _instances("params"):
+            yield f"reference.{fname}-params-{label}", lambda c=call, v=v: c(p=v), exc, "params"
+        for arg, n in {**sizes, "x": 8}.items():
+            if arg not in call.__code__.co_varnames:
+                continue
+            for label, v, exc in _arrays(n):
+                if label in ("nan", "inf"):
+                    continue  # evaluated as they are (NaN out), as inside a diverging run
+                yield (
+                    f"reference.{fname}-{arg}-{label}",
+                    lambda c=call, a=arg, v=v: c(**{a: v}),
+                    exc,
+                    arg,
+                )
+
     # ------------------------------------------------------------------ flatness maps
     derivs = TRAJ.eval(12.0, order=4)
     for label, v, exc in _instances("params"):

@@ -225,3 +225,12 @@ def test_empty_diverged_result_round_trips(tmp_path: Path) -> None:
     res = ppr_rs.simulate(ppr_rs.PassivityController(p, TRAJ), t_final=0.1, dt=0.01)
     assert res.status == "diverged" and len(res) == 0
     assert SimResult.load(res.save(tmp_path / "empty.npz")) == res
+
+
+def test_open_loop_result_without_a_plan_round_trips(tmp_path: Path) -> None:
+    """q_ref is all NaN when no plan was recorded: that is not a non-finite sample."""
+    from ppr_rs import interop
+
+    res = interop.simulate_open_loop(ppr_rs.RobotParams(), (0.0, 0.1, 0.0), t_final=0.1, dt=0.01)
+    assert np.all(np.isnan(res.q_ref))
+    assert SimResult.load(res.save(tmp_path / "open.npz")) == res

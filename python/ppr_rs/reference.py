@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from ._checks import check_bool, check_instance
+from ._checks import check_bool, check_instance, real_array
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
@@ -248,10 +248,13 @@ def _flat_map(params: RobotParams, flat: ArrayLike) -> tuple[_Jet, list[_Jet]]:
 
 
 def _check_q(name: str, v: ArrayLike, n: int) -> FloatArray:
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    return a
+    """``v`` as ``n`` real numbers (non-finite values pass: divergence is the caller's test)."""
+    return real_array(name, v, (n,), finite=False, what=f"{n} real numbers")
+
+
+def _check_params(params: RobotParams) -> RobotParams:
+    p: RobotParams = check_instance("params", params, RobotParams, "a RobotParams")
+    return p
 
 
 def _tip_jacobian(params: RobotParams, theta2: float) -> tuple[FloatArray, FloatArray]:
@@ -280,6 +283,7 @@ def mass_matrix(params: RobotParams, q: ArrayLike) -> FloatArray:
     ndarray, shape (4, 4)
         Symmetric positive definite [kg, kg·m, kg·m²].
     """
+    _check_params(params)
     qa = _check_q("q", q, 4)
     j_base = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
     j_tip, _ = _tip_jacobian(params, float(qa[_THETA2]))
@@ -297,6 +301,7 @@ def mass_matrix_partials(params: RobotParams, q: ArrayLike) -> FloatArray:
 
     Only ``i = 3`` (theta2) is non-zero: ``∂D/∂θ2 = m (J'ᵀ J + Jᵀ J')`` with ``J' = ∂J_tip/∂θ2``.
     """
+    _check_params(params)
     qa = _check_q("q", q, 4)
     j_tip, dj_tip = _tip_jacobian(params, float(qa[_THETA2]))
     out = np.zeros((4, 4, 4))
@@ -332,6 +337,7 @@ def coriolis(params: RobotParams, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
 
 def stiffness_matrix(params: RobotParams) -> FloatArray:
     """Stiffness matrix 𝒦 of ``V = ½ qᵀ 𝒦 q = ½ K (θ - θ2)²``, shape (4, 4) [N·m/rad]."""
+    _check_params(params)
     g = np.array([0.0, 0.0, 1.0, -1.0])  # ∂(θ - θ2)/∂q
     return params.K * np.outer(g, g)
 
@@ -355,6 +361,7 @@ def forward_dynamics(
     ndarray, shape (4,)
         ``q̈`` [m/s², m/s², rad/s², rad/s²].
     """
+    _check_params(params)
     qa = _check_q("q", q, 4)
     qd = _check_q("qdot", qdot, 4)
     ua = _check_q("u", u, 3)
@@ -365,6 +372,7 @@ def forward_dynamics(
 
 def energy(params: RobotParams, x: ArrayLike) -> float:
     """Total energy ``½ q̇ᵀ D(q) q̇ + ½ K (θ - θ2)²`` [J] of the state ``x = [q, q̇]`` (8,)."""
+    _check_params(params)
     xa = _check_q("x", x, 8)
     q, qd = xa[:4], xa[4:]
     kinetic = 0.5 * qd @ mass_matrix(params, q) @ qd
