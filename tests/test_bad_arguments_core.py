@@ -397,3 +397,26 @@ def test_huge_but_finite_params_are_values_not_errors() -> None:
     assert p.M == float(2**64)
     assert ppr_rs.RobotParams.from_array([2**64, 0.5, 0.4, 0.2, 2.0]).M == float(2**64)
     assert ppr_rs.Disturbance(constant=2**64).constant == (float(2**64),) * 3
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"t_final": 1e-300, "dt": 1.0},
+        {"t_final": 0.1, "dt": 0.3},
+        {"t_final": 1e300, "dt": 1e-300},
+        {"t_final": 1.0, "dt": 2**64},
+    ],
+    ids=["zero-steps", "dt-over-t_final", "absurd-steps", "huge-dt"],
+)
+def test_one_horizon_rule_for_simulate_reference_and_monte_carlo(kw: dict[str, float]) -> None:
+    messages = []
+    for run in (
+        lambda: ppr_rs.simulate(PBC, **kw),
+        lambda: ref.simulate(PBC, **kw),
+        lambda: ppr_rs.monte_carlo(PBC, n=2, progress=False, **kw),
+    ):
+        with pytest.raises(ValueError, match="dt") as info:
+            run()
+        messages.append(str(info.value))
+    assert messages[0] == messages[1] == messages[2]
