@@ -234,3 +234,11 @@ def test_open_loop_result_without_a_plan_round_trips(tmp_path: Path) -> None:
     res = interop.simulate_open_loop(ppr_rs.RobotParams(), (0.0, 0.1, 0.0), t_final=0.1, dt=0.01)
     assert np.all(np.isnan(res.q_ref))
     assert SimResult.load(res.save(tmp_path / "open.npz")) == res
+
+
+@pytest.mark.parametrize("path", [None, 3, b"x.npz", Path], ids=["none", "int", "bytes", "class"])
+def test_path_must_be_a_file_name(good: SimResult, path: Any) -> None:
+    with pytest.raises(TypeError, match="path"):
+        good.save(path)
+    with pytest.raises(TypeError, match="path"):
+        SimResult.load(path)

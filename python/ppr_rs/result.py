@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_instance
 from ._io import atomic_file
 
 if TYPE_CHECKING:
@@ -193,7 +194,8 @@ class SimResult:
         Raises
         ------
         TypeError
-            ``meta`` holds a value that cannot be stored (the message names its key).
+            ``path`` is not a file name, or ``meta`` holds a value that cannot be stored (the
+            message names its key).
 
         Notes
         -----
@@ -201,7 +203,7 @@ class SimResult:
         ``path`` when complete: a write that fails part-way (a full disk, a signal) leaves the
         previous file as it was and no temporary file behind.
         """
-        target = Path(path)
+        target = Path(check_instance("path", path, (str, os.PathLike), "a file name"))
         if target.suffix != ".npz":
             target = target.with_name(target.name + ".npz")
         header = {
@@ -228,6 +230,8 @@ class SimResult:
 
         Raises
         ------
+        TypeError
+            ``path`` is not a file name.
         OSError
             The file cannot be opened (missing, a directory, no permission).
         ValueError
@@ -236,7 +240,7 @@ class SimResult:
             labelled ok, times that do not match ``dt * record_every``); the message names the
             file and the problem.
         """
-        p = Path(path)
+        p = Path(check_instance("path", path, (str, os.PathLike), "a file name"))
         try:
             data = np.load(p, allow_pickle=False)
             if not isinstance(data, np.lib.npyio.NpzFile):
