@@ -16,6 +16,8 @@ import pytest
 
 import ppr_rs
 from ppr_rs import cli, metrics
+from ppr_rs._format import fmt
+from ppr_rs._io import MANIFEST
 from ppr_rs.cli import main
 from ppr_rs.result import SimResult
 from ppr_rs.scenario import load_scenario
@@ -125,7 +127,7 @@ def test_paper_markdown(paper_out: tuple[Path, str]) -> None:
     for name in PAPER_FIGURES:
         assert f"]({name})" in md
     ratio = report["comparison"]["effort_ratio_flatness_pbc"]
-    assert f"{ratio:.3g}" in md
+    assert f"effort_l2 {fmt(ratio)}" in md
 
 
 def test_simulate_without_file_prints_the_metrics_table(tmp_path: Path) -> None:
@@ -135,7 +137,7 @@ def test_simulate_without_file_prints_the_metrics_table(tmp_path: Path) -> None:
     lines = proc.stdout.splitlines()
     for key in API_METRICS:
         (row,) = [ln for ln in lines if ln.split()[:1] == [key] and "ratio" not in ln]
-        assert f"{api['pbc'][key]:.4g}" in row and f"{api['flatness'][key]:.4g}" in row
+        assert row.split()[-2:] == [fmt(api["pbc"][key]), fmt(api["flatness"][key])], row
     assert "feedforward peaks" in proc.stdout
     assert not list(tmp_path.iterdir())  # without --out nothing is written
 
@@ -148,7 +150,7 @@ def test_feedforward_peaks_are_printed_before_simulating(tmp_path: Path) -> None
     peaks = s.trajectory().feedforward(s.params, s.time_grid()).peaks()
     line = next(ln for ln in stdout.splitlines() if ln.startswith("feedforward peaks"))
     for key, unit in (("F1", "N"), ("F2", "N"), ("T", "N·m"), ("phi", "rad")):
-        assert f"|{key}| = {peaks[key]:.4g} {unit}" in line
+        assert f"|{key}| = {fmt(peaks[key])} {unit}" in line
     assert stdout.index("feedforward peaks") < stdout.index("simulated")
 
 
@@ -165,7 +167,7 @@ def test_every_example_runs(tmp_path: Path, path: Path) -> None:
         expected += [f"{lab}_states.png", f"{lab}_inputs.png"]
     if len(labels) >= 2:
         expected.append("comparison.png")
-    assert sorted(p.name for p in out.iterdir()) == sorted(expected)
+    assert sorted(p.name for p in out.iterdir() if p.name != MANIFEST) == sorted(expected)
     _check_png(out / f"{labels[0]}_states.png")
     report = json.loads((out / "report.json").read_text(encoding="utf-8"))
     runs = scenario.run()

@@ -5,13 +5,19 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from ppr_rs import metrics
+from ppr_rs._format import fmt
 from ppr_rs.report import (
+    EFFORT_L2_UNIT,
+    INCONCLUSIVE,
+    METRIC_UNITS,
     Thresholds,
     build_report,
     check_claims,
@@ -20,7 +26,9 @@ from ppr_rs.report import (
     render_markdown,
     settling_time,
 )
-from ppr_rs.scenario import paper_scenario
+from ppr_rs.scenario import load_scenario, paper_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_settling_time_of_an_exponential() -> None:
@@ -139,7 +147,7 @@ def test_paper_report_metrics_are_the_api_metrics(paper_report: dict[str, Any]) 
     lo, hi = Thresholds().effort_ratio_band
     effort = next(c for c in paper_report["claims"] if c["id"] == "flatness_effort_twice")
     assert effort["verdict"] == ("holds" if lo <= ratio <= hi else "does not hold")
-    assert f"{ratio:.3g}" in effort["evidence"]
+    assert f"ratio {fmt(ratio)}" in effort["evidence"]
 
 
 def test_report_is_strict_json(paper_report: dict[str, Any]) -> None:
@@ -173,3 +181,101 @@ def test_thresholds_change_verdicts() -> None:
     assert effort["verdict"] == "holds"
     assert rep["thresholds"]["effort_ratio_band"] == [0.5 * ratio, 2.0 * ratio]
     assert dataclasses.asdict(band)["track_tol"] == rep["thresholds"]["track_tol"]
+
+
+# ---------------------------------------------------------------------- honest verdicts
+def test_a_failed_precondition_is_inconclusive_with_the_reason() -> None:
+    flat = _summary(settling_time_theta2=5.0, overshoots_theta2=0)
+    # theta2 oscillates, but xB never settles: the slowdown against xB, yB cannot be measured.
+    claims = check_claims(
+        {"p": _summary(settling_time_xB=None), "f": flat}, {"p": "pbc", "f": "flatness"}
+    )
+    c = next(c for c in claims if c["id"] == "pbc_theta2_poorly_damped")
+    assert c["verdict"] == INCONCLUSIVE
+    assert "xB does not settle" in c["reason"] and "20 overshoots" in c["evidence"]
+    both = check_claims({"p": _summary(settling_time_xB=None, settling_time_yB=None)}, {"p": "pbc"})
+    assert "xB and yB do not settle" in both[1]["reason"]
+    # Verdicts that could be reached carry no reason.
+    assert all(c["reason"] == "" for c in claims if c["verdict"] in ("holds", "does not hold"))
+
+
+def test_a_diverged_run_makes_the_comparisons_inconclusive() -> None:
+    v = _verdicts(_summary(status="diverged", message="left the bound"), _summary())
+    assert v["pbc_tracking"] == "does not hold"  # reaching t_final is part of that criterion
+    for cid in ("pbc_theta2_poorly_damped", "flatness_better_theta2", "flatness_effort_twice"):
+        assert v[cid] == INCONCLUSIVE, cid
+    claims = check_claims(
+        {"p": _summary(), "f": _summary(status="diverged")}, {"p": "pbc", "f": "flatness"}
+    )
+    effort = next(c for c in claims if c["id"] == "flatness_effort_twice")
+    assert effort["verdict"] == INCONCLUSIVE and "flatness run diverged" in effort["reason"]
+
+
+@pytest.fixture(scope="module")
+def disturbed() -> tuple[Any, Any]:
+    s = load_scenario(ROOT / "examples" / "disturbed_pbc.toml")
+    return s, s.run()
+
+
+def test_disturbed_example_is_not_the_paper_and_has_no_claims_by_default(
+    disturbed: tuple[Any, Any],
+) -> None:
+    s, results = disturbed
+    rep = build_report(s, results)
+    assert rep["paper_scenario"] is False
+    assert rep["claims"] == [] and rep["claims_checked_on"] is None
+    assert all(v == [] for v in rep["summary"].values())
+    md = render_markdown(rep)
+    assert "not checked on this different scenario" in md
+    assert "HOLDS" not in md and "DOES NOT HOLD" not in md
+
+
+def test_disturbed_example_claims_on_request_are_labelled_and_honest(
+    disturbed: tuple[Any, Any],
+) -> None:
+    s, results = disturbed
+    rep = build_report(s, results, claims=True)
+    verdicts = {c["id"]: c["verdict"] for c in rep["claims"]}
+    # theta2 overshoots many times, but xB and yB never settle under the disturbance: the
+    # criterion cannot be applied, which is not evidence against the claim.
+    assert rep["pbc"]["overshoots_theta2"] >= 3
+    assert rep["pbc"]["settling_time_xB"] is None
+    assert verdicts["pbc_theta2_poorly_damped"] == INCONCLUSIVE
+    assert verdicts["flatness_better_theta2"] == "not checked"
+    assert all(c["checked_on"] == "a different scenario" for c in rep["claims"])
+    assert rep["claims_checked_on"] == "a different scenario"
+    assert rep["summary"][INCONCLUSIVE] == ["pbc_theta2_poorly_damped"]
+    md = render_markdown(rep)
+    assert "## The paper's claims, checked on a different scenario" in md
+    assert "**INCONCLUSIVE**" in md and "Why inconclusive: xB and yB do not settle" in md
+    assert build_report(s, results, claims=False)["claims"] == []
+
+
+def test_paper_claims_are_checked_on_the_paper_scenario(paper_report: dict[str, Any]) -> None:
+    assert paper_report["paper_scenario"] is True
+    assert paper_report["claims_checked_on"] == "the paper's scenario"
+    assert [c["id"] for c in paper_report["claims"]] == [
+        "pbc_tracking",
+        "pbc_theta2_poorly_damped",
+        "flatness_better_theta2",
+        "flatness_effort_twice",
+    ]
+    md = render_markdown(paper_report)
+    assert "## The paper's claims, checked\n" in md and "different scenario" not in md
+
+
+def test_markdown_numbers_use_the_one_format(paper_report: dict[str, Any]) -> None:
+    md = render_markdown(paper_report)
+    # The plan needs no torque: its peak is round-off and prints as 0.
+    assert paper_report["feedforward"]["peaks"]["T"] < 1e-12
+    assert "|T| = 0 N·m" in md
+    for lab in ("pbc", "flatness"):
+        for key in ("rms_error", "effort_l2", "effort_peak"):
+            assert fmt(paper_report[lab][key]) in md
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ") and ln.count("|") >= 4]
+    table = [ln for ln in rows if ln.split("|")[1].strip() in METRIC_UNITS]
+    assert len(table) == len(METRIC_UNITS)
+    for ln in table:
+        assert ln.split("|")[2].strip(), ln  # every row states its unit
+    assert f"| effort_l2 | {EFFORT_L2_UNIT} |" in md
+    assert not re.search(r"\d\.\d{7,}", md.split("## Results")[1].split("Thresholds")[0])

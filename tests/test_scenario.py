@@ -12,6 +12,7 @@ import pytest
 import ppr_rs
 from ppr_rs import _core
 from ppr_rs.scenario import (
+    STATE_NAMES,
     FlatnessSpec,
     PassivitySpec,
     Scenario,
@@ -122,8 +123,22 @@ def test_plant_overrides_only_named_fields(tmp_path: Path) -> None:
 
 
 def test_x0_table_and_matched(tmp_path: Path) -> None:
+    # A partial table: the names not given keep the paper's initial state PAPER_X0.
     s = load_scenario(_write(tmp_path, "x0 = { xB = 0.3, theta2_dot = 0.2 }\n" + MINIMAL))
-    assert s.x0 == (0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2)
+    assert ppr_rs.PAPER_X0 == (0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0)
+    assert s.x0 == (0.3, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.2)
+    empty = load_scenario(_write(tmp_path, "x0 = {}\n" + MINIMAL))
+    assert empty.x0 == ppr_rs.PAPER_X0
+    every = dict(zip(STATE_NAMES, (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8), strict=True))
+    full = load_scenario(
+        _write(
+            tmp_path, "x0 = {" + ", ".join(f"{k} = {v}" for k, v in every.items()) + "}\n" + MINIMAL
+        )
+    )
+    assert full.x0 == tuple(every.values())
+    with pytest.raises(ScenarioError, match="unknown key") as info:
+        load_scenario(_write(tmp_path, "x0 = { xBdot = 0.1 }\n" + MINIMAL))
+    assert info.value.key == "x0.xBdot"
     m = load_scenario(_write(tmp_path, 'x0 = "matched"\n' + MINIMAL))
     np.testing.assert_allclose(
         m.initial_state(), [0.5, 0.5, math.pi / 4, math.pi / 4, 0, 0, 0, 0], atol=1e-15
@@ -274,3 +289,87 @@ def test_matched_start_tracks_exactly(tmp_path: Path) -> None:
         s, x0=tuple(float(v) for v in x0 + np.array([0, 0, 0, 0, 0, 0, 0.01, 0]))
     )
     assert float(np.max(np.abs(off.run()["pbc"].flat_error))) > 1e-5
+
+
+# ---------------------------------------------------------------------- the paper's scenario
+def test_is_paper_recognises_the_paper_settings_only(tmp_path: Path) -> None:
+    paper = paper_scenario()
+    assert paper.is_paper()
+    assert load_scenario(ROOT / "examples" / "paper.toml").is_paper()
+    # What does not change a run does not matter: name, labels, order, limits, a single one of
+    # the two controllers, an explicit plant equal to the model, beta instead of the poles.
+    text = (ROOT / "examples" / "paper.toml").read_text(encoding="utf-8")
+    same = [
+        text.replace('name = "paper"', 'name = "mine"'),
+        text.replace("[controllers.pbc]", '[controllers.passive]\nkind = "pbc"'),
+        text + "\n[limits]\nF1 = 1.0\n",
+        text + "\n[plant]\nM = 5.0\n",
+        text.replace("poles = [-2.0, -2.0, -2.0, -2.0]", "beta = [16.0, 32.0, 24.0, 8.0]"),
+    ]
+    for i, t in enumerate(same):
+        assert load_scenario(_write(tmp_path, t, f"same{i}.toml")).is_paper(), i
+    assert dataclasses.replace(paper, controllers=paper.controllers[::-1]).is_paper()
+    assert dataclasses.replace(paper, controllers=paper.controllers[:1]).is_paper()
+    # Anything that changes a run makes it a different scenario.
+    different = [
+        text.replace("t_final = 40.0", "t_final = 41.0"),
+        text.replace("dt = 1e-3", "dt = 2e-3"),
+        text.replace("x0 = [0.4,", "x0 = [0.41,"),
+        text.replace("K = 2.0", "K = 2.5"),
+        text + "\n[plant]\nM = 5.5\n",
+        text.replace("t1 = 30.0", "t1 = 31.0"),
+        text.replace("kv = [10.0, 10.0, 2.0]", "kv = [10.0, 10.0, 3.0]"),
+        text.replace("poles = [-2.0, -2.0, -2.0, -2.0]", "poles = [-2.0, -2.0, -2.0, -3.0]"),
+        text + "\n[disturbance]\nconstant = 0.01\n",
+        text.replace("dt = 1e-3", "dt = 1e-3\nrecord_every = 2"),
+        text + '\n[controllers.pbc2]\nkind = "pbc"\n',
+    ]
+    for i, t in enumerate(different):
+        assert not load_scenario(_write(tmp_path, t, f"diff{i}.toml")).is_paper(), i
+    for path in EXAMPLES:
+        assert load_scenario(path).is_paper() == (path.stem == "paper"), path.stem
+
+
+# ---------------------------------------------------------------------- pathological files
+PATHOLOGICAL = {
+    "deep_array": ("x0 = " + "[" * 5000 + "]" * 5000 + "\n", "", "nested too deeply"),
+    "deep_inline": ("x0 = " + "{a=" * 3000 + "1" + "}" * 3000 + "\n", "", "nested too deeply"),
+    "huge_int": ("t_final = 1" + "0" * 400 + "\n" + MINIMAL, "t_final", "too large"),
+    "huge_int_param": ("[params]\nM = 1" + "0" * 400 + "\n" + MINIMAL, "params.M", "too large"),
+    "huge_record_every": ("record_every = 1" + "0" * 400 + "\n" + MINIMAL, "record_every", ""),
+    "huge_float": ("dt = 1e400\n" + MINIMAL, "dt", "finite"),
+    "huge_poles": (
+        MINIMAL + "[controllers.flatness]\npoles = [-1e300, -1e300, -1e300, -1e300]\n",
+        "controllers.flatness.poles",
+        "overflow",
+    ),
+    "zero_pole": (
+        MINIMAL + "[controllers.flatness]\npoles = [0, -2, -2, -2]\n",
+        "controllers.flatness.poles",
+        "negative real part",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PATHOLOGICAL))
+def test_pathological_documents_are_scenario_errors(tmp_path: Path, case: str) -> None:
+    text, key, words = PATHOLOGICAL[case]
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert info.value.key == key and "\n" not in msg and len(msg) < 400, msg
+    assert msg.startswith(f"{path}: ") and words in msg
+
+
+def test_unreadable_inputs_are_scenario_errors(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="is a directory"):
+        load_scenario(tmp_path)
+    binary = tmp_path / "b.toml"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ScenarioError, match="not a text file"):
+        load_scenario(binary)
+    latin = tmp_path / "l.toml"
+    latin.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match="not UTF-8"):
+        load_scenario(latin)

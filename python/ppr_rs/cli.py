@@ -1,15 +1,19 @@
 """The ``ppr-rs`` command line (see ``docs/cli.md``).
 
-``ppr-rs paper --out DIR``
+``ppr-rs paper [--out DIR]``
     Reproduce the paper's Section 5 with both controllers: figures 2-4, a comparison figure,
     ``report.json`` and ``report.md`` (the paper's claims checked against the numbers).
-``ppr-rs simulate [FILE] [--out DIR]``
-    Run a scenario file (default: the paper scenario), print the feedforward peaks and a
+``ppr-rs simulate [FILE ...] [--out DIR]``
+    Run scenario files (default: the paper scenario), print the feedforward peaks and a
     metrics table; with ``--out``, write the figures and the report as well.
 ``ppr-rs robustness ...``
     The robustness study (``ppr_rs.robustness``).
 
-Invalid scenario files give a one-line error on stderr and exit status 2.
+Every error a user can fix (bad arguments, an invalid or unreadable scenario file, a missing
+extra, an unusable ``--out``) is one line on stderr and exit status 2; an unexpected failure is
+one line and status 1; Ctrl-C is status 130. No traceback is printed. Outputs are written into a
+temporary directory and installed into ``--out`` only when the whole run succeeded
+(``ppr_rs._io.output_dir``): a failed run leaves the previous outputs whole.
 """
 
 from __future__ import annotations
@@ -17,40 +21,55 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
+from ._format import fmt
+from ._io import check_out_dir, output_dir
 from .scenario import Scenario, ScenarioError, load_scenario, paper_scenario
 
-__all__ = ["main", "metrics_table", "run_study"]
+__all__ = ["CliError", "main", "metrics_table", "run_study"]
 
 PROG = "ppr-rs"
-_TABLE_METRICS: tuple[tuple[str, str], ...] = (
-    ("rms_error", "m,rad"),
-    ("max_error", "m,rad"),
-    ("final_error", "m,rad"),
-    ("effort_l2", ""),
-    ("effort_peak", "N,N·m"),
-    ("max_deflection", "rad"),
+_TABLE_METRICS: tuple[str, ...] = (
+    "status",
+    "rms_error",
+    "max_error",
+    "final_error",
+    "effort_l2",
+    "effort_peak",
+    "max_deflection",
 )
+_PLOT_EXTRA = "the figures need matplotlib: pip install 'ppr_rs[plot]'"
 
 
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return "nan" if value != value else f"{value:.4g}"
-    return str(value)
+class CliError(Exception):
+    """A failure to report as one line on stderr with exit status ``status``."""
+
+    def __init__(self, message: str, status: int = 2) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
 
 
 def metrics_table(summaries: dict[str, dict[str, Any]]) -> str:
-    """A plain-text table of the API metrics, one column per controller label."""
+    """A plain-text table of the API metrics with their units, one column per controller.
+
+    Numbers are printed by ``ppr_rs._format.fmt`` (4 significant digits, round-off as 0).
+    """
+    from .report import METRIC_UNITS
+
     labels = list(summaries)
     rows = [("metric", "unit", *labels)]
-    rows.append(("status", "", *(str(summaries[lab].get("status", "")) for lab in labels)))
-    for key, unit in _TABLE_METRICS:
-        rows.append((key, unit, *(_fmt(summaries[lab].get(key)) for lab in labels)))
+    for key in _TABLE_METRICS:
+        rows.append((key, METRIC_UNITS[key], *(fmt(summaries[lab].get(key)) for lab in labels)))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = []
     for k, r in enumerate(rows):
@@ -69,15 +88,15 @@ def _feedforward_line(scenario: Scenario) -> tuple[str, Any]:
     ff = scenario.feedforward()
     pk = ff.peaks()
     text = (
-        f"feedforward peaks along the plan (flatness map, model params): |F1| = {pk['F1']:.4g} N, "
-        f"|F2| = {pk['F2']:.4g} N, |T| = {pk['T']:.4g} N·m, |phi| = {pk['phi']:.4g} rad"
+        f"feedforward peaks along the plan (flatness map, model params): |F1| = {fmt(pk['F1'])} N, "
+        f"|F2| = {fmt(pk['F2'])} N, |T| = {fmt(pk['T'])} N·m, |phi| = {fmt(pk['phi'])} rad"
     )
     if scenario.limits is not None:
         over = [k for k, v in scenario.limits.check(pk).items() if v]
         lim = scenario.limits.to_dict()
         text += (
             "\n  WARNING: the plan exceeds the limit(s) "
-            + ", ".join(f"{k} ({pk[k]:.4g} > {lim[k]:g})" for k in over)
+            + ", ".join(f"{k} ({fmt(pk[k])} > {lim[k]:g})" for k in over)
             if over
             else "\n  within the limits " + ", ".join(f"{k} <= {v:g}" for k, v in lim.items())
         )
@@ -101,44 +120,142 @@ def _setup_line(scenario: Scenario) -> str:
     )
 
 
-def run_study(
-    scenario: Scenario,
-    out: str | Path | None,
-    *,
-    paper_names: bool = False,
-    save_results: bool = False,
-    labels: Sequence[str] | None = None,
-    stream: TextIO | None = None,
-) -> dict[str, Any]:
-    """Run a scenario, print what it asks and what it measured, and write figures and report.
+def _figures(
+    scenario: Scenario, results: dict[str, Any], ff: Any, dest: Path, paper_names: bool
+) -> list[tuple[str, str]]:
+    """Draw and write the figures into ``dest``; return (file name, description) pairs."""
+    import matplotlib
 
-    Parameters
-    ----------
-    scenario : Scenario
-        What to run.
-    out : path or None
-        Output folder (created); None prints only.
-    paper_names : bool
-        Name the figures as the paper does (``fig2_pbc_states.png``, ``fig3_pbc_inputs.png``,
-        ``fig4_flatness.png``, ``comparison.png``); needs a ``pbc`` and a ``flatness``
-        controller. Otherwise ``<label>_states.png``, ``<label>_inputs.png``, ``path.png``
-        and, for two or more controllers, ``comparison.png``.
-    save_results : bool
-        Also write each run as ``<label>.npz`` (``SimResult.save``).
-    labels : sequence of str, optional
-        Run only these controllers.
-    stream : text stream, optional
-        Where to print (default stdout).
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
-    Returns
-    -------
-    dict
-        The report (``ppr_rs.report.build_report``) with ``"written"``: the files written.
-    """
+    from . import plotting
+
+    traj = scenario.trajectory()
+    motion = (traj.t0, traj.t1)
+    written: list[tuple[str, str]] = []
+
+    def save(fig: Any, name: str, what: str) -> None:
+        try:
+            plotting.savefig(fig, dest / name)
+        finally:
+            plt.close(fig)
+        written.append((name, what))
+
+    kinds = {c.label: c.kind for c in scenario.controllers if c.label in results}
+    if paper_names:
+        pbc = next(k for k, v in kinds.items() if v == "pbc")
+        flat = next(k for k, v in kinds.items() if v == "flatness")
+        save(
+            plotting.plot_states(
+                results[pbc],
+                label="PBC",
+                title="PBC: states and desired trajectories",
+                motion=motion,
+            ),
+            "fig2_pbc_states.png",
+            "PBC: xB, yB, theta, theta2 against desired (paper Figure 2)",
+        )
+        save(
+            plotting.plot_inputs(
+                results[pbc],
+                feedforward=ff,
+                label="PBC",
+                title="PBC: control inputs",
+                motion=motion,
+            ),
+            "fig3_pbc_inputs.png",
+            "PBC: F1, F2, T (paper Figure 3)",
+        )
+        save(
+            plotting.plot_result(
+                results[flat],
+                feedforward=ff,
+                label="flatness",
+                title="Flatness control: states and inputs",
+                motion=motion,
+            ),
+            "fig4_flatness.png",
+            "flatness controller: states and inputs (paper Figure 4)",
+        )
+        save(
+            plotting.plot_comparison(
+                {"PBC": results[pbc], "flatness": results[flat]},
+                title="PBC vs flatness control",
+                motion=motion,
+            ),
+            "comparison.png",
+            "both controllers: theta2, deflection phi, error, inputs",
+        )
+        return written
+    for lab, res in results.items():
+        save(
+            plotting.plot_states(
+                res, label=lab, title=f"{lab}: states and desired trajectories", motion=motion
+            ),
+            f"{lab}_states.png",
+            f"{lab}: xB, yB, theta, theta2 against desired",
+        )
+        save(
+            plotting.plot_inputs(
+                res, feedforward=ff, label=lab, title=f"{lab}: control inputs", motion=motion
+            ),
+            f"{lab}_inputs.png",
+            f"{lab}: F1, F2, T with the plan's feedforward",
+        )
+    if len(results) >= 2:
+        save(
+            plotting.plot_comparison(results, title="controllers side by side", motion=motion),
+            "comparison.png",
+            "all controllers: theta2, deflection phi, error, inputs",
+        )
+    save(
+        plotting.plot_path(results, traj=traj, title=scenario.name),
+        "path.png",
+        "base path in the plane",
+    )
+    return written
+
+
+def _print_claims(report: dict[str, Any], w: TextIO) -> None:
     from . import report as rpt
 
-    w = sys.stdout if stream is None else stream
-    t_start = time.perf_counter()
+    claims = report["claims"]
+    if not claims:
+        print(
+            "the paper's claims are not checked: this is not the paper's Section 5 scenario "
+            "(--claims checks them anyway)",
+            file=w,
+        )
+        return
+    other = report["claims_checked_on"] == rpt.ON_OTHER
+    if other:
+        print(
+            "the paper's claims, checked on a different scenario than the paper's Section 5 "
+            "(a verdict describes these runs, not the paper):",
+            file=w,
+        )
+    for c in claims:
+        if c["verdict"] == rpt.UNCHECKED and not other:
+            continue
+        why = f" ({c['reason']})" if c.get("reason") else ""
+        tag = " [different scenario]" if other else ""
+        print(f"claim {c['id']}{tag}: {c['verdict']}{why}", file=w)
+
+
+def _study(
+    scenario: Scenario,
+    dest: Path | None,
+    *,
+    paper_names: bool,
+    save_results: bool,
+    labels: Sequence[str] | None,
+    claims: bool | None,
+    w: TextIO,
+) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+    """Run, print and (with ``dest``) write into ``dest``; return the report and the files."""
+    from . import report as rpt
+
     print(_setup_line(scenario), file=w)
     ff_text, ff = _feedforward_line(scenario)
     print(ff_text, file=w)
@@ -150,135 +267,99 @@ def run_study(
             print(f"WARNING: {lab}: {res.message}", file=w)
     print(f"simulated {len(results)} controller(s) in {sim_s:.2f} s", file=w)
 
-    traj = scenario.trajectory()
-    motion = (traj.t0, traj.t1)
-    written: list[tuple[Path, str]] = []
-    figures: list[str] = []
-    if out is not None:
-        outdir = Path(out)
-        outdir.mkdir(parents=True, exist_ok=True)
-        import matplotlib
-
-        matplotlib.use("Agg")
-        from . import plotting
-
-        def save(fig: Any, name: str, what: str) -> None:
-            path = plotting.savefig(fig, outdir / name)
-            written.append((path, what))
-            figures.append(name)
-
-        kinds = {c.label: c.kind for c in scenario.controllers if c.label in results}
-        if paper_names:
-            pbc = next(k for k, v in kinds.items() if v == "pbc")
-            flat = next(k for k, v in kinds.items() if v == "flatness")
-            save(
-                plotting.plot_states(
-                    results[pbc],
-                    label="PBC",
-                    title="PBC: states and desired trajectories",
-                    motion=motion,
-                ),
-                "fig2_pbc_states.png",
-                "PBC: xB, yB, theta, theta2 against desired (paper Figure 2)",
-            )
-            save(
-                plotting.plot_inputs(
-                    results[pbc],
-                    feedforward=ff,
-                    label="PBC",
-                    title="PBC: control inputs",
-                    motion=motion,
-                ),
-                "fig3_pbc_inputs.png",
-                "PBC: F1, F2, T (paper Figure 3)",
-            )
-            save(
-                plotting.plot_result(
-                    results[flat],
-                    feedforward=ff,
-                    label="flatness",
-                    title="Flatness control: states and inputs",
-                    motion=motion,
-                ),
-                "fig4_flatness.png",
-                "flatness controller: states and inputs (paper Figure 4)",
-            )
-            save(
-                plotting.plot_comparison(
-                    {"PBC": results[pbc], "flatness": results[flat]},
-                    title="PBC vs flatness control",
-                    motion=motion,
-                ),
-                "comparison.png",
-                "both controllers: theta2, deflection phi, error, inputs",
-            )
-        else:
-            for lab, res in results.items():
-                save(
-                    plotting.plot_states(
-                        res,
-                        label=lab,
-                        title=f"{lab}: states and desired trajectories",
-                        motion=motion,
-                    ),
-                    f"{lab}_states.png",
-                    f"{lab}: xB, yB, theta, theta2 against desired",
-                )
-                save(
-                    plotting.plot_inputs(
-                        res,
-                        feedforward=ff,
-                        label=lab,
-                        title=f"{lab}: control inputs",
-                        motion=motion,
-                    ),
-                    f"{lab}_inputs.png",
-                    f"{lab}: F1, F2, T with the plan's feedforward",
-                )
-            if len(results) >= 2:
-                save(
-                    plotting.plot_comparison(
-                        results, title="controllers side by side", motion=motion
-                    ),
-                    "comparison.png",
-                    "all controllers: theta2, deflection phi, error, inputs",
-                )
-            save(
-                plotting.plot_path(results, traj=traj, title=scenario.name),
-                "path.png",
-                "base path in the plane",
-            )
+    written: list[tuple[str, str]] = []
+    if dest is not None:
+        dest.mkdir(parents=True, exist_ok=True)
+        written += _figures(scenario, results, ff, dest, paper_names)
         if save_results:
             for lab, res in results.items():
-                written.append(
-                    (res.save(outdir / f"{lab}.npz"), f"{lab}: SimResult (SimResult.load)")
-                )
-
-    report = rpt.build_report(scenario, results, feedforward=ff, figures=figures)
-    summaries = {lab: report[lab] for lab in results}
-    print(metrics_table(summaries), file=w)
+                res.save(dest / f"{lab}.npz")
+                written.append((f"{lab}.npz", f"{lab}: SimResult (SimResult.load)"))
+    figures = [name for name, _ in written if name.endswith(".png")]
+    report = rpt.build_report(scenario, results, feedforward=ff, figures=figures, claims=claims)
+    print(metrics_table({lab: report[lab] for lab in results}), file=w)
     comp = report["comparison"]
     if comp.get("effort_ratio_flatness_pbc") is not None:
-        print(f"effort_l2 ratio flatness/PBC: {comp['effort_ratio_flatness_pbc']:.3g}", file=w)
-    for c in report["claims"]:
-        if c["verdict"] != rpt.UNCHECKED:
-            print(f"claim {c['id']}: {c['verdict']}", file=w)
-    if out is not None:
-        jpath, mpath = rpt.write_report(report, out)
+        print(f"effort_l2 ratio flatness/PBC: {fmt(comp['effort_ratio_flatness_pbc'])}", file=w)
+    _print_claims(report, w)
+    if dest is not None:
+        rpt.write_report(report, dest)
         written += [
-            (jpath, "metrics, claims and scenario (JSON)"),
-            (mpath, "the report for people"),
+            ("report.json", "metrics, claims and scenario (JSON)"),
+            ("report.md", "the report for people"),
         ]
-        print(f"wrote {len(written)} file(s) to {Path(out)}:", file=w)
-        width = max(len(p.name) for p, _ in written)
-        for path, what in written:
-            print(f"  {path.name.ljust(width)}  {what}", file=w)
+    return report, written
+
+
+def _print_written(written: list[tuple[str, str]], where: Path, w: TextIO) -> None:
+    print(f"wrote {len(written)} file(s) to {where}:", file=w)
+    width = max(len(name) for name, _ in written)
+    for name, what in written:
+        print(f"  {name.ljust(width)}  {what}", file=w)
+
+
+def run_study(
+    scenario: Scenario,
+    out: str | Path | None,
+    *,
+    paper_names: bool = False,
+    save_results: bool = False,
+    labels: Sequence[str] | None = None,
+    stream: TextIO | None = None,
+    claims: bool | None = None,
+) -> dict[str, Any]:
+    """Run a scenario, print what it asks and what it measured, and write figures and report.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to run.
+    out : path or None
+        Output folder; None prints only. The outputs are written into a temporary directory
+        and installed into ``out`` only on success (``out`` then holds exactly them; see
+        ``ppr_rs._io.output_dir``); on a failure ``out`` is unchanged.
+    paper_names : bool
+        Name the figures as the paper does (``fig2_pbc_states.png``, ``fig3_pbc_inputs.png``,
+        ``fig4_flatness.png``, ``comparison.png``); needs a ``pbc`` and a ``flatness``
+        controller. Otherwise ``<label>_states.png``, ``<label>_inputs.png``, ``path.png``
+        and, for two or more controllers, ``comparison.png``.
+    save_results : bool
+        Also write each run as ``<label>.npz`` (``SimResult.save``).
+    labels : sequence of str, optional
+        Run only these controllers.
+    stream : text stream, optional
+        Where to print (default stdout).
+    claims : bool, optional
+        Check the paper's claims: None on the paper's scenario only, True always (labelled as
+        checked on a different scenario when it is not the paper's), False never.
+
+    Returns
+    -------
+    dict
+        The report (``ppr_rs.report.build_report``) with ``"written"``: the files written.
+    """
+    w = sys.stdout if stream is None else stream
+    t_start = time.perf_counter()
+    opts: dict[str, Any] = {
+        "paper_names": paper_names,
+        "save_results": save_results,
+        "labels": labels,
+        "claims": claims,
+        "w": w,
+    }
+    if out is None:
+        report, written = _study(scenario, None, **opts)
+    else:
+        with output_dir(out) as tmp:
+            report, written = _study(scenario, tmp, **opts)
+        _print_written(written, Path(out), w)
     print(f"done in {time.perf_counter() - t_start:.2f} s", file=w)
-    report["written"] = [str(p) for p, _ in written]
+    report["written"] = [str(Path(out) / name) for name, _ in written] if out else []
     return report
 
 
-def _parser() -> argparse.ArgumentParser:
+# ---------------------------------------------------------------------- the command line
+def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
     from . import __version__
 
     parser = argparse.ArgumentParser(
@@ -304,14 +385,16 @@ def _parser() -> argparse.ArgumentParser:
 
     p_sim = sub.add_parser(
         "simulate",
-        help="run a scenario file (default: the paper scenario) and print its metrics",
-        description="Run a TOML scenario (docs/scenarios.md). Without FILE, the paper scenario "
-        "with "
-        "both controllers. Prints the feedforward peaks and the metrics; with --out, writes "
-        "figures and report.",
+        help="run scenario files (default: the paper scenario) and print their metrics",
+        description="Run TOML scenarios (docs/scenarios.md), one after the other. Without FILE, "
+        "the paper scenario with both controllers. Prints the feedforward peaks and the metrics; "
+        "with --out, writes figures and report into DIR (with several files, into DIR/<name>, "
+        "one folder per file, named after the file without .toml).",
     )
-    p_sim.add_argument("file", nargs="?", metavar="FILE", help="scenario file (TOML)")
-    p_sim.add_argument("--out", metavar="DIR", help="write figures, report.json and report.md here")
+    p_sim.add_argument("files", nargs="*", metavar="FILE", help="scenario file (TOML)")
+    p_sim.add_argument(
+        "--out", metavar="DIR", help="write figures, report.json and report.md into DIR"
+    )
     p_sim.add_argument(
         "--controller",
         metavar="LABEL",
@@ -321,13 +404,19 @@ def _parser() -> argparse.ArgumentParser:
     p_sim.add_argument(
         "--save-results", action="store_true", help="with --out, also write <label>.npz"
     )
+    p_sim.add_argument(
+        "--claims",
+        action="store_true",
+        help="check the paper's claims even when the scenario is not the paper's "
+        "(they are then labelled as checked on a different scenario)",
+    )
 
-    sub.add_parser(
+    p_rob = sub.add_parser(
         "robustness",
         help="robustness study (ppr_rs.robustness); arguments are passed on",
         add_help=False,
     )
-    return parser
+    return parser, {"paper": p_paper, "simulate": p_sim, "robustness": p_rob}
 
 
 def _have_matplotlib() -> bool:
@@ -338,44 +427,186 @@ def _have_matplotlib() -> bool:
     return True
 
 
-def _error(message: str) -> int:
-    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
-    return 2
+def _check_out(out: str | None) -> None:
+    if out is not None:
+        problem = check_out_dir(out, "--out")
+        if problem:
+            raise CliError(problem)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``ppr-rs``; returns the exit status (0 ok, 2 bad input)."""
-    args_list = list(sys.argv[1:] if argv is None else argv)
+def _load_all(files: Sequence[str]) -> list[tuple[str, Scenario]]:
+    if not files:
+        return [("paper", paper_scenario())]
+    return [(Path(f).stem, load_scenario(f)) for f in files]
+
+
+def _simulate(args: argparse.Namespace) -> None:
+    if args.save_results and args.out is None:
+        raise CliError("--save-results needs --out DIR")
+    _check_out(args.out)
+    if args.out is not None and not _have_matplotlib():
+        raise CliError(_PLOT_EXTRA)
+    scenarios = _load_all(args.files)
+    for _, scen in scenarios:
+        unknown = [c for c in args.controller or () if c not in scen.labels]
+        if unknown:
+            where = f"{scen.source}: " if scen.source else ""
+            raise CliError(
+                f"--controller: {where}no controller {unknown[0]!r} in "
+                f"the scenario (have {', '.join(scen.labels)})"
+            )
+    several = len(scenarios) > 1
+    if several and args.out is not None:
+        stems = [stem for stem, _ in scenarios]
+        dup = next((s for s in stems if stems.count(s) > 1), None)
+        if dup is not None:
+            raise CliError(
+                f"--out {args.out}: two scenario files are named {dup!r}; each file's outputs go "
+                "into a folder named after it, so the names must differ"
+            )
+    claims: bool | None = True if args.claims else None
+    t_start = time.perf_counter()
+    w = sys.stdout
+    opts: dict[str, Any] = {
+        "paper_names": False,
+        "save_results": args.save_results,
+        "labels": args.controller,
+        "claims": claims,
+        "w": w,
+    }
+    if args.out is None:
+        for i, (_, scen) in enumerate(scenarios):
+            if i:
+                print(file=w)
+            _run_file(scen, None, None, opts)
+    else:
+        out = Path(args.out)
+        done: list[tuple[Path, list[tuple[str, str]]]] = []
+        try:
+            with output_dir(out) as tmp:
+                for i, (stem, scen) in enumerate(scenarios):
+                    if i:
+                        print(file=w)
+                    dest = tmp / stem if several else tmp
+                    done.append((out / stem if several else out, _run_file(scen, dest, out, opts)))
+        except OSError as exc:  # creating the temporary folder or installing the outputs
+            raise _write_error(out, exc) from None
+        for folder, written in done:
+            _print_written(written, folder, w)
+    print(f"done in {time.perf_counter() - t_start:.2f} s", file=w)
+
+
+def _write_error(out: Path, exc: OSError) -> CliError:
+    name = Path(exc.filename).name if exc.filename else ""
+    what = f"cannot write {name}" if name else "cannot write the outputs"
+    return CliError(
+        f"--out {out}: {what} ({exc.strerror or exc}); the previous outputs are kept as they were"
+    )
+
+
+def _run_file(
+    scen: Scenario, dest: Path | None, out: Path | None, opts: dict[str, Any]
+) -> list[tuple[str, str]]:
+    """One scenario's study; a failure becomes a one-line :class:`CliError` naming its file."""
+    where = f"{scen.source}: " if scen.source else f"scenario {scen.name!r}: "
+    try:
+        _, written = _study(scen, dest, **opts)
+    except (CliError, ScenarioError, KeyboardInterrupt):
+        raise
+    except ImportError as exc:
+        raise CliError(f"{where}a missing extra: {exc} (pip install 'ppr_rs[plot]')") from None
+    except OSError as exc:
+        if out is None:
+            raise CliError(f"{where}{exc.strerror or exc}") from None
+        raise _write_error(out, exc) from None
+    except (ValueError, TypeError) as exc:
+        raise CliError(f"{where}{exc}") from None
+    except OverflowError as exc:
+        raise CliError(
+            f"{where}a number overflows ({exc}); choose values of moderate size"
+        ) from None
+    except MemoryError:
+        raise CliError(f"{where}out of memory; shorten the run or raise record_every") from None
+    except Exception as exc:
+        raise CliError(f"{where}internal error: {type(exc).__name__}: {exc}", status=1) from None
+    return written
+
+
+def _paper(args: argparse.Namespace) -> None:
+    _check_out(args.out)
+    if not _have_matplotlib():
+        raise CliError(_PLOT_EXTRA)
+    t_start = time.perf_counter()
+    opts: dict[str, Any] = {
+        "paper_names": True,
+        "save_results": args.save_results,
+        "labels": None,
+        "claims": True,
+        "w": sys.stdout,
+    }
+    out = Path(args.out)
+    try:
+        with output_dir(out) as tmp:
+            written = _run_file(paper_scenario(), tmp, out, opts)
+    except OSError as exc:  # creating the temporary folder or installing the outputs
+        raise _write_error(out, exc) from None
+    _print_written(written, out, sys.stdout)
+    print(f"done in {time.perf_counter() - t_start:.2f} s")
+
+
+def _main(args_list: list[str]) -> int:
     if args_list and args_list[0] == "robustness":
         try:
             from .robustness import main as robustness_main
         except ImportError as exc:
-            return _error(f"the robustness study is not available ({exc})")
+            raise CliError(f"the robustness study is not available ({exc})") from None
         status = robustness_main(args_list[1:])
         return int(status or 0)
-    args = _parser().parse_args(args_list)
-    if (args.command == "paper" or args.out is not None) and not _have_matplotlib():
-        return _error("the figures need matplotlib: pip install 'ppr_rs[plot]'")
+    parser, subs = _parser()
+    args, extra = parser.parse_known_args(args_list)
+    if extra:
+        subs[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    if args.command == "paper":
+        _paper(args)
+    else:
+        _simulate(args)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ppr-rs``; returns the exit status.
+
+    0 on success, 2 for an error the user can fix (one line on stderr), 1 for an unexpected
+    failure (one line), 130 when interrupted.
+    """
+    args_list = list(sys.argv[1:] if argv is None else argv)
     try:
-        if args.command == "paper":
-            run_study(paper_scenario(), args.out, paper_names=True, save_results=args.save_results)
-            return 0
-        scenario = paper_scenario() if args.file is None else load_scenario(args.file)
-        if args.controller:
-            unknown = [c for c in args.controller if c not in scenario.labels]
-            if unknown:
-                return _error(
-                    f"--controller: no controller {unknown[0]!r} in "
-                    f"the scenario (have {', '.join(scenario.labels)})"
-                )
-        if args.save_results and args.out is None:
-            return _error("--save-results needs --out DIR")
-        run_study(scenario, args.out, save_results=args.save_results, labels=args.controller)
-        return 0
+        # Extreme but valid settings overflow to inf, which the tables and reports print as
+        # such; numpy's warnings about it would only add lines to stderr.
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return _main(args_list)
+    except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except CliError as exc:
+        print(f"{PROG}: error: {_one_line(str(exc))}", file=sys.stderr)
+        return exc.status
     except ScenarioError as exc:
-        return _error(str(exc))
+        print(f"{PROG}: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; the previous outputs are kept", file=sys.stderr)
+        return 130
     except OSError as exc:
-        return _error(f"{exc.filename or ''}: {exc.strerror or exc}")
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"{PROG}: error: {where}{_one_line(exc.strerror or str(exc))}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        print(
+            f"{PROG}: internal error: {type(exc).__name__}: {_one_line(str(exc))}",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

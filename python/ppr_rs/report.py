@@ -30,11 +30,19 @@ import numpy as np
 import numpy.typing as npt
 
 from . import metrics
+from ._format import fmt
+from ._io import atomic_file
 from .plan import Feedforward
 from .result import SimResult
 from .scenario import Scenario
 
 __all__ = [
+    "EFFORT_L2_UNIT",
+    "FAILS",
+    "HOLDS",
+    "INCONCLUSIVE",
+    "METRIC_UNITS",
+    "UNCHECKED",
     "Thresholds",
     "build_report",
     "check_claims",
@@ -49,6 +57,31 @@ FloatArray = npt.NDArray[np.float64]
 _FLAT = ("xB", "yB", "theta2")
 _INPUTS = ("F1", "F2", "T")
 HOLDS, FAILS, UNCHECKED = "holds", "does not hold", "not checked"
+INCONCLUSIVE = "inconclusive"
+ON_PAPER, ON_OTHER = "the paper's scenario", "a different scenario"
+VERDICTS = (HOLDS, FAILS, INCONCLUSIVE, UNCHECKED)
+
+#: Unit of ``effort_l2`` = sqrt(integral of (F1² + F2² + T²) dt): N·s^0.5, counting the torque
+#: T [N·m] as if it were a force (the norm mixes units, like the error norm).
+EFFORT_L2_UNIT = "N·s^0.5"
+#: The unit of each reported quantity, as printed in every table (``-``: no unit).
+METRIC_UNITS: dict[str, str] = {
+    "status": "-",
+    "rms_error": "m, rad",
+    "max_error": "m, rad",
+    "final_error": "m, rad",
+    "effort_l2": EFFORT_L2_UNIT,
+    "effort_peak": "N, N·m",
+    "max_deflection": "rad",
+    "peak_F1": "N",
+    "peak_F2": "N",
+    "peak_T": "N·m",
+    "rms_error_theta2": "rad",
+    "settling_time_xB": "s",
+    "settling_time_yB": "s",
+    "settling_time_theta2": "s",
+    "overshoots_theta2": "-",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,26 +202,34 @@ def _trapezoid(y: FloatArray, t: FloatArray) -> float:
 
 
 # ---------------------------------------------------------------------- claims
-def _claim(cid: str, quote: str, criterion: str, verdict: str, evidence: str) -> dict[str, str]:
+def _claim(
+    cid: str, quote: str, criterion: str, verdict: str, evidence: str, reason: str = ""
+) -> dict[str, str]:
     return {
         "id": cid,
         "claim": quote,
         "criterion": criterion,
         "verdict": verdict,
+        "reason": reason,
         "evidence": evidence,
     }
 
 
 def _ts(value: Any) -> str:
-    return "not settled within the horizon" if value is None else f"{value:.3g} s"
+    return "not settled within the horizon" if value is None else f"{fmt(value)} s"
 
 
 def _ts_short(value: Any) -> str:
-    return "not settled" if value is None else f"{value:.3g} s"
+    return "not settled" if value is None else f"{fmt(value)} s"
 
 
 def _ts_value(value: Any) -> float:
     return math.inf if value is None else float(value)
+
+
+def _diverged(summary: Mapping[str, Any], what: str) -> str:
+    msg = summary.get("message") or ""
+    return f"the {what} run diverged before t_final" + (f" ({msg})" if msg else "")
 
 
 def check_claims(
@@ -208,13 +249,22 @@ def check_claims(
     Returns
     -------
     list of dict
-        One entry per claim: ``id``, ``claim`` (the paper's words), ``criterion``, ``verdict``
-        (``"holds"``, ``"does not hold"`` or ``"not checked"``) and ``evidence`` (the numbers).
+        One entry per claim: ``id``, ``claim`` (the paper's words), ``criterion``, ``verdict``,
+        ``reason`` and ``evidence`` (the numbers). The verdict is ``"holds"`` or
+        ``"does not hold"`` when the criterion could be applied; ``"inconclusive"`` when a
+        precondition of the criterion failed (a run diverged, xB and yB never settle, ...);
+        ``"not checked"`` when a controller the claim is about is missing. ``reason`` says why
+        for the last two (empty otherwise).
     """
     th = thresholds
     pbc = next((summaries[k] for k, v in kinds.items() if v == "pbc"), None)
     flat = next((summaries[k] for k, v in kinds.items() if v == "flatness"), None)
     claims: list[dict[str, str]] = []
+    no_pbc = "no PBC controller in this scenario"
+    missing = (
+        "neither" if pbc is None and flat is None else "no PBC" if pbc is None else "no flatness"
+    )
+    no_pair = f"needs a PBC and a flatness controller; this scenario has {missing} controller"
 
     # 1. Tracking achieved under PBC.
     quote = 'Under the PBC, "the tracking objective is achieved" (Section 5, Figure 2).'
@@ -223,19 +273,10 @@ def check_claims(
         f"|e(t_final)| <= {th.track_tol:g}"
     )
     if pbc is None:
-        claims.append(
-            _claim("pbc_tracking", quote, crit, UNCHECKED, "no PBC controller in this scenario")
-        )
+        claims.append(_claim("pbc_tracking", quote, crit, UNCHECKED, "", no_pbc))
     elif pbc["status"] != "ok":
-        claims.append(
-            _claim(
-                "pbc_tracking",
-                quote,
-                crit,
-                FAILS,
-                f"the PBC run diverged ({pbc.get('message', '')})",
-            )
-        )
+        # Reaching t_final is part of the criterion: a diverged run does not track.
+        claims.append(_claim("pbc_tracking", quote, crit, FAILS, _diverged(pbc, "PBC")))
     else:
         fe = float(pbc["final_error"])
         ok = fe <= th.track_tol
@@ -245,8 +286,8 @@ def check_claims(
                 quote,
                 crit,
                 HOLDS if ok else FAILS,
-                f"final_error = {fe:.3g} ({'<=' if ok else '>'} {th.track_tol:g}); "
-                f"rms_error = {pbc['rms_error']:.3g}, max_error = {pbc['max_error']:.3g}",
+                f"final_error = {fmt(fe)} ({'<=' if ok else '>'} {th.track_tol:g}); "
+                f"rms_error = {fmt(pbc['rms_error'])}, max_error = {fmt(pbc['max_error'])}",
             )
         )
 
@@ -259,39 +300,41 @@ def check_claims(
         f"under the PBC the theta2 error overshoots its settling band at least "
         f"{th.poor_damping_overshoots} times and settles "
         f"at least {th.poor_damping_slowdown:g} times "
-        "later than the slower of xB, yB (or not within the horizon)"
+        "later than the slower of xB, yB (or not within the horizon); "
+        "precondition: xB and yB settle within the horizon"
     )
-    if pbc is None or pbc["status"] != "ok":
-        why = "no PBC controller in this scenario" if pbc is None else "the PBC run diverged"
-        claims.append(_claim("pbc_theta2_poorly_damped", quote, crit, UNCHECKED, why))
+    cid = "pbc_theta2_poorly_damped"
+    if pbc is None:
+        claims.append(_claim(cid, quote, crit, UNCHECKED, "", no_pbc))
+    elif pbc["status"] != "ok":
+        claims.append(_claim(cid, quote, crit, INCONCLUSIVE, "", _diverged(pbc, "PBC")))
     else:
         n_os = int(pbc["overshoots_theta2"])
         ts2 = pbc["settling_time_theta2"]
         ts_base = max(_ts_value(pbc["settling_time_xB"]), _ts_value(pbc["settling_time_yB"]))
-        slow = ts2 is None or (
-            math.isfinite(ts_base)
-            and _ts_value(ts2) >= th.poor_damping_slowdown * max(ts_base, 1e-12)
-        )
-        oscillatory = n_os >= th.poor_damping_overshoots
-        ok = oscillatory and slow
-        ratio = (
-            ""
-            if ts2 is None or not math.isfinite(ts_base) or ts_base <= 0
-            else f" ({_ts_value(ts2) / ts_base:.3g} x)"
-        )
-        claims.append(
-            _claim(
-                "pbc_theta2_poorly_damped",
-                quote,
-                crit,
-                HOLDS if ok else FAILS,
-                f"theta2 error: {n_os} overshoots of the "
-                f"±{pbc['settling_band_theta2']:.3g} rad band; "
-                f"settling times: theta2 {_ts_short(ts2)}{ratio}, "
-                f"xB {_ts_short(pbc['settling_time_xB'])}, "
-                f"yB {_ts_short(pbc['settling_time_yB'])} (horizon {pbc['t_end']:.3g} s)",
+        evidence = (
+            f"theta2 error: {n_os} overshoots of the "
+            f"±{fmt(pbc['settling_band_theta2'])} rad band; "
+            f"settling times: theta2 {_ts_short(ts2)}"
+            + (
+                f" ({fmt(_ts_value(ts2) / ts_base)} x)"
+                if ts2 is not None and math.isfinite(ts_base) and ts_base > 0
+                else ""
             )
+            + f", xB {_ts_short(pbc['settling_time_xB'])}, "
+            f"yB {_ts_short(pbc['settling_time_yB'])} (horizon {fmt(pbc['t_end'])} s)"
         )
+        if not math.isfinite(ts_base):
+            unsettled = [y for y in ("xB", "yB") if pbc[f"settling_time_{y}"] is None]
+            reason = (
+                f"{' and '.join(unsettled)} {'does' if len(unsettled) == 1 else 'do'} not "
+                "settle within the horizon, so theta2's settling cannot be compared with theirs"
+            )
+            claims.append(_claim(cid, quote, crit, INCONCLUSIVE, evidence, reason))
+        else:
+            slow = ts2 is None or _ts_value(ts2) >= th.poor_damping_slowdown * max(ts_base, 1e-12)
+            ok = n_os >= th.poor_damping_overshoots and slow
+            claims.append(_claim(cid, quote, crit, HOLDS if ok else FAILS, evidence))
 
     # 3. Better theta2 transient under flatness control.
     quote = (
@@ -305,9 +348,13 @@ def check_claims(
         "infinitely slow) and its theta2 error overshoots "
         "no more often"
     )
-    if pbc is None or flat is None or pbc["status"] != "ok" or flat["status"] != "ok":
-        why = "needs a PBC and a flatness controller that both reach t_final"
-        claims.append(_claim("flatness_better_theta2", quote, crit, UNCHECKED, why))
+    cid = "flatness_better_theta2"
+    if pbc is None or flat is None:
+        claims.append(_claim(cid, quote, crit, UNCHECKED, "", no_pair))
+    elif pbc["status"] != "ok" or flat["status"] != "ok":
+        which = pbc if pbc["status"] != "ok" else flat
+        what = "PBC" if which is pbc else "flatness"
+        claims.append(_claim(cid, quote, crit, INCONCLUSIVE, "", _diverged(which, what)))
     else:
         ts_p, ts_f = pbc["settling_time_theta2"], flat["settling_time_theta2"]
         faster = ts_f is not None and _ts_value(ts_f) <= th.better_settling_factor * _ts_value(ts_p)
@@ -316,15 +363,15 @@ def check_claims(
         rms_note = "lower" if flat["rms_error_theta2"] < pbc["rms_error_theta2"] else "not lower"
         claims.append(
             _claim(
-                "flatness_better_theta2",
+                cid,
                 quote,
                 crit,
                 HOLDS if ok else FAILS,
                 f"theta2 settling time: flatness {_ts(ts_f)} vs PBC {_ts(ts_p)}; overshoots: "
                 f"flatness {flat['overshoots_theta2']} vs PBC {pbc['overshoots_theta2']}. "
                 "For information, the theta2 rms error under "
-                f"flatness ({flat['rms_error_theta2']:.3g} rad) "
-                f"is {rms_note} than under the PBC ({pbc['rms_error_theta2']:.3g} rad)",
+                f"flatness ({fmt(flat['rms_error_theta2'])} rad) "
+                f"is {rms_note} than under the PBC ({fmt(pbc['rms_error_theta2'])} rad)",
             )
         )
 
@@ -335,30 +382,36 @@ def check_claims(
     )
     lo, hi = th.effort_ratio_band
     crit = f"effort_l2(flatness) / effort_l2(PBC) lies in [{lo:g}, {hi:g}]"
-    if pbc is None or flat is None or pbc["status"] != "ok" or flat["status"] != "ok":
-        why = "needs a PBC and a flatness controller that both reach t_final"
-        claims.append(_claim("flatness_effort_twice", quote, crit, UNCHECKED, why))
-    else:
-        r_l2 = (
-            float(flat["effort_l2"]) / float(pbc["effort_l2"]) if pbc["effort_l2"] > 0 else math.inf
+    cid = "flatness_effort_twice"
+    if pbc is None or flat is None:
+        claims.append(_claim(cid, quote, crit, UNCHECKED, "", no_pair))
+    elif pbc["status"] != "ok" or flat["status"] != "ok":
+        which = pbc if pbc["status"] != "ok" else flat
+        what = "PBC" if which is pbc else "flatness"
+        claims.append(_claim(cid, quote, crit, INCONCLUSIVE, "", _diverged(which, what)))
+    elif not float(pbc["effort_l2"]) > 0:
+        claims.append(
+            _claim(cid, quote, crit, INCONCLUSIVE, "", "the PBC's effort_l2 is 0: no ratio")
         )
+    else:
+        r_l2 = float(flat["effort_l2"]) / float(pbc["effort_l2"])
         r_pk = (
-            float(flat["effort_peak"]) / float(pbc["effort_peak"])
+            fmt(float(flat["effort_peak"]) / float(pbc["effort_peak"]))
             if pbc["effort_peak"] > 0
-            else math.inf
+            else "-"
         )
         ok = lo <= r_l2 <= hi
         more = "more" if r_l2 > 1 else "less"
         claims.append(
             _claim(
-                "flatness_effort_twice",
+                cid,
                 quote,
                 crit,
                 HOLDS if ok else FAILS,
-                f"effort_l2: flatness {flat['effort_l2']:.4g} vs PBC {pbc['effort_l2']:.4g}, ratio "
-                f"{r_l2:.3g} (the flatness controller uses "
-                f"{more} effort); effort_peak ratio {r_pk:.3g} "
-                f"({flat['effort_peak']:.4g} vs {pbc['effort_peak']:.4g})",
+                f"effort_l2: flatness {fmt(flat['effort_l2'])} vs PBC {fmt(pbc['effort_l2'])} "
+                f"{EFFORT_L2_UNIT}, ratio {fmt(r_l2)} (the flatness controller uses "
+                f"{more} effort); effort_peak ratio {r_pk} "
+                f"({fmt(flat['effort_peak'])} vs {fmt(pbc['effort_peak'])})",
             )
         )
     return claims
@@ -372,8 +425,13 @@ def build_report(
     feedforward: Feedforward | None = None,
     thresholds: Thresholds = Thresholds(),
     figures: Sequence[str] = (),
+    claims: bool | None = None,
 ) -> dict[str, Any]:
     """The report as a JSON-ready dictionary.
+
+    The paper's four claims belong to the paper's scenario (:meth:`Scenario.is_paper`): they
+    are checked there by default, and on any other scenario only when asked (``claims=True``),
+    each then marked ``"checked_on": "a different scenario"``.
 
     Parameters
     ----------
@@ -387,6 +445,9 @@ def build_report(
         Behind the claim verdicts.
     figures : sequence of str
         File names of the figures written next to the report.
+    claims : bool, optional
+        Check the paper's claims: None (default) on the paper's scenario only, True always,
+        False never.
 
     Returns
     -------
@@ -394,9 +455,11 @@ def build_report(
         One entry per controller label (``controller_summary``), and ``runs`` (the labels
         run, in order), ``scenario``,
         ``feedforward`` (peaks, limits), ``comparison`` (effort ratios against the first
-        controller, ``effort_ratio_flatness_pbc`` when both kinds are present), ``claims``,
-        ``summary``, ``thresholds``, ``figures``, ``notes``, ``version``. Non-finite numbers
-        are ``None``.
+        controller, ``effort_ratio_flatness_pbc`` when both kinds are present),
+        ``paper_scenario`` (bool), ``claims`` (empty when not checked), ``claims_checked_on``
+        (``"the paper's scenario"``, ``"a different scenario"`` or None), ``claims_note``,
+        ``summary`` (claim ids by verdict), ``thresholds``, ``figures``, ``notes``,
+        ``version``. Non-finite numbers are ``None``.
     """
     from . import __version__
 
@@ -441,11 +504,17 @@ def build_report(
             summaries[flat]["effort_peak"], summaries[pbc]["effort_peak"]
         )
     report["comparison"] = comparison
-    claims = check_claims(summaries, kinds, thresholds)
-    report["claims"] = claims
-    report["summary"] = {
-        v: [c["id"] for c in claims if c["verdict"] == v] for v in (HOLDS, FAILS, UNCHECKED)
-    }
+    paper = scenario.is_paper()
+    checked = paper if claims is None else bool(claims)
+    found = check_claims(summaries, kinds, thresholds) if checked else []
+    on = (ON_PAPER if paper else ON_OTHER) if checked else None
+    for c in found:
+        c["checked_on"] = str(on)
+    report["paper_scenario"] = paper
+    report["claims"] = found
+    report["claims_checked_on"] = on
+    report["claims_note"] = _claims_note(paper, checked)
+    report["summary"] = {v: [c["id"] for c in found if c["verdict"] == v] for v in VERDICTS}
     report["thresholds"] = dataclasses.asdict(thresholds)
     report["figures"] = list(figures)
     report["notes"] = [
@@ -457,6 +526,25 @@ def build_report(
     ]
     out: dict[str, Any] = _jsonable(report)
     return out
+
+
+def _claims_note(paper: bool, checked: bool) -> str:
+    if paper:
+        return (
+            "This is the paper's Section 5 scenario: its claims are checked on these runs."
+            if checked
+            else "This is the paper's Section 5 scenario; its claims were not checked."
+        )
+    if checked:
+        return (
+            "The claims are the paper's, made for its Section 5 scenario; this scenario is a "
+            "different one, so a verdict says how these runs behave, not whether the paper's "
+            "statements are right."
+        )
+    return (
+        "The paper's claims belong to its Section 5 scenario and are not checked on this "
+        "different scenario (ask for them with --claims, or claims=True)."
+    )
 
 
 def _ratio(a: Any, b: Any) -> float | None:
@@ -484,37 +572,15 @@ def _jsonable(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- markdown
-def _f(value: Any, spec: str = ".4g") -> str:
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, (int, float)):
-        return format(value, spec)
-    return str(value)
+def _given(value: Any) -> str:
+    """A setting as the scenario gives it (up to 6 significant digits, no padding)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return format(value, ".6g")
+    return fmt(value)
 
 
 def _vec(values: Sequence[Any]) -> str:
-    return "(" + ", ".join(_f(v, ".6g") if not isinstance(v, str) else v for v in values) + ")"
-
-
-_METRIC_ROWS: tuple[tuple[str, str], ...] = (
-    ("status", ""),
-    ("rms_error", "m, rad"),
-    ("max_error", "m, rad"),
-    ("final_error", "m, rad"),
-    ("effort_l2", "N·s^½ (mixed)"),
-    ("effort_peak", "N, N·m"),
-    ("max_deflection", "rad"),
-    ("peak_F1", "N"),
-    ("peak_F2", "N"),
-    ("peak_T", "N·m"),
-    ("rms_error_theta2", "rad"),
-    ("settling_time_xB", "s"),
-    ("settling_time_yB", "s"),
-    ("settling_time_theta2", "s"),
-    ("overshoots_theta2", ""),
-)
+    return "(" + ", ".join(_given(v) if not isinstance(v, str) else v for v in values) + ")"
 
 
 def render_markdown(report: Mapping[str, Any]) -> str:
@@ -550,20 +616,21 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     for k, desc in meaning.items():
         pv = params[k] if not plant or k not in plant else plant[k]
         mark = " (mismatch)" if plant and k in plant else ""
-        lines.append(f"| {k} | {desc} | {_f(params[k], '.6g')} | {_f(pv, '.6g')}{mark} |")
+        lines.append(f"| {k} | {desc} | {_given(params[k])} | {_given(pv)}{mark} |")
     lines.append("")
     plan = scen["plan"]
     if plan["kind"] == "rest_to_rest":
         lines.append(
-            "- Plan: rest-to-rest (degree-9 step, four "
+            "- Plan: rest-to-rest (`ppr_rs.plan.rest_to_rest`, four "
             "vanishing derivatives at both ends) of the flat "
             "outputs (xB [m], yB [m], theta2 [rad]) from "
             f"{_vec(plan['start'])} to {_vec(plan['goal'])}, "
-            f"moving from t0 = {_f(plan['t0'])} s to t1 = {_f(plan['t1'])} s."
+            f"moving from t0 = {_given(plan['t0'])} s to t1 = {_given(plan['t1'])} s."
         )
     else:
         pts = "; ".join(
-            f"{_vec(p)} at {_f(t)} s" for p, t in zip(plan["points"], plan["times"], strict=True)
+            f"{_vec(p)} at {_given(t)} s"
+            for p, t in zip(plan["points"], plan["times"], strict=True)
         )
         lines.append(
             "- Plan: waypoint tour of (xB [m], yB [m], "
@@ -577,8 +644,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     )
     lines.append(f"- Initial state: {x0_text}.")
     lines.append(
-        f"- Horizon t_final = {_f(scen['t_final'])} s, "
-        f"fixed-step classical RK4 with dt = {_f(scen['dt'])} s "
+        f"- Horizon t_final = {_given(scen['t_final'])} s, "
+        f"fixed-step classical RK4 with dt = {_given(scen['dt'])} s "
         "(control law evaluated at every stage), recording "
         f"every {scen.get('record_every', 1)} step(s)."
     )
@@ -619,22 +686,23 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "",
     ]
     lines.append(
-        f"Peak open-loop demand along the plan: |F1| = {_f(pk['F1'])} N, |F2| = {_f(pk['F2'])} N, "
-        f"|T| = {_f(pk['T'])} N·m, |phi| = {_f(pk['phi'])} rad; its effort_l2 over the horizon is "
-        f"{_f(ff['effort_l2'])} (what the maneuver alone "
+        f"Peak open-loop demand along the plan: |F1| = {fmt(pk['F1'])} N, "
+        f"|F2| = {fmt(pk['F2'])} N, |T| = {fmt(pk['T'])} N·m, |phi| = {fmt(pk['phi'])} rad; "
+        f"its effort_l2 over the horizon is {fmt(ff['effort_l2'])} {EFFORT_L2_UNIT} "
+        "(what the maneuver alone "
         "costs, without correcting the initial error)."
     )
     if "limits" in ff:
         for k, lim in ff["limits"].items():
             flag = "EXCEEDS" if ff["exceeded"][k] else "within"
-            lines.append(f"- {k}: peak {_f(pk[k])} {flag} the limit {_f(lim)}.")
+            lines.append(f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)}.")
     lines.append("")
 
     lines += ["## Results", ""]
     lines += ["| metric | unit | " + " | ".join(f"`{lab}`" for lab in labels) + " |"]
     lines += ["|---|---|" + "---|" * len(labels)]
-    for key, unit in _METRIC_ROWS:
-        row = [_f(report[lab].get(key)) for lab in labels]
+    for key, unit in METRIC_UNITS.items():
+        row = [fmt(report[lab].get(key)) for lab in labels]
         if key.startswith("settling_time"):
             row = [
                 "not settled"
@@ -647,10 +715,12 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     lines.append(
         "API metrics (`ppr_rs.metrics.compute`): e = (xB − xB*, yB − yB*, theta2 − theta2*); "
         "rms_error = sqrt(mean |e|²), max_error = max |e|, final_error = |e(t_final)|; "
-        "effort_l2 = sqrt(∫ |u|² dt) (trapezoid), effort_peak = max max(|F1|, |F2|, |T|); "
+        "effort_l2 = sqrt(∫ |u|² dt) (trapezoid; in N·s^0.5, T counted as a force), "
+        "effort_peak = max max(|F1|, |F2|, |T|); "
         "max_deflection = max |theta2 − theta|. Settling: "
         "the first time after which the error stays "
-        f"within max({_f(th['settle_fraction'])} · max|e|, {_f(th['settle_floor'])}); overshoots: "
+        f"within max({_given(th['settle_fraction'])} · max|e|, "
+        f"{_given(th['settle_floor'])}); overshoots: "
         "passages from one side of that band to the other."
     )
     comp = report.get("comparison", {})
@@ -658,35 +728,44 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         lines += [
             "",
             "Effort ratio flatness / PBC: effort_l2 "
-            f"{_f(comp['effort_ratio_flatness_pbc'], '.3g')}, "
-            f"effort_peak {_f(comp['effort_peak_ratio_flatness_pbc'], '.3g')}.",
+            f"{fmt(comp['effort_ratio_flatness_pbc'])}, "
+            f"effort_peak {fmt(comp['effort_peak_ratio_flatness_pbc'])}.",
         ]
     lines.append("")
 
-    lines += ["## The paper's claims, checked", ""]
-    lines += [
-        "The claims are the paper's, made for its Section 5 study; they are checked here on this "
-        "scenario's runs, each with a stated criterion, so a verdict is only as general as the "
-        "scenario and its assumed parameters.",
-        "",
-    ]
-    for i, c in enumerate(report["claims"], 1):
+    claims = report.get("claims", [])
+    note = str(report.get("claims_note", ""))
+    if not claims:
+        lines += ["## The paper's claims", "", note, ""]
+    else:
+        other = report.get("claims_checked_on") == ON_OTHER
+        title = "checked on a different scenario" if other else "checked"
+        lines += [f"## The paper's claims, {title}", ""]
         lines += [
-            f"{i}. **{c['verdict'].upper()}** — {c['claim']}",
-            f"   - Criterion: {c['criterion']}.",
-            f"   - Measured: {c['evidence']}.",
+            note + " Each claim is checked with a stated criterion, so a verdict is only as "
+            "general as the scenario and its assumed parameters. A claim is inconclusive when a "
+            "precondition of its criterion fails, and not checked when a controller it is about "
+            "is missing.",
+            "",
         ]
-    summ = report["summary"]
-    lines.append("")
-    lines.append(
-        f"With these parameters, {len(summ[HOLDS])} claim(s) hold"
-        + (f" ({', '.join(summ[HOLDS])})" if summ[HOLDS] else "")
-        + f", {len(summ[FAILS])} {'does' if len(summ[FAILS]) == 1 else 'do'} not"
-        + (f" ({', '.join(summ[FAILS])})" if summ[FAILS] else "")
-        + (f" and {len(summ[UNCHECKED])} could not be checked" if summ[UNCHECKED] else "")
-        + "."
-    )
-    lines.append("")
+        for i, c in enumerate(claims, 1):
+            lines += [
+                f"{i}. **{c['verdict'].upper()}** — {c['claim']}",
+                f"   - Criterion: {c['criterion']}.",
+            ]
+            if c.get("reason"):
+                lines.append(f"   - Why {c['verdict']}: {c['reason']}.")
+            if c.get("evidence"):
+                lines.append(f"   - Measured: {c['evidence']}.")
+        summ = report["summary"]
+        parts = [
+            f"{len(summ[v])} {v}" + (f" ({', '.join(summ[v])})" if summ[v] else "")
+            for v in VERDICTS
+            if summ.get(v)
+        ]
+        lines.append("")
+        lines.append("Verdicts on these runs: " + "; ".join(parts) + ".")
+        lines.append("")
     lines.append(
         "Thresholds: "
         + ", ".join(f"{k} = {v}" for k, v in th.items())
@@ -701,11 +780,19 @@ def render_markdown(report: Mapping[str, Any]) -> str:
 
 
 def write_report(report: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Write ``report.json`` and ``report.md`` into ``out_dir``; return their paths."""
+    """Write ``report.json`` and ``report.md`` into ``out_dir``; return their paths.
+
+    Each file is written atomically (``ppr_rs._io.atomic_file``): a failure leaves the
+    previous one whole.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     jpath = out / "report.json"
-    jpath.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    with atomic_file(jpath) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     mpath = out / "report.md"
-    mpath.write_text(render_markdown(report), encoding="utf-8")
+    md = render_markdown(report)
+    with atomic_file(mpath) as tmp:
+        tmp.write_text(md, encoding="utf-8")
     return jpath, mpath

@@ -189,7 +189,12 @@ class _Table:
 def _number(key: str, value: Any, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ScenarioError(key, f"expected a number, got {_type_name(value)}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ScenarioError(
+            key, f"too large for a float ({len(str(abs(int(value))))} digits)"
+        ) from None
     if not math.isfinite(v):
         raise ScenarioError(key, f"must be finite, got {v}")
     if positive and v <= 0.0:
@@ -471,6 +476,38 @@ class Scenario:
         return out
 
     # ------------------------------------------------------------------ use
+    def is_paper(self) -> bool:
+        """Whether the runs are those of the paper's Section 5 study (:func:`paper_scenario`).
+
+        Every setting that changes a run must be the paper scenario's: ``params``, no ``plant``,
+        the plan, ``x0``, ``t_final``, ``dt``, ``record_every``, no disturbance, and each
+        controller one of the paper scenario's two (a passivity-based controller with
+        ``lam = (1, 1, 1, 1)``, ``kv = (10, 10, 2)``, and a flatness controller whose
+        feedback coefficients are those of the poles ``(-2, -2, -2, -2)``, from a zero
+        dynamic extension), each at most once. The name, description, labels, controller order
+        and ``[limits]`` (which only check the plan's feedforward) do not matter.
+        """
+        ref = paper_scenario()
+        same = dataclasses.replace(
+            self,
+            name=ref.name,
+            description=ref.description,
+            limits=ref.limits,
+            controllers=ref.controllers,
+            plant=None if self.plant == self.params else self.plant,
+        )
+        if same != ref:
+            return False
+        traj = ref.trajectory()
+
+        def key(spec: ControllerSpec) -> tuple[Any, ...]:
+            ctrl = spec.build(ref.params, traj)
+            ext = tuple(ctrl.extension0.tolist()) if isinstance(ctrl, FlatnessController) else ()
+            return (ctrl.kind, tuple(ctrl.gains().tolist()), ext)
+
+        mine = [key(c) for c in self.controllers]
+        return len(set(mine)) == len(mine) and set(mine) <= {key(c) for c in ref.controllers}
+
     @property
     def plant_params(self) -> RobotParams:
         """The parameters actually simulated (``plant`` or, if None, ``params``)."""
@@ -569,19 +606,33 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """
     p = Path(path)
     src = str(path)
+    if p.is_dir():
+        raise ScenarioError("", "is a directory, not a scenario file", src)
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
         raise ScenarioError("", "scenario file not found", src) from None
+    except PermissionError:
+        raise ScenarioError("", "cannot read the file (permission denied)", src) from None
     except OSError as exc:
-        raise ScenarioError("", f"cannot read the file ({exc.strerror})", src) from None
+        why = exc.strerror or type(exc).__name__
+        raise ScenarioError("", f"cannot read the file ({why})", src) from None
+    if b"\0" in raw:
+        raise ScenarioError("", "not a text file (it contains NUL bytes)", src)
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ScenarioError("", "not UTF-8 text", src) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"invalid TOML: {' '.join(str(exc).split())}", src) from None
-    return Scenario.from_dict(data, source=src, name=p.stem)
+    except RecursionError:
+        raise ScenarioError("", "invalid TOML: arrays or tables nested too deeply", src) from None
+    try:
+        return Scenario.from_dict(data, source=src, name=p.stem)
+    except RecursionError:
+        raise ScenarioError("", "arrays or tables nested too deeply", src) from None
 
 
 # ---------------------------------------------------------------------- parsing
@@ -620,6 +671,16 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
     record_every = top.integer("record_every", 1)
     if dt > t_final:
         top.fail("dt", f"must not exceed t_final ({t_final:g} s), got {dt:g}")
+    n_steps = round(t_final / dt)
+    if record_every > max(n_steps, 1):
+        got = (
+            str(record_every)
+            if record_every < 10**15
+            else f"a {len(str(record_every))}-digit number"
+        )
+        top.fail(
+            "record_every", f"must not exceed the number of steps t_final/dt = {n_steps}, got {got}"
+        )
 
     params = _params(top.table("params"), RobotParams(), "params")
     plant_tab = top.table("plant")
@@ -707,9 +768,10 @@ def _x0(top: _Table) -> tuple[float, ...] | Literal["matched"]:
             top.fail("x0", f'expected 8 numbers, a table or "matched", got the string {value!r}')
         return "matched"
     if isinstance(value, Mapping):
+        # A partial table: the names not given keep the paper's initial state (PAPER_X0).
         tab = _Table(value, "x0")
         tab.allow(*STATE_NAMES)
-        vals = tuple(tab.number(n, 0.0) for n in STATE_NAMES)
+        vals = tuple(tab.number(n, d) for n, d in zip(STATE_NAMES, PAPER_X0, strict=True))
         tab.finish()
         return vals
     return _vector("x0", value, 8)
@@ -814,12 +876,16 @@ def _controllers(tab: _Table, params: RobotParams, traj: Trajectory) -> tuple[Co
         else:
             sub.fail("kind", f'expected "pbc" or "flatness", got {kind!r}')
         sub.finish()
+        field = "beta" if isinstance(spec, FlatnessSpec) and spec.beta is not None else "poles"
+        key = sub.key(field) if isinstance(spec, FlatnessSpec) else sub.path
         try:
-            spec.build(params, traj)
+            ctrl = spec.build(params, traj)
         except (TypeError, ValueError) as exc:
-            field = "beta" if isinstance(spec, FlatnessSpec) and spec.beta is not None else "poles"
-            key = sub.key(field) if isinstance(spec, FlatnessSpec) else sub.path
             raise ScenarioError(key, str(exc)) from None
+        if isinstance(ctrl, FlatnessController) and not np.all(np.isfinite(ctrl.beta)):
+            raise ScenarioError(
+                key, "the feedback coefficients (beta) overflow; choose poles of moderate size"
+            )
         specs.append(spec)
     tab.finish()
     return tuple(specs)
