@@ -19,6 +19,8 @@ temporary directory and installed into ``--out`` only when the whole run succeed
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import time
 import warnings
@@ -511,7 +513,7 @@ def _run_file(
     where = f"{scen.source}: " if scen.source else f"scenario {scen.name!r}: "
     try:
         _, written = _study(scen, dest, **opts)
-    except (CliError, ScenarioError, KeyboardInterrupt):
+    except (CliError, ScenarioError, KeyboardInterrupt, BrokenPipeError):
         raise
     except ImportError as exc:
         raise CliError(f"{where}a missing extra: {exc} (pip install 'ppr_rs[plot]')") from None
@@ -597,6 +599,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; the previous outputs are kept", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # stdout closed early (``ppr-rs simulate | head``): stop quietly
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"{PROG}: error: {where}{_one_line(exc.strerror or str(exc))}", file=sys.stderr)
