@@ -165,6 +165,7 @@ def test_markdown_states_setup_and_verdicts(paper_report: dict[str, Any]) -> Non
     assert "Λ = diag(1, 1, 1, 1)" in md and "Kv = diag(10, 10, 2)" in md
     assert "(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)" in md
     assert "| M | base mass [kg] | 5 | 5 |" in md
+    assert "error poles (-2, -2, -2, -2) for each of xB, yB, theta2 [1/s]" in md
 
 
 def test_thresholds_change_verdicts() -> None:

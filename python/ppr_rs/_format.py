@@ -14,12 +14,34 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DIGITS", "ROUND_OFF", "fmt"]
+__all__ = ["DIGITS", "EFFORT_L2_UNIT", "METRIC_UNITS", "ROUND_OFF", "fmt"]
 
 #: Significant digits of every printed measured number.
 DIGITS = 4
 #: Magnitudes below this (in SI units) print as 0: the round-off level of the computation.
 ROUND_OFF = 1e-12
+
+#: Unit of ``effort_l2`` = sqrt(integral of (F1² + F2² + T²) dt): N·s^0.5, counting the torque
+#: T [N·m] as if it were a force (the norm mixes units, like the error norm).
+EFFORT_L2_UNIT = "N·s^0.5"
+#: The unit of each reported quantity, as printed in every table (``-``: no unit).
+METRIC_UNITS: dict[str, str] = {
+    "status": "-",
+    "rms_error": "m, rad",
+    "max_error": "m, rad",
+    "final_error": "m, rad",
+    "effort_l2": EFFORT_L2_UNIT,
+    "effort_peak": "N, N·m",
+    "max_deflection": "rad",
+    "peak_F1": "N",
+    "peak_F2": "N",
+    "peak_T": "N·m",
+    "rms_error_theta2": "rad",
+    "settling_time_xB": "s",
+    "settling_time_yB": "s",
+    "settling_time_theta2": "s",
+    "overshoots_theta2": "-",
+}
 
 
 def fmt(value: Any, digits: int = DIGITS) -> str:
