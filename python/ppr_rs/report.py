@@ -2,8 +2,9 @@
 
 :func:`build_report` turns a scenario and its results into a JSON-ready dictionary;
 :func:`render_markdown` writes it up for people and :func:`write_report` stores both
-(``report.json``, ``report.md``). Every verdict is derived from the measured numbers with the
-thresholds of :class:`Thresholds`, stated in the report; nothing is hard-coded.
+(``report.json``, ``report.md``). The paper's claims are checked by ``ppr_rs.claims`` (its names
+are re-exported here); every verdict is derived from the measured numbers with the thresholds of
+:class:`Thresholds`, stated in the report; nothing is hard-coded.
 
 Definitions used beyond the API metrics (``ppr_rs.metrics``), for a flat output with error
 ``e(t)``:
@@ -30,11 +31,35 @@ import numpy as np
 import numpy.typing as npt
 
 from . import metrics
+from ._format import EFFORT_L2_UNIT, METRIC_UNITS, fmt
+from ._io import atomic_file
+from .claims import (
+    DEFAULT_THRESHOLDS,
+    FAILS,
+    HOLDS,
+    INCONCLUSIVE,
+    ON_OTHER,
+    ON_PAPER,
+    UNCHECKED,
+    VERDICTS,
+    Thresholds,
+    check_claims,
+)
 from .plan import Feedforward
 from .result import SimResult
 from .scenario import Scenario
 
 __all__ = [
+    "DEFAULT_THRESHOLDS",
+    "EFFORT_L2_UNIT",
+    "FAILS",
+    "HOLDS",
+    "INCONCLUSIVE",
+    "METRIC_UNITS",
+    "ON_OTHER",
+    "ON_PAPER",
+    "UNCHECKED",
+    "VERDICTS",
     "Thresholds",
     "build_report",
     "check_claims",
@@ -48,43 +73,10 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 _FLAT = ("xB", "yB", "theta2")
 _INPUTS = ("F1", "F2", "T")
-HOLDS, FAILS, UNCHECKED = "holds", "does not hold", "not checked"
-
-
-@dataclasses.dataclass(frozen=True)
-class Thresholds:
-    """The thresholds behind the verdicts (all stated in the report).
-
-    Attributes
-    ----------
-    track_tol : float
-        "Tracking achieved": the final flat-output error norm ``final_error`` is at most this
-        [m, rad mixed].
-    settle_fraction, settle_floor : float
-        Settling band ``max(settle_fraction * max|e|, settle_floor)`` [m or rad].
-    poor_damping_overshoots : int
-        "Poorly damped theta2": at least this many overshoots of the theta2 error ...
-    poor_damping_slowdown : float
-        ... and theta2 settles at least this many times later than the slower of xB and yB
-        (or not at all within the horizon).
-    better_settling_factor : float
-        "Better theta2 transient under flatness": its theta2 settling time is at most this
-        fraction of the PBC's (and it overshoots no more often).
-    effort_ratio_band : (float, float)
-        "Almost twice the effort": ``effort_l2`` (flatness) / ``effort_l2`` (PBC) in this band.
-    """
-
-    track_tol: float = 1e-2
-    settle_fraction: float = 0.02
-    settle_floor: float = 1e-4
-    poor_damping_overshoots: int = 3
-    poor_damping_slowdown: float = 3.0
-    better_settling_factor: float = 0.5
-    effort_ratio_band: tuple[float, float] = (1.5, 2.5)
 
 
 # ---------------------------------------------------------------------- signal measures
-def settling_band(e: npt.ArrayLike, thresholds: Thresholds = Thresholds()) -> float:
+def settling_band(e: npt.ArrayLike, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> float:
     """Band ``max(settle_fraction * max|e|, settle_floor)`` for an error signal ``e`` (n,)."""
     ev = np.abs(np.asarray(e, dtype=np.float64))
     peak = float(np.max(ev)) if ev.size else 0.0
@@ -127,7 +119,9 @@ def overshoots(e: npt.ArrayLike, band: float) -> int:
 
 
 # ---------------------------------------------------------------------- per controller
-def controller_summary(result: SimResult, thresholds: Thresholds = Thresholds()) -> dict[str, Any]:
+def controller_summary(
+    result: SimResult, thresholds: Thresholds = DEFAULT_THRESHOLDS
+) -> dict[str, Any]:
     """The API metrics of one run plus the measures the claims need.
 
     Returns
@@ -168,212 +162,21 @@ def _trapezoid(y: FloatArray, t: FloatArray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
 
-# ---------------------------------------------------------------------- claims
-def _claim(cid: str, quote: str, criterion: str, verdict: str, evidence: str) -> dict[str, str]:
-    return {
-        "id": cid,
-        "claim": quote,
-        "criterion": criterion,
-        "verdict": verdict,
-        "evidence": evidence,
-    }
-
-
-def _ts(value: Any) -> str:
-    return "not settled within the horizon" if value is None else f"{value:.3g} s"
-
-
-def _ts_short(value: Any) -> str:
-    return "not settled" if value is None else f"{value:.3g} s"
-
-
-def _ts_value(value: Any) -> float:
-    return math.inf if value is None else float(value)
-
-
-def check_claims(
-    summaries: Mapping[str, Mapping[str, Any]],
-    kinds: Mapping[str, str],
-    thresholds: Thresholds = Thresholds(),
-) -> list[dict[str, str]]:
-    """Check the paper's Section 5 claims against measured numbers.
-
-    Parameters
-    ----------
-    summaries : mapping of label to :func:`controller_summary` output
-    kinds : mapping of label to ``"pbc"`` or ``"flatness"``
-        The first controller of each kind is the one checked.
-    thresholds : Thresholds
-
-    Returns
-    -------
-    list of dict
-        One entry per claim: ``id``, ``claim`` (the paper's words), ``criterion``, ``verdict``
-        (``"holds"``, ``"does not hold"`` or ``"not checked"``) and ``evidence`` (the numbers).
-    """
-    th = thresholds
-    pbc = next((summaries[k] for k, v in kinds.items() if v == "pbc"), None)
-    flat = next((summaries[k] for k, v in kinds.items() if v == "flatness"), None)
-    claims: list[dict[str, str]] = []
-
-    # 1. Tracking achieved under PBC.
-    quote = 'Under the PBC, "the tracking objective is achieved" (Section 5, Figure 2).'
-    crit = (
-        "the PBC run reaches t_final and its final flat-output error "
-        f"|e(t_final)| <= {th.track_tol:g}"
-    )
-    if pbc is None:
-        claims.append(
-            _claim("pbc_tracking", quote, crit, UNCHECKED, "no PBC controller in this scenario")
-        )
-    elif pbc["status"] != "ok":
-        claims.append(
-            _claim(
-                "pbc_tracking",
-                quote,
-                crit,
-                FAILS,
-                f"the PBC run diverged ({pbc.get('message', '')})",
-            )
-        )
-    else:
-        fe = float(pbc["final_error"])
-        ok = fe <= th.track_tol
-        claims.append(
-            _claim(
-                "pbc_tracking",
-                quote,
-                crit,
-                HOLDS if ok else FAILS,
-                f"final_error = {fe:.3g} ({'<=' if ok else '>'} {th.track_tol:g}); "
-                f"rms_error = {pbc['rms_error']:.3g}, max_error = {pbc['max_error']:.3g}",
-            )
-        )
-
-    # 2. theta2 poorly damped under PBC.
-    quote = (
-        'Under the PBC, "coordinate theta2 shows a very poor performance": no damping can be '
-        "injected there (zero entry of Kv) (Section 5)."
-    )
-    crit = (
-        f"under the PBC the theta2 error overshoots its settling band at least "
-        f"{th.poor_damping_overshoots} times and settles "
-        f"at least {th.poor_damping_slowdown:g} times "
-        "later than the slower of xB, yB (or not within the horizon)"
-    )
-    if pbc is None or pbc["status"] != "ok":
-        why = "no PBC controller in this scenario" if pbc is None else "the PBC run diverged"
-        claims.append(_claim("pbc_theta2_poorly_damped", quote, crit, UNCHECKED, why))
-    else:
-        n_os = int(pbc["overshoots_theta2"])
-        ts2 = pbc["settling_time_theta2"]
-        ts_base = max(_ts_value(pbc["settling_time_xB"]), _ts_value(pbc["settling_time_yB"]))
-        slow = ts2 is None or (
-            math.isfinite(ts_base)
-            and _ts_value(ts2) >= th.poor_damping_slowdown * max(ts_base, 1e-12)
-        )
-        oscillatory = n_os >= th.poor_damping_overshoots
-        ok = oscillatory and slow
-        ratio = (
-            ""
-            if ts2 is None or not math.isfinite(ts_base) or ts_base <= 0
-            else f" ({_ts_value(ts2) / ts_base:.3g} x)"
-        )
-        claims.append(
-            _claim(
-                "pbc_theta2_poorly_damped",
-                quote,
-                crit,
-                HOLDS if ok else FAILS,
-                f"theta2 error: {n_os} overshoots of the "
-                f"±{pbc['settling_band_theta2']:.3g} rad band; "
-                f"settling times: theta2 {_ts_short(ts2)}{ratio}, "
-                f"xB {_ts_short(pbc['settling_time_xB'])}, "
-                f"yB {_ts_short(pbc['settling_time_yB'])} (horizon {pbc['t_end']:.3g} s)",
-            )
-        )
-
-    # 3. Better theta2 transient under flatness control.
-    quote = (
-        'Under flatness control the more complex structure "is compensated by a considerably '
-        'better performance in coordinate theta2" (Section 5, Figure 4).'
-    )
-    crit = (
-        "the flatness controller's theta2 settling time "
-        f"is at most {th.better_settling_factor:g} x the "
-        "PBC's (a PBC that never settles counts as "
-        "infinitely slow) and its theta2 error overshoots "
-        "no more often"
-    )
-    if pbc is None or flat is None or pbc["status"] != "ok" or flat["status"] != "ok":
-        why = "needs a PBC and a flatness controller that both reach t_final"
-        claims.append(_claim("flatness_better_theta2", quote, crit, UNCHECKED, why))
-    else:
-        ts_p, ts_f = pbc["settling_time_theta2"], flat["settling_time_theta2"]
-        faster = ts_f is not None and _ts_value(ts_f) <= th.better_settling_factor * _ts_value(ts_p)
-        calmer = int(flat["overshoots_theta2"]) <= int(pbc["overshoots_theta2"])
-        ok = faster and calmer
-        rms_note = "lower" if flat["rms_error_theta2"] < pbc["rms_error_theta2"] else "not lower"
-        claims.append(
-            _claim(
-                "flatness_better_theta2",
-                quote,
-                crit,
-                HOLDS if ok else FAILS,
-                f"theta2 settling time: flatness {_ts(ts_f)} vs PBC {_ts(ts_p)}; overshoots: "
-                f"flatness {flat['overshoots_theta2']} vs PBC {pbc['overshoots_theta2']}. "
-                "For information, the theta2 rms error under "
-                f"flatness ({flat['rms_error_theta2']:.3g} rad) "
-                f"is {rms_note} than under the PBC ({pbc['rms_error_theta2']:.3g} rad)",
-            )
-        )
-
-    # 4. Effort almost twice.
-    quote = (
-        '"The control effort required under the flatness approach is almost twice of the required '
-        'under the passivity approach" (Section 5).'
-    )
-    lo, hi = th.effort_ratio_band
-    crit = f"effort_l2(flatness) / effort_l2(PBC) lies in [{lo:g}, {hi:g}]"
-    if pbc is None or flat is None or pbc["status"] != "ok" or flat["status"] != "ok":
-        why = "needs a PBC and a flatness controller that both reach t_final"
-        claims.append(_claim("flatness_effort_twice", quote, crit, UNCHECKED, why))
-    else:
-        r_l2 = (
-            float(flat["effort_l2"]) / float(pbc["effort_l2"]) if pbc["effort_l2"] > 0 else math.inf
-        )
-        r_pk = (
-            float(flat["effort_peak"]) / float(pbc["effort_peak"])
-            if pbc["effort_peak"] > 0
-            else math.inf
-        )
-        ok = lo <= r_l2 <= hi
-        more = "more" if r_l2 > 1 else "less"
-        claims.append(
-            _claim(
-                "flatness_effort_twice",
-                quote,
-                crit,
-                HOLDS if ok else FAILS,
-                f"effort_l2: flatness {flat['effort_l2']:.4g} vs PBC {pbc['effort_l2']:.4g}, ratio "
-                f"{r_l2:.3g} (the flatness controller uses "
-                f"{more} effort); effort_peak ratio {r_pk:.3g} "
-                f"({flat['effort_peak']:.4g} vs {pbc['effort_peak']:.4g})",
-            )
-        )
-    return claims
-
-
 # ---------------------------------------------------------------------- the report
 def build_report(
     scenario: Scenario,
     results: Mapping[str, SimResult],
     *,
     feedforward: Feedforward | None = None,
-    thresholds: Thresholds = Thresholds(),
+    thresholds: Thresholds = DEFAULT_THRESHOLDS,
     figures: Sequence[str] = (),
+    claims: bool | None = None,
 ) -> dict[str, Any]:
     """The report as a JSON-ready dictionary.
+
+    The paper's four claims belong to the paper's scenario (:meth:`Scenario.is_paper`): they
+    are checked there by default, and on any other scenario only when asked (``claims=True``),
+    each then marked ``"checked_on": "a different scenario"``.
 
     Parameters
     ----------
@@ -387,6 +190,9 @@ def build_report(
         Behind the claim verdicts.
     figures : sequence of str
         File names of the figures written next to the report.
+    claims : bool, optional
+        Check the paper's claims: None (default) on the paper's scenario only, True always,
+        False never.
 
     Returns
     -------
@@ -394,9 +200,11 @@ def build_report(
         One entry per controller label (``controller_summary``), and ``runs`` (the labels
         run, in order), ``scenario``,
         ``feedforward`` (peaks, limits), ``comparison`` (effort ratios against the first
-        controller, ``effort_ratio_flatness_pbc`` when both kinds are present), ``claims``,
-        ``summary``, ``thresholds``, ``figures``, ``notes``, ``version``. Non-finite numbers
-        are ``None``.
+        controller, ``effort_ratio_flatness_pbc`` when both kinds are present),
+        ``paper_scenario`` (bool), ``claims`` (empty when not checked), ``claims_checked_on``
+        (``"the paper's scenario"``, ``"a different scenario"`` or None), ``claims_note``,
+        ``summary`` (claim ids by verdict), ``thresholds``, ``figures``, ``notes``,
+        ``version``. Non-finite numbers are ``None``.
     """
     from . import __version__
 
@@ -441,11 +249,17 @@ def build_report(
             summaries[flat]["effort_peak"], summaries[pbc]["effort_peak"]
         )
     report["comparison"] = comparison
-    claims = check_claims(summaries, kinds, thresholds)
-    report["claims"] = claims
-    report["summary"] = {
-        v: [c["id"] for c in claims if c["verdict"] == v] for v in (HOLDS, FAILS, UNCHECKED)
-    }
+    paper = scenario.is_paper()
+    checked = paper if claims is None else bool(claims)
+    found = check_claims(summaries, kinds, thresholds) if checked else []
+    on = (ON_PAPER if paper else ON_OTHER) if checked else None
+    for c in found:
+        c["checked_on"] = str(on)
+    report["paper_scenario"] = paper
+    report["claims"] = found
+    report["claims_checked_on"] = on
+    report["claims_note"] = _claims_note(paper, checked)
+    report["summary"] = {v: [c["id"] for c in found if c["verdict"] == v] for v in VERDICTS}
     report["thresholds"] = dataclasses.asdict(thresholds)
     report["figures"] = list(figures)
     report["notes"] = [
@@ -457,6 +271,25 @@ def build_report(
     ]
     out: dict[str, Any] = _jsonable(report)
     return out
+
+
+def _claims_note(paper: bool, checked: bool) -> str:
+    if paper:
+        return (
+            "This is the paper's Section 5 scenario: its claims are checked on these runs."
+            if checked
+            else "This is the paper's Section 5 scenario; its claims were not checked."
+        )
+    if checked:
+        return (
+            "The claims are the paper's, made for its Section 5 scenario; this scenario is a "
+            "different one, so a verdict says how these runs behave, not whether the paper's "
+            "statements are right."
+        )
+    return (
+        "The paper's claims belong to its Section 5 scenario and are not checked on this "
+        "different scenario (ask for them with --claims, or claims=True)."
+    )
 
 
 def _ratio(a: Any, b: Any) -> float | None:
@@ -484,37 +317,24 @@ def _jsonable(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- markdown
-def _f(value: Any, spec: str = ".4g") -> str:
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, (int, float)):
-        return format(value, spec)
-    return str(value)
+def _given(value: Any) -> str:
+    """A setting as the scenario gives it (up to 6 significant digits, no padding)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return format(value, ".6g")
+    return fmt(value)
 
 
 def _vec(values: Sequence[Any]) -> str:
-    return "(" + ", ".join(_f(v, ".6g") if not isinstance(v, str) else v for v in values) + ")"
+    return "(" + ", ".join(_given(v) if not isinstance(v, str) else v for v in values) + ")"
 
 
-_METRIC_ROWS: tuple[tuple[str, str], ...] = (
-    ("status", ""),
-    ("rms_error", "m, rad"),
-    ("max_error", "m, rad"),
-    ("final_error", "m, rad"),
-    ("effort_l2", "N·s^½ (mixed)"),
-    ("effort_peak", "N, N·m"),
-    ("max_deflection", "rad"),
-    ("peak_F1", "N"),
-    ("peak_F2", "N"),
-    ("peak_T", "N·m"),
-    ("rms_error_theta2", "rad"),
-    ("settling_time_xB", "s"),
-    ("settling_time_yB", "s"),
-    ("settling_time_theta2", "s"),
-    ("overshoots_theta2", ""),
-)
+def _rows(values: Sequence[Any]) -> str:
+    """One set of 4 gains, or 3 rows (xB, yB, theta2) of them."""
+    if values and isinstance(values[0], (list, tuple)):
+        return "; ".join(
+            f"{y} {_vec(row)}" for y, row in zip(("xB", "yB", "theta2"), values, strict=True)
+        )
+    return _vec(values) + " for each of xB, yB, theta2"
 
 
 def render_markdown(report: Mapping[str, Any]) -> str:
@@ -550,20 +370,21 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     for k, desc in meaning.items():
         pv = params[k] if not plant or k not in plant else plant[k]
         mark = " (mismatch)" if plant and k in plant else ""
-        lines.append(f"| {k} | {desc} | {_f(params[k], '.6g')} | {_f(pv, '.6g')}{mark} |")
+        lines.append(f"| {k} | {desc} | {_given(params[k])} | {_given(pv)}{mark} |")
     lines.append("")
     plan = scen["plan"]
     if plan["kind"] == "rest_to_rest":
         lines.append(
-            "- Plan: rest-to-rest (degree-9 step, four "
+            "- Plan: rest-to-rest (`ppr_rs.plan.rest_to_rest`, four "
             "vanishing derivatives at both ends) of the flat "
             "outputs (xB [m], yB [m], theta2 [rad]) from "
             f"{_vec(plan['start'])} to {_vec(plan['goal'])}, "
-            f"moving from t0 = {_f(plan['t0'])} s to t1 = {_f(plan['t1'])} s."
+            f"moving from t0 = {_given(plan['t0'])} s to t1 = {_given(plan['t1'])} s."
         )
     else:
         pts = "; ".join(
-            f"{_vec(p)} at {_f(t)} s" for p, t in zip(plan["points"], plan["times"], strict=True)
+            f"{_vec(p)} at {_given(t)} s"
+            for p, t in zip(plan["points"], plan["times"], strict=True)
         )
         lines.append(
             "- Plan: waypoint tour of (xB [m], yB [m], "
@@ -577,8 +398,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     )
     lines.append(f"- Initial state: {x0_text}.")
     lines.append(
-        f"- Horizon t_final = {_f(scen['t_final'])} s, "
-        f"fixed-step classical RK4 with dt = {_f(scen['dt'])} s "
+        f"- Horizon t_final = {_given(scen['t_final'])} s, "
+        f"fixed-step classical RK4 with dt = {_given(scen['dt'])} s "
         "(control law evaluated at every stage), recording "
         f"every {scen.get('record_every', 1)} step(s)."
     )
@@ -592,9 +413,9 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             )
         else:
             gains = (
-                f"Hurwitz coefficients (b0..b3) = {c['beta']}"
+                f"Hurwitz coefficients (b0, b1, b2, b3) = {_rows(c['beta'])}"
                 if "beta" in c
-                else f"error poles {c['poles']} [1/s] (per flat output when given as 3 rows)"
+                else f"error poles {_rows(c['poles'])} [1/s]"
             )
             lines.append(
                 f"- Controller `{lab}`: flatness-based dynamic "
@@ -619,22 +440,23 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "",
     ]
     lines.append(
-        f"Peak open-loop demand along the plan: |F1| = {_f(pk['F1'])} N, |F2| = {_f(pk['F2'])} N, "
-        f"|T| = {_f(pk['T'])} N·m, |phi| = {_f(pk['phi'])} rad; its effort_l2 over the horizon is "
-        f"{_f(ff['effort_l2'])} (what the maneuver alone "
+        f"Peak open-loop demand along the plan: |F1| = {fmt(pk['F1'])} N, "
+        f"|F2| = {fmt(pk['F2'])} N, |T| = {fmt(pk['T'])} N·m, |phi| = {fmt(pk['phi'])} rad; "
+        f"its effort_l2 over the horizon is {fmt(ff['effort_l2'])} {EFFORT_L2_UNIT} "
+        "(what the maneuver alone "
         "costs, without correcting the initial error)."
     )
     if "limits" in ff:
         for k, lim in ff["limits"].items():
             flag = "EXCEEDS" if ff["exceeded"][k] else "within"
-            lines.append(f"- {k}: peak {_f(pk[k])} {flag} the limit {_f(lim)}.")
+            lines.append(f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)}.")
     lines.append("")
 
     lines += ["## Results", ""]
     lines += ["| metric | unit | " + " | ".join(f"`{lab}`" for lab in labels) + " |"]
     lines += ["|---|---|" + "---|" * len(labels)]
-    for key, unit in _METRIC_ROWS:
-        row = [_f(report[lab].get(key)) for lab in labels]
+    for key, unit in METRIC_UNITS.items():
+        row = [fmt(report[lab].get(key)) for lab in labels]
         if key.startswith("settling_time"):
             row = [
                 "not settled"
@@ -647,10 +469,12 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     lines.append(
         "API metrics (`ppr_rs.metrics.compute`): e = (xB − xB*, yB − yB*, theta2 − theta2*); "
         "rms_error = sqrt(mean |e|²), max_error = max |e|, final_error = |e(t_final)|; "
-        "effort_l2 = sqrt(∫ |u|² dt) (trapezoid), effort_peak = max max(|F1|, |F2|, |T|); "
+        "effort_l2 = sqrt(∫ |u|² dt) (trapezoid; in N·s^0.5, T counted as a force), "
+        "effort_peak = max max(|F1|, |F2|, |T|); "
         "max_deflection = max |theta2 − theta|. Settling: "
         "the first time after which the error stays "
-        f"within max({_f(th['settle_fraction'])} · max|e|, {_f(th['settle_floor'])}); overshoots: "
+        f"within max({_given(th['settle_fraction'])} · max|e|, "
+        f"{_given(th['settle_floor'])}); overshoots: "
         "passages from one side of that band to the other."
     )
     comp = report.get("comparison", {})
@@ -658,35 +482,44 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         lines += [
             "",
             "Effort ratio flatness / PBC: effort_l2 "
-            f"{_f(comp['effort_ratio_flatness_pbc'], '.3g')}, "
-            f"effort_peak {_f(comp['effort_peak_ratio_flatness_pbc'], '.3g')}.",
+            f"{fmt(comp['effort_ratio_flatness_pbc'])}, "
+            f"effort_peak {fmt(comp['effort_peak_ratio_flatness_pbc'])}.",
         ]
     lines.append("")
 
-    lines += ["## The paper's claims, checked", ""]
-    lines += [
-        "The claims are the paper's, made for its Section 5 study; they are checked here on this "
-        "scenario's runs, each with a stated criterion, so a verdict is only as general as the "
-        "scenario and its assumed parameters.",
-        "",
-    ]
-    for i, c in enumerate(report["claims"], 1):
+    claims = report.get("claims", [])
+    note = str(report.get("claims_note", ""))
+    if not claims:
+        lines += ["## The paper's claims", "", note, ""]
+    else:
+        other = report.get("claims_checked_on") == ON_OTHER
+        title = "checked on a different scenario" if other else "checked"
+        lines += [f"## The paper's claims, {title}", ""]
         lines += [
-            f"{i}. **{c['verdict'].upper()}** — {c['claim']}",
-            f"   - Criterion: {c['criterion']}.",
-            f"   - Measured: {c['evidence']}.",
+            note + " Each claim is checked with a stated criterion, so a verdict is only as "
+            "general as the scenario and its assumed parameters. A claim is inconclusive when a "
+            "precondition of its criterion fails, and not checked when a controller it is about "
+            "is missing.",
+            "",
         ]
-    summ = report["summary"]
-    lines.append("")
-    lines.append(
-        f"With these parameters, {len(summ[HOLDS])} claim(s) hold"
-        + (f" ({', '.join(summ[HOLDS])})" if summ[HOLDS] else "")
-        + f", {len(summ[FAILS])} {'does' if len(summ[FAILS]) == 1 else 'do'} not"
-        + (f" ({', '.join(summ[FAILS])})" if summ[FAILS] else "")
-        + (f" and {len(summ[UNCHECKED])} could not be checked" if summ[UNCHECKED] else "")
-        + "."
-    )
-    lines.append("")
+        for i, c in enumerate(claims, 1):
+            lines += [
+                f"{i}. **{c['verdict'].upper()}** — {c['claim']}",
+                f"   - Criterion: {c['criterion']}.",
+            ]
+            if c.get("reason"):
+                lines.append(f"   - Why {c['verdict']}: {c['reason']}.")
+            if c.get("evidence"):
+                lines.append(f"   - Measured: {c['evidence']}.")
+        summ = report["summary"]
+        parts = [
+            f"{len(summ[v])} {v}" + (f" ({', '.join(summ[v])})" if summ[v] else "")
+            for v in VERDICTS
+            if summ.get(v)
+        ]
+        lines.append("")
+        lines.append("Verdicts on these runs: " + "; ".join(parts) + ".")
+        lines.append("")
     lines.append(
         "Thresholds: "
         + ", ".join(f"{k} = {v}" for k, v in th.items())
@@ -701,11 +534,19 @@ def render_markdown(report: Mapping[str, Any]) -> str:
 
 
 def write_report(report: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Write ``report.json`` and ``report.md`` into ``out_dir``; return their paths."""
+    """Write ``report.json`` and ``report.md`` into ``out_dir``; return their paths.
+
+    Each file is written atomically (``ppr_rs._io.atomic_file``): a failure leaves the
+    previous one whole.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     jpath = out / "report.json"
-    jpath.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    with atomic_file(jpath) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     mpath = out / "report.md"
-    mpath.write_text(render_markdown(report), encoding="utf-8")
+    md = render_markdown(report)
+    with atomic_file(mpath) as tmp:
+        tmp.write_text(md, encoding="utf-8")
     return jpath, mpath
