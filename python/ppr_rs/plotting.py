@@ -2,8 +2,12 @@
 
 Every function returns a :class:`matplotlib.figure.Figure` built without ``pyplot``, so nothing
 accumulates in a global figure list: in a notebook the returned figure displays itself, in a
-script call ``fig.savefig(path)`` (or :func:`savefig`). Axes carry units; desired trajectories
-are dashed, actual ones solid.
+script call ``fig.savefig(path)`` (or :func:`savefig`). Axes carry units. Desired trajectories
+(and the plan's feedforward) are drawn dashed in black on top of the solid actual ones, so they
+stay visible where tracking is exact. Log-scale error panels stop at :data:`ERROR_FLOOR`, marked
+as the round-off level. A disturbed run (``disturbance=``, or the scenario a result came from)
+marks the disturbance: a dotted line at each step time, a caption with each channel's kind and
+size, and in the input panels the input at the plant ``u + d`` beside the controller's ``u``.
 
 The figures of the paper's Section 5 are :func:`plot_states` (Figure 2), :func:`plot_inputs`
 (Figure 3) and :func:`plot_result` (Figure 4, states and inputs together);
@@ -21,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .result import SimResult
 
 if TYPE_CHECKING:
@@ -31,12 +36,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "COLORS",
+    "ERROR_FLOOR",
     "MAX_POINTS",
+    "mark_error_floor",
     "plot_comparison",
     "plot_inputs",
     "plot_path",
     "plot_result",
     "plot_states",
+    "reaches_floor",
     "savefig",
 ]
 
@@ -56,7 +64,17 @@ _STATE_TITLES = (
 _INPUT_LABELS = (r"$F_1$ [N]", r"$F_2$ [N]", r"$T$ [N$\cdot$m]")
 _INPUT_TITLES = ("force $F_1$", "force $F_2$", "torque $T$")
 _TIME = "time $t$ [s]"
-_ERR_FLOOR = 1e-15  # the error norm is drawn no lower than this (log scale)
+
+#: Log-scale error panels draw errors no lower than this [m, rad]: below it the error of a double
+#: precision simulation is round-off (the clipped values sit on the marked floor line).
+ERROR_FLOOR = 1e-12
+#: Style of desired trajectories and references: dashed, black, above the actual lines.
+_DESIRED: dict[str, Any] = {"color": "k", "ls": "--", "lw": 1.2, "zorder": 3.0}
+#: Style of actual (simulated) lines.
+_ACTUAL_Z = 2.0
+_DIST_COLOR = "tab:red"
+_INPUT_UNITS = ("N", "N", "N·m")
+_INPUT_NAMES = ("F1", "F2", "T")
 
 
 #: Lines are drawn with at most about this many points (a stride over the samples; the first and
@@ -151,8 +169,8 @@ def _states_into(
 ) -> None:
     for j, ax in enumerate(axes):
         _motion(ax, motion, label=j == 0)
-        ax.plot(result.t, result.q_ref[:, j], "--", color="0.15", lw=1.3, label="desired")
-        ax.plot(result.t, result.q[:, j], color=color, lw=1.6, label=name)
+        ax.plot(result.t, result.q[:, j], color=color, lw=1.8, zorder=_ACTUAL_Z, label=name)
+        ax.plot(result.t, result.q_ref[:, j], label="desired", **_DESIRED)
         title = _STATE_TITLES[j] + (r" (desired $\theta_d$ from (4.2))" if j == 2 else "")
         _finish_axes(ax, _STATE_LABELS[j], title)
     axes[0].legend(loc="best", fontsize="small")
@@ -165,18 +183,178 @@ def _inputs_into(
     color: str,
     feedforward: Feedforward | None,
     motion: tuple[float, float] | None,
+    dist: Disturbance | None = None,
 ) -> None:
+    label = name if dist is None else f"{name}: u (controller, disturbance not included)"
     for j, ax in enumerate(axes):
         _motion(ax, motion, label=j == 0)
         if feedforward is not None:
             ff = (feedforward.F1, feedforward.F2, feedforward.T)[j]
-            ax.plot(
-                feedforward.t, ff, "--", color="0.15", lw=1.3, label="feedforward (plan, model)"
-            )
-        ax.plot(result.t, result.u[:, j], color=color, lw=1.6, label=name)
+            ax.plot(feedforward.t, ff, label="feedforward (plan, model)", **_DESIRED)
+        ax.plot(result.t, result.u[:, j], color=color, lw=1.8, zorder=_ACTUAL_Z, label=label)
         ax.axhline(0.0, color="0.6", lw=0.8)
-        _finish_axes(ax, _INPUT_LABELS[j], _INPUT_TITLES[j])
+        _finish_axes(ax, _INPUT_LABELS[j], _input_title(j, dist))
+    _plant_input_into(axes, result, dist)
     axes[0].legend(loc="best", fontsize="small")
+
+
+def _active_channels(dist: Disturbance | None) -> tuple[bool, ...]:
+    if dist is None:
+        return (False, False, False)
+    tab = dist.as_array().reshape(3, 6)
+    return tuple(bool(np.any(tab[j, [0, 1, 3]] != 0.0)) for j in range(3))
+
+
+def _input_title(j: int, dist: Disturbance | None) -> str:
+    if dist is None:
+        return _INPUT_TITLES[j]
+    if _active_channels(dist)[j]:
+        return _INPUT_TITLES[j] + ": u and u + d"
+    return _INPUT_TITLES[j] + " (not disturbed)"
+
+
+def mark_error_floor(ax: Axes, floor: float = ERROR_FLOOR) -> None:
+    """Mark ``floor`` on a log-scale error panel as the round-off level; call after the data.
+
+    Panels whose error comes near the floor (:func:`reaches_floor`) mark it. Draw the error
+    clipped to the floor (``np.maximum(err, floor)``, NaN kept) so that values below it sit on
+    the line; the y axis then starts just below the floor.
+    """
+    ax.axhline(
+        floor,
+        color="0.35",
+        ls=":",
+        lw=1.0,
+        zorder=1.5,
+        gid="error_floor",
+        label=f"round-off level ({floor:.0e})",
+    )
+    ax.text(
+        0.99,
+        floor,
+        f"round-off level ({floor:.0e})",
+        transform=ax.get_yaxis_transform(),
+        ha="right",
+        va="bottom",
+        fontsize="x-small",
+        color="0.35",
+        gid="error_floor",
+    )
+    ax.set_ylim(bottom=floor / 3.0)
+
+
+def reaches_floor(err: npt.ArrayLike, floor: float = ERROR_FLOOR) -> bool:
+    """Whether an error comes within a factor 10 of ``floor`` (then the floor is marked)."""
+    e = np.asarray(err, dtype=np.float64)
+    return bool(np.any(e[np.isfinite(e)] < 10.0 * floor))
+
+
+def _disturbance(result: SimResult, given: Disturbance | None) -> Disturbance | None:
+    """The active disturbance of a run: ``given``, else the one its metadata records."""
+    if given is not None:
+        if not isinstance(given, Disturbance):
+            raise TypeError(
+                f"disturbance must be a ppr_rs.Disturbance or None, got {type(given).__name__}"
+            )
+        return given if given.active else None
+    raw = result.meta.get("disturbance")
+    if raw is None and isinstance(result.meta.get("scenario"), Mapping):
+        raw = result.meta["scenario"].get("disturbance")
+    dist: Disturbance | None = None
+    if isinstance(raw, Disturbance):
+        dist = raw
+    elif isinstance(raw, Mapping):
+        try:
+            dist = Disturbance(**{k: raw[k] for k in DISTURBANCE_FIELDS if k in raw})
+        except (TypeError, ValueError):
+            dist = None
+    return dist if dist is not None and dist.active else None
+
+
+def _disturbance_values(dist: Disturbance, t: FloatArray) -> FloatArray:
+    """d(t), shape (n, 3): the disturbance added to the command at the plant."""
+    tab = dist.as_array().reshape(3, 6)  # per input: constant, step, step_time, sin_*
+    tt = np.asarray(t, dtype=np.float64)[:, None]
+    out: FloatArray = (
+        tab[:, 0]
+        + np.where(tt >= tab[:, 2], tab[:, 1], 0.0)
+        + tab[:, 3] * np.sin(tab[:, 4] * tt + tab[:, 5])
+    )
+    return out
+
+
+def _channel_text(row: FloatArray, unit: str) -> str:
+    c, step, t_step, amp, freq, _ = (float(v) for v in row)
+    items = []
+    if c != 0.0:
+        items.append(f"constant {c:+.3g} {unit}")
+    if step != 0.0:
+        items.append(f"step {step:+.3g} {unit} at t = {t_step:g} s")
+    if amp != 0.0:
+        items.append(f"sine {amp:.3g} {unit} at {freq:g} rad/s")
+    return ", ".join(items)
+
+
+def describe_disturbance(dist: Disturbance) -> str:
+    """Each disturbed input with its kinds and sizes, e.g. ``F1, F2: step +0.05 N at t = 15 s``."""
+    tab = dist.as_array().reshape(3, 6)
+    groups: dict[str, list[str]] = {}
+    for j in range(3):
+        text = _channel_text(tab[j], _INPUT_UNITS[j])
+        if text:
+            groups.setdefault(text, []).append(_INPUT_NAMES[j])
+    return "; ".join(f"{', '.join(names)}: {text}" for text, names in groups.items())
+
+
+def _step_times(dist: Disturbance) -> list[float]:
+    tab = dist.as_array().reshape(3, 6)
+    return sorted({float(tab[j, 2]) for j in range(3) if tab[j, 1] != 0.0})
+
+
+def _mark_disturbance(
+    fig: Figure, axes: Sequence[Axes], dists: Sequence[Disturbance], *, inputs: bool = True
+) -> None:
+    """Dotted lines at the step times on every panel and a caption naming each disturbance."""
+    times = sorted({ts for d in dists for ts in _step_times(d)})
+    for i, ax in enumerate(axes):
+        for k, ts in enumerate(times):
+            ax.axvline(
+                ts,
+                color=_DIST_COLOR,
+                ls=":",
+                lw=1.3,
+                zorder=2.5,
+                gid="disturbance",
+                label="disturbance step" if i == 0 and k == 0 else None,
+            )
+    texts = list(dict.fromkeys(describe_disturbance(d) for d in dists))
+    fig.supxlabel(
+        "input disturbance at the plant: "
+        + " | ".join(texts)
+        + (". Solid u: the controller's command (disturbance not included)." if inputs else "."),
+        fontsize="small",
+        color=_DIST_COLOR,
+        gid="disturbance",
+    )
+
+
+def _plant_input_into(axes: Sequence[Axes], result: SimResult, dist: Disturbance | None) -> None:
+    """The input at the plant ``u + d`` on each disturbed input panel."""
+    if dist is None:
+        return
+    d = _disturbance_values(dist, result.t)
+    for j, (ax, active) in enumerate(zip(axes, _active_channels(dist), strict=True)):
+        if active:
+            ax.plot(
+                result.t,
+                result.u[:, j] + d[:, j],
+                color=_DIST_COLOR,
+                lw=1.0,
+                ls="-.",
+                zorder=2.2,
+                gid="disturbance",
+                label="u + d (input at the plant)",
+            )
 
 
 def _bottom_labels_only(grid: Any) -> None:
@@ -199,6 +377,7 @@ def plot_states(
     label: str | None = None,
     title: str | None = None,
     motion: tuple[float, float] | None = None,
+    disturbance: Disturbance | None = None,
 ) -> Figure:
     """``xB, yB, theta, theta2`` against their desired trajectories (paper, Figure 2).
 
@@ -212,6 +391,9 @@ def plot_states(
         Figure title.
     motion : (t0, t1), optional
         Shade the interval [s] where the plan moves.
+    disturbance : Disturbance, optional
+        The input disturbance of the run, marked on the figure (default: the one recorded in
+        ``result.meta``, e.g. by ``Scenario.run``; nothing is marked for an undisturbed run).
 
     Returns
     -------
@@ -219,11 +401,15 @@ def plot_states(
         Four panels (2 x 2).
     """
     result = _thin(result)
+    dist = _disturbance(result, disturbance)
     fig = _figure((10.5, 6.8))
     axes = fig.subplots(2, 2, sharex=True).ravel()
     _states_into(
         list(axes), result, _name(result, label), _color(_name(result, label), result, 0), motion
     )
+    if dist is not None:
+        _mark_disturbance(fig, list(axes), [dist], inputs=False)
+        axes[0].legend(loc="best", fontsize="small")
     _bottom_labels_only(axes.reshape(2, 2))
     _suptitle(fig, title, result)
     return fig
@@ -236,6 +422,7 @@ def plot_inputs(
     label: str | None = None,
     title: str | None = None,
     motion: tuple[float, float] | None = None,
+    disturbance: Disturbance | None = None,
 ) -> Figure:
     """The inputs ``F1, F2, T`` of a run (paper, Figure 3).
 
@@ -245,8 +432,9 @@ def plot_inputs(
         A closed-loop run; ``u`` (n, 3) is drawn.
     feedforward : Feedforward, optional
         The plan's open-loop inputs (``Trajectory.feedforward``), drawn dashed for reference.
-    label, title, motion
-        As in :func:`plot_states`.
+    label, title, motion, disturbance
+        As in :func:`plot_states`. ``result.u`` is the controller's command; for a disturbed
+        run the input at the plant ``u + d`` is drawn too (dash-dot) and the legend says so.
 
     Returns
     -------
@@ -254,10 +442,14 @@ def plot_inputs(
         Three stacked panels.
     """
     result, feedforward = _thin(result), _thin_ff(feedforward)
+    dist = _disturbance(result, disturbance)
     fig = _figure((9.5, 7.2))
     axes = fig.subplots(3, 1, sharex=True)
     name = _name(result, label)
-    _inputs_into(list(axes), result, name, _color(name, result, 0), feedforward, motion)
+    _inputs_into(list(axes), result, name, _color(name, result, 0), feedforward, motion, dist)
+    if dist is not None:
+        _mark_disturbance(fig, list(axes), [dist])
+        axes[0].legend(loc="best", fontsize="small")
     _bottom_labels_only(axes.reshape(3, 1))
     _suptitle(fig, title, result)
     return fig
@@ -270,6 +462,7 @@ def plot_result(
     label: str | None = None,
     title: str | None = None,
     motion: tuple[float, float] | None = None,
+    disturbance: Disturbance | None = None,
 ) -> Figure:
     """States, arm deflection and inputs of one run in one figure (paper, Figure 4).
 
@@ -278,7 +471,7 @@ def plot_result(
 
     Parameters
     ----------
-    result, feedforward, label, title, motion
+    result, feedforward, label, title, motion, disturbance
         As in :func:`plot_states` and :func:`plot_inputs`.
 
     Returns
@@ -287,19 +480,24 @@ def plot_result(
         Eight panels (2 x 4).
     """
     result, feedforward = _thin(result), _thin_ff(feedforward)
+    dist = _disturbance(result, disturbance)
     fig = _figure((15.0, 6.8))
     axes = fig.subplots(2, 4, sharex=True)
     name = _name(result, label)
     color = _color(name, result, 0)
     _states_into(list(axes[0]), result, name, color, motion)
-    _inputs_into(list(axes[1, :3]), result, name, color, feedforward, motion)
+    _inputs_into(list(axes[1, :3]), result, name, color, feedforward, motion, dist)
     ax = axes[1, 3]
     _motion(ax, motion, label=False)
     if feedforward is not None:
-        ax.plot(feedforward.t, feedforward.phi, "--", color="0.15", lw=1.3, label="feedforward")
-    ax.plot(result.t, result.phi, color=color, lw=1.6, label=name)
+        ax.plot(feedforward.t, feedforward.phi, label="feedforward", **_DESIRED)
+    ax.plot(result.t, result.phi, color=color, lw=1.8, zorder=_ACTUAL_Z, label=name)
     ax.axhline(0.0, color="0.6", lw=0.8)
     _finish_axes(ax, r"$\phi$ [rad]", r"arm deflection $\phi = \theta_2 - \theta$")
+    if dist is not None:
+        _mark_disturbance(fig, list(axes.ravel()), [dist])
+        axes[0, 0].legend(loc="best", fontsize="small")
+        axes[1, 0].legend(loc="best", fontsize="x-small")
     _bottom_labels_only(axes)
     _suptitle(fig, title, result)
     return fig
@@ -310,6 +508,7 @@ def plot_comparison(
     *,
     title: str | None = None,
     motion: tuple[float, float] | None = None,
+    disturbance: Disturbance | None = None,
 ) -> Figure:
     """Several controllers side by side: ``theta2``, deflection ``phi``, tracking error, inputs.
 
@@ -319,12 +518,15 @@ def plot_comparison(
         Runs by label (legend entries), e.g. ``{"pbc": ..., "flatness": ...}``.
     title, motion
         As in :func:`plot_states`.
+    disturbance : Disturbance, optional
+        The input disturbance of every run (default: each run's own, from its ``meta``); the
+        inputs drawn are the controllers' commands, without it.
 
     Returns
     -------
     matplotlib.figure.Figure
         Six panels (2 x 3): ``theta2`` with its desired trajectory, ``phi``, the flat-output
-        error norm ``|e|`` (log scale), ``F1``, ``F2``, ``T``.
+        error norm ``|e|`` (log scale, from :data:`ERROR_FLOOR`), ``F1``, ``F2``, ``T``.
     """
     if not results:
         raise ValueError("plot_comparison needs at least one result")
@@ -334,15 +536,15 @@ def plot_comparison(
     first = next(iter(results.values()))
     for ax in axes.ravel():
         _motion(ax, motion, label=False)
-    axes[0, 0].plot(
-        first.t, first.q_ref[:, 3], "--", color="0.15", lw=1.3, label=r"desired $\theta_2^*$"
-    )
+    axes[0, 0].plot(first.t, first.q_ref[:, 3], label=r"desired $\theta_2^*$", **_DESIRED)
+    near_floor = False
     for i, (name, res) in enumerate(results.items()):
         color = _color(name, res, i)
-        axes[0, 0].plot(res.t, res.q[:, 3], color=color, lw=1.5, label=name)
+        axes[0, 0].plot(res.t, res.q[:, 3], color=color, lw=1.8, zorder=_ACTUAL_Z, label=name)
         axes[0, 1].plot(res.t, res.phi, color=color, lw=1.5, label=name)
         err = np.linalg.norm(res.flat_error, axis=1)
-        axes[0, 2].semilogy(res.t, np.maximum(err, _ERR_FLOOR), color=color, lw=1.5, label=name)
+        near_floor = near_floor or reaches_floor(err)
+        axes[0, 2].semilogy(res.t, np.maximum(err, ERROR_FLOOR), color=color, lw=1.5, label=name)
         for j in range(3):
             axes[1, j].plot(res.t, res.u[:, j], color=color, lw=1.5, label=name)
     _finish_axes(axes[0, 0], _STATE_LABELS[3], _STATE_TITLES[3])
@@ -350,9 +552,17 @@ def plot_comparison(
     _finish_axes(
         axes[0, 2], r"$|e|$ [m, rad]", r"flat-output error $|(e_x, e_y, e_{\theta_2})|$ (log scale)"
     )
+    if near_floor:
+        mark_error_floor(axes[0, 2])
+    dists = [d for d in (_disturbance(r, disturbance) for r in results.values()) if d is not None]
     for j in range(3):
         axes[1, j].axhline(0.0, color="0.6", lw=0.8)
-        _finish_axes(axes[1, j], _INPUT_LABELS[j], _INPUT_TITLES[j])
+        title_j = _INPUT_TITLES[j] + (
+            " (controllers' u, disturbance not included)" if dists else ""
+        )
+        _finish_axes(axes[1, j], _INPUT_LABELS[j], title_j)
+    if dists:
+        _mark_disturbance(fig, list(axes.ravel()), dists)
     axes[0, 0].legend(loc="best", fontsize="small")
     axes[0, 1].axhline(0.0, color="0.6", lw=0.8)
     _bottom_labels_only(axes)
@@ -388,9 +598,16 @@ def plot_path(
     fig = _figure((7.0, 6.5))
     ax = fig.subplots()
     first = next(iter(results.values()))
-    ax.plot(first.q_ref[:, 0], first.q_ref[:, 1], "--", color="0.15", lw=1.3, label="desired")
+    ax.plot(first.q_ref[:, 0], first.q_ref[:, 1], label="desired", **_DESIRED)
     for i, (name, res) in enumerate(results.items()):
-        ax.plot(res.q[:, 0], res.q[:, 1], color=_color(name, res, i), lw=1.5, label=name)
+        ax.plot(
+            res.q[:, 0],
+            res.q[:, 1],
+            color=_color(name, res, i),
+            lw=1.8,
+            zorder=_ACTUAL_Z,
+            label=name,
+        )
         ax.plot(res.q[0, 0], res.q[0, 1], "o", color=_color(name, res, i), ms=5)
     if traj is not None:
         pts = traj(np.asarray(traj.breaks))

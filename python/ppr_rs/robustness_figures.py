@@ -1,38 +1,97 @@
-"""Figures of the robustness study (matplotlib, Agg canvas, no pyplot state)."""
+"""Figures of the robustness study (matplotlib, Agg canvas, no pyplot state).
+
+:func:`figures` builds them (``{file name: Figure}``), :func:`write_figures` saves them. Box plots
+state their convention on the figure (box: quartiles, black line: median, whiskers: 5–95 %) and
+say under a box how many samples it holds when that is fewer than were drawn (the others
+diverged); log-scale error panels stop at the round-off floor ``plotting.ERROR_FLOOR``.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .monte_carlo import VALUE_METRICS
+from .plotting import ERROR_FLOOR, mark_error_floor, reaches_floor
 from .study import COLORS, CONTROLLERS, LABELS, METRIC_LABELS, success_rate
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from .robustness import CellResult, StudyConfig
 
-__all__ = ["DIST_XLABEL", "write_figures"]
+__all__ = ["BOX_CONVENTION", "DIST_XLABEL", "ERROR_METRICS", "figures", "write_figures"]
 
 FloatArray = npt.NDArray[np.float64]
 
 DIST_XLABEL = "disturbance amplitude A [N; torque A/2 N·m]"
+#: The box plot convention, printed on every figure with box plots.
+BOX_CONVENTION = "box: quartiles, black line: median, whiskers: 5–95 % (no outliers drawn)"
+#: Metrics that are tracking errors (drawn no lower than the round-off floor).
+ERROR_METRICS: tuple[str, ...] = ("rms_error", "max_error", "final_error")
+_WHIS = (5.0, 95.0)
+_MEDIAN: dict[str, Any] = {"color": "k", "lw": 1.8}
 
 
-def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> None:
-    """Write the study's figures (matplotlib, Agg canvas, no pyplot state) into ``outdir``."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+def _boxes(
+    ax: Axes,
+    data: Sequence[FloatArray],
+    positions: Sequence[float],
+    n_drawn: int,
+    *,
+    width: float,
+    color: str | None,
+) -> None:
+    """Box plots of ``data`` at ``positions``; ``n=k`` under each box holding fewer than drawn."""
+    shown = [v if v.size else np.array([np.nan]) for v in data]
+    bp = ax.boxplot(
+        shown,
+        positions=list(positions),
+        widths=width,
+        whis=_WHIS,
+        showfliers=False,
+        patch_artist=True,
+        medianprops=_MEDIAN,
+    )
+    for patch in bp["boxes"]:
+        patch.set_facecolor(color if color is not None else "0.8")
+        patch.set_alpha(0.6)
+    for line in bp["medians"]:
+        line.set_gid("median")
+    for x, v in zip(positions, data, strict=True):
+        if v.size < n_drawn:
+            ax.text(
+                x,
+                0.015,
+                f"n={v.size}",
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize="x-small",
+                gid="box_count",
+            )
+
+
+def _room_below(ax: Axes) -> None:
+    """Widen a log axis downwards so the ``n=`` labels sit under the boxes."""
+    lo, hi = ax.get_ylim()
+    if lo > 0 and hi > lo:
+        ax.set_ylim(lo / (hi / lo) ** 0.12, hi)
+
+
+def figures(cells: list[CellResult], cfg: StudyConfig) -> dict[str, Figure]:
+    """The study's figures by file name (``uncertainty_distributions.png``, ...)."""
     from matplotlib.figure import Figure
 
     traj = cfg.scenario.trajectory()
     motion = (traj.t0, traj.t1)
-
-    def save(fig: Figure, name: str) -> None:
-        FigureCanvasAgg(fig)
-        fig.savefig(outdir / name, dpi=110)
+    out: dict[str, Figure] = {}
 
     for sweep, xlabel, fname in (
         ("uncertainty", "parametric uncertainty ±L [%]", "uncertainty_distributions.png"),
@@ -42,36 +101,37 @@ def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> No
         fig = Figure(figsize=(13, 7.5), layout="constrained")
         axes = fig.subplots(2, 3).ravel()
         for ax, metric in zip(axes, VALUE_METRICS, strict=True):
+            floored = False
             for j, k in enumerate(CONTROLLERS):
                 data = []
                 for c in sel:
                     v = c.runs[k].metrics[metric]
                     v = v[~c.runs[k].diverged & np.isfinite(v) & (v > 0)]
-                    data.append(v if v.size else np.array([np.nan]))
+                    if metric in ERROR_METRICS:
+                        floored = floored or reaches_floor(v)
+                        v = np.maximum(v, ERROR_FLOOR)
+                    data.append(v)
                 pos = np.arange(len(sel)) + (j - 0.5) * 0.36
                 if sel:
-                    bp = ax.boxplot(
-                        data,
-                        positions=pos,
-                        widths=0.32,
-                        whis=(5, 95),
-                        showfliers=False,
-                        patch_artist=True,
-                    )
-                    for patch in bp["boxes"]:
-                        patch.set_facecolor(COLORS[k])
-                        patch.set_alpha(0.6)
+                    _boxes(ax, data, list(pos), cfg.n, width=0.32, color=COLORS[k])
                 ax.plot([], [], color=COLORS[k], lw=6, alpha=0.6, label=LABELS[k])
             ax.set_xticks(np.arange(len(sel)))
             scale = 100.0 if sweep == "uncertainty" else 1.0
             ax.set_xticklabels([f"{scale * c.condition.level:g}" for c in sel])
             ax.set_yscale("log")
+            if floored:
+                mark_error_floor(ax)
+            _room_below(ax)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(METRIC_LABELS[metric])
             ax.grid(True, alpha=0.3)
         axes[0].legend(loc="best")
-        fig.suptitle(f"Metric distributions by {sweep} level (non-diverged samples, n = {cfg.n})")
-        save(fig, fname)
+        fig.suptitle(
+            f"Metric distributions by {sweep} level: non-diverged samples of n = {cfg.n} per "
+            "box (n=k under a box: k samples left)"
+        )
+        fig.supxlabel(BOX_CONVENTION, fontsize="small")
+        out[fname] = fig
 
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     axs = fig.subplots(1, 2)
@@ -91,8 +151,11 @@ def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> No
         ax.set_ylim(-3, 103)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    fig.suptitle(f"Success (final_error ≤ {cfg.success_tol:g}, not diverged) and divergence")
-    save(fig, "success_rate.png")
+    fig.suptitle(
+        f"Success (final_error ≤ {cfg.success_tol:g}, not diverged) and divergence, "
+        f"n = {cfg.n} per point"
+    )
+    out["success_rate.png"] = fig
 
     for sweep, fname in (
         ("uncertainty", "error_bands_uncertainty.png"),
@@ -104,14 +167,19 @@ def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> No
         fig = Figure(figsize=(4.6 * ncol, 3.4 * nrow), layout="constrained")
         axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False).ravel())
         for ax, c in zip(axes, sel, strict=False):
+            near_floor = False
             for k in CONTROLLERS:
                 e = c.bands[k]
+                near_floor = near_floor or reaches_floor(e)
                 with np.errstate(all="ignore"):
-                    med = _nanq(e, 0.5)
-                    lo, hi = _nanq(e, 0.1), _nanq(e, 0.9)
+                    med = np.maximum(_nanq(e, 0.5), ERROR_FLOOR)
+                    lo = np.maximum(_nanq(e, 0.1), ERROR_FLOOR)
+                    hi = np.maximum(_nanq(e, 0.9), ERROR_FLOOR)
                 ax.fill_between(c.band_t, lo, hi, color=COLORS[k], alpha=0.25, lw=0)
                 ax.plot(c.band_t, med, color=COLORS[k], label=f"{LABELS[k]} median")
             ax.set_yscale("log")
+            if near_floor:
+                mark_error_floor(ax)
             ax.set_xlabel("time t [s]")
             ax.set_ylabel("|e(t)| [m, rad]")
             ax.set_title(f"{sweep} {c.condition.label} ({c.bands['pbc'].shape[0]} samples)")
@@ -122,9 +190,9 @@ def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> No
         if sel:
             axes[0].legend(loc="best", fontsize=8)
         fig.suptitle("Flat-output tracking error: median and 10–90 % band (grey: planned motion)")
-        save(fig, fname)
+        out[fname] = fig
 
-    fig = Figure(figsize=(9, 4.2), layout="constrained")
+    fig = Figure(figsize=(9, 4.6), layout="constrained")
     ax = fig.subplots()
     data = []
     names = []
@@ -132,20 +200,34 @@ def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> No
         a, b = c.runs["pbc"], c.runs["flatness"]
         ok = ~a.diverged & ~b.diverged
         r = b.metrics["rms_error"][ok] / a.metrics["rms_error"][ok]
-        r = r[np.isfinite(r) & (r > 0)]
-        data.append(r if r.size else np.array([np.nan]))
+        data.append(r[np.isfinite(r) & (r > 0)])
         tag = "unc." if c.condition.sweep == "uncertainty" else "dist."
         names.append(f"{tag} {c.condition.label}")
     if data:
-        ax.boxplot(data, whis=(5, 95), showfliers=False)
+        _boxes(ax, data, list(np.arange(1, len(data) + 1)), cfg.n, width=0.5, color=None)
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set_xticks(np.arange(1, len(names) + 1))
     ax.set_xticklabels(names, rotation=30, ha="right")
     ax.set_yscale("log")
+    _room_below(ax)
     ax.set_ylabel("rms_error ratio flatness / PBC [–]")
-    ax.set_title("Paired per-sample ratio (below 1: flatness tracks better)")
+    ax.set_title(
+        f"Paired per-sample ratio (below 1: flatness tracks better); pairs where neither "
+        f"diverged, of n = {cfg.n}"
+    )
     ax.grid(True, alpha=0.3)
-    save(fig, "paired_ratio.png")
+    fig.supxlabel(BOX_CONVENTION + "; n=k under a box: k pairs left", fontsize="small")
+    out["paired_ratio.png"] = fig
+    return out
+
+
+def write_figures(cells: list[CellResult], cfg: StudyConfig, outdir: Path) -> None:
+    """Write the study's figures into ``outdir`` (PNG, 110 dpi)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    for name, fig in figures(cells, cfg).items():
+        FigureCanvasAgg(fig)
+        fig.savefig(outdir / name, dpi=110)
 
 
 def _nanq(e: FloatArray, q: float) -> FloatArray:
