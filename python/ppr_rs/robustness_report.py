@@ -305,8 +305,8 @@ def write_report(data: dict[str, Any], outdir: Path, command: str) -> None:
         + ", ".join(_spec_text(k, v) for k, v in data["x0_ranges"].items())
         + " (m, rad; rates not listed are 0), in every condition.",
         "- Uncertainty level ±L: each of M, m, l, I, K independently uniform in "
-        "nominal × [1 − L, 1 + L], no disturbance.",
-        "- Disturbance level A (nominal plant): constant biases F1, F2 ~ U(−A, A) N and "
+        "nominal × [1 − L, 1 + L] (nominal: the scenario's plant), no disturbance.",
+        "- Disturbance level A (unperturbed plant): constant biases F1, F2 ~ U(−A, A) N and "
         "T ~ U(−A/2, A/2) N·m; steps on F1, F2 of U(−A, A) N at "
         f"U({data['scenario']['motion'][0]:g}, {data['scenario']['motion'][1]:g}) s (the "
         "planned motion); a torque sinusoid of amplitude U(0, A/2) N·m, frequency "
