@@ -25,7 +25,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from .disturbance import DISTURBANCE_FIELDS, Disturbance
+from ._figure_marks import (
+    ERROR_FLOOR,
+    active_channels,
+    mark_disturbance,
+    mark_error_floor,
+    plant_input_into,
+    reaches_floor,
+    run_disturbance,
+)
+from .disturbance import Disturbance
 from .result import SimResult
 
 if TYPE_CHECKING:
@@ -65,16 +74,10 @@ _INPUT_LABELS = (r"$F_1$ [N]", r"$F_2$ [N]", r"$T$ [N$\cdot$m]")
 _INPUT_TITLES = ("force $F_1$", "force $F_2$", "torque $T$")
 _TIME = "time $t$ [s]"
 
-#: Log-scale error panels draw errors no lower than this [m, rad]: below it the error of a double
-#: precision simulation is round-off (the clipped values sit on the marked floor line).
-ERROR_FLOOR = 1e-12
 #: Style of desired trajectories and references: dashed, black, above the actual lines.
 _DESIRED: dict[str, Any] = {"color": "k", "ls": "--", "lw": 1.2, "zorder": 3.0}
 #: Style of actual (simulated) lines.
 _ACTUAL_Z = 2.0
-_DIST_COLOR = "tab:red"
-_INPUT_UNITS = ("N", "N", "N·m")
-_INPUT_NAMES = ("F1", "F2", "T")
 
 
 #: Lines are drawn with at most about this many points (a stride over the samples; the first and
@@ -194,167 +197,16 @@ def _inputs_into(
         ax.plot(result.t, result.u[:, j], color=color, lw=1.8, zorder=_ACTUAL_Z, label=label)
         ax.axhline(0.0, color="0.6", lw=0.8)
         _finish_axes(ax, _INPUT_LABELS[j], _input_title(j, dist))
-    _plant_input_into(axes, result, dist)
+    plant_input_into(axes, result, dist)
     axes[0].legend(loc="best", fontsize="small")
-
-
-def _active_channels(dist: Disturbance | None) -> tuple[bool, ...]:
-    if dist is None:
-        return (False, False, False)
-    tab = dist.as_array().reshape(3, 6)
-    return tuple(bool(np.any(tab[j, [0, 1, 3]] != 0.0)) for j in range(3))
 
 
 def _input_title(j: int, dist: Disturbance | None) -> str:
     if dist is None:
         return _INPUT_TITLES[j]
-    if _active_channels(dist)[j]:
+    if active_channels(dist)[j]:
         return _INPUT_TITLES[j] + ": u and u + d"
     return _INPUT_TITLES[j] + " (not disturbed)"
-
-
-def mark_error_floor(ax: Axes, floor: float = ERROR_FLOOR) -> None:
-    """Mark ``floor`` on a log-scale error panel as the round-off level; call after the data.
-
-    Panels whose error comes near the floor (:func:`reaches_floor`) mark it. Draw the error
-    clipped to the floor (``np.maximum(err, floor)``, NaN kept) so that values below it sit on
-    the line; the y axis then starts just below the floor.
-    """
-    ax.axhline(
-        floor,
-        color="0.35",
-        ls=":",
-        lw=1.0,
-        zorder=1.5,
-        gid="error_floor",
-        label=f"round-off level ({floor:.0e})",
-    )
-    ax.text(
-        0.99,
-        floor,
-        f"round-off level ({floor:.0e})",
-        transform=ax.get_yaxis_transform(),
-        ha="right",
-        va="bottom",
-        fontsize="x-small",
-        color="0.35",
-        gid="error_floor",
-    )
-    ax.set_ylim(bottom=floor / 3.0)
-
-
-def reaches_floor(err: npt.ArrayLike, floor: float = ERROR_FLOOR) -> bool:
-    """Whether an error comes within a factor 10 of ``floor`` (then the floor is marked)."""
-    e = np.asarray(err, dtype=np.float64)
-    return bool(np.any(e[np.isfinite(e)] < 10.0 * floor))
-
-
-def _disturbance(result: SimResult, given: Disturbance | None) -> Disturbance | None:
-    """The active disturbance of a run: ``given``, else the one its metadata records."""
-    if given is not None:
-        if not isinstance(given, Disturbance):
-            raise TypeError(
-                f"disturbance must be a ppr_rs.Disturbance or None, got {type(given).__name__}"
-            )
-        return given if given.active else None
-    raw = result.meta.get("disturbance")
-    if raw is None and isinstance(result.meta.get("scenario"), Mapping):
-        raw = result.meta["scenario"].get("disturbance")
-    dist: Disturbance | None = None
-    if isinstance(raw, Disturbance):
-        dist = raw
-    elif isinstance(raw, Mapping):
-        try:
-            dist = Disturbance(**{k: raw[k] for k in DISTURBANCE_FIELDS if k in raw})
-        except (TypeError, ValueError):
-            dist = None
-    return dist if dist is not None and dist.active else None
-
-
-def _disturbance_values(dist: Disturbance, t: FloatArray) -> FloatArray:
-    """d(t), shape (n, 3): the disturbance added to the command at the plant."""
-    tab = dist.as_array().reshape(3, 6)  # per input: constant, step, step_time, sin_*
-    tt = np.asarray(t, dtype=np.float64)[:, None]
-    out: FloatArray = (
-        tab[:, 0]
-        + np.where(tt >= tab[:, 2], tab[:, 1], 0.0)
-        + tab[:, 3] * np.sin(tab[:, 4] * tt + tab[:, 5])
-    )
-    return out
-
-
-def _channel_text(row: FloatArray, unit: str) -> str:
-    c, step, t_step, amp, freq, _ = (float(v) for v in row)
-    items = []
-    if c != 0.0:
-        items.append(f"constant {c:+.3g} {unit}")
-    if step != 0.0:
-        items.append(f"step {step:+.3g} {unit} at t = {t_step:g} s")
-    if amp != 0.0:
-        items.append(f"sine {amp:.3g} {unit} at {freq:g} rad/s")
-    return ", ".join(items)
-
-
-def describe_disturbance(dist: Disturbance) -> str:
-    """Each disturbed input with its kinds and sizes, e.g. ``F1, F2: step +0.05 N at t = 15 s``."""
-    tab = dist.as_array().reshape(3, 6)
-    groups: dict[str, list[str]] = {}
-    for j in range(3):
-        text = _channel_text(tab[j], _INPUT_UNITS[j])
-        if text:
-            groups.setdefault(text, []).append(_INPUT_NAMES[j])
-    return "; ".join(f"{', '.join(names)}: {text}" for text, names in groups.items())
-
-
-def _step_times(dist: Disturbance) -> list[float]:
-    tab = dist.as_array().reshape(3, 6)
-    return sorted({float(tab[j, 2]) for j in range(3) if tab[j, 1] != 0.0})
-
-
-def _mark_disturbance(
-    fig: Figure, axes: Sequence[Axes], dists: Sequence[Disturbance], *, inputs: bool = True
-) -> None:
-    """Dotted lines at the step times on every panel and a caption naming each disturbance."""
-    times = sorted({ts for d in dists for ts in _step_times(d)})
-    for i, ax in enumerate(axes):
-        for k, ts in enumerate(times):
-            ax.axvline(
-                ts,
-                color=_DIST_COLOR,
-                ls=":",
-                lw=1.3,
-                zorder=2.5,
-                gid="disturbance",
-                label="disturbance step" if i == 0 and k == 0 else None,
-            )
-    texts = list(dict.fromkeys(describe_disturbance(d) for d in dists))
-    fig.supxlabel(
-        "input disturbance at the plant: "
-        + " | ".join(texts)
-        + (". Solid u: the controller's command (disturbance not included)." if inputs else "."),
-        fontsize="small",
-        color=_DIST_COLOR,
-        gid="disturbance",
-    )
-
-
-def _plant_input_into(axes: Sequence[Axes], result: SimResult, dist: Disturbance | None) -> None:
-    """The input at the plant ``u + d`` on each disturbed input panel."""
-    if dist is None:
-        return
-    d = _disturbance_values(dist, result.t)
-    for j, (ax, active) in enumerate(zip(axes, _active_channels(dist), strict=True)):
-        if active:
-            ax.plot(
-                result.t,
-                result.u[:, j] + d[:, j],
-                color=_DIST_COLOR,
-                lw=1.0,
-                ls="-.",
-                zorder=2.2,
-                gid="disturbance",
-                label="u + d (input at the plant)",
-            )
 
 
 def _bottom_labels_only(grid: Any) -> None:
@@ -401,14 +253,14 @@ def plot_states(
         Four panels (2 x 2).
     """
     result = _thin(result)
-    dist = _disturbance(result, disturbance)
+    dist = run_disturbance(result, disturbance)
     fig = _figure((10.5, 6.8))
     axes = fig.subplots(2, 2, sharex=True).ravel()
     _states_into(
         list(axes), result, _name(result, label), _color(_name(result, label), result, 0), motion
     )
     if dist is not None:
-        _mark_disturbance(fig, list(axes), [dist], inputs=False)
+        mark_disturbance(fig, list(axes), [dist], inputs=False)
         axes[0].legend(loc="best", fontsize="small")
     _bottom_labels_only(axes.reshape(2, 2))
     _suptitle(fig, title, result)
@@ -442,13 +294,13 @@ def plot_inputs(
         Three stacked panels.
     """
     result, feedforward = _thin(result), _thin_ff(feedforward)
-    dist = _disturbance(result, disturbance)
+    dist = run_disturbance(result, disturbance)
     fig = _figure((9.5, 7.2))
     axes = fig.subplots(3, 1, sharex=True)
     name = _name(result, label)
     _inputs_into(list(axes), result, name, _color(name, result, 0), feedforward, motion, dist)
     if dist is not None:
-        _mark_disturbance(fig, list(axes), [dist])
+        mark_disturbance(fig, list(axes), [dist])
         axes[0].legend(loc="best", fontsize="small")
     _bottom_labels_only(axes.reshape(3, 1))
     _suptitle(fig, title, result)
@@ -480,7 +332,7 @@ def plot_result(
         Eight panels (2 x 4).
     """
     result, feedforward = _thin(result), _thin_ff(feedforward)
-    dist = _disturbance(result, disturbance)
+    dist = run_disturbance(result, disturbance)
     fig = _figure((15.0, 6.8))
     axes = fig.subplots(2, 4, sharex=True)
     name = _name(result, label)
@@ -495,7 +347,7 @@ def plot_result(
     ax.axhline(0.0, color="0.6", lw=0.8)
     _finish_axes(ax, r"$\phi$ [rad]", r"arm deflection $\phi = \theta_2 - \theta$")
     if dist is not None:
-        _mark_disturbance(fig, list(axes.ravel()), [dist])
+        mark_disturbance(fig, list(axes.ravel()), [dist])
         axes[0, 0].legend(loc="best", fontsize="small")
         axes[1, 0].legend(loc="best", fontsize="x-small")
     _bottom_labels_only(axes)
@@ -554,7 +406,9 @@ def plot_comparison(
     )
     if near_floor:
         mark_error_floor(axes[0, 2])
-    dists = [d for d in (_disturbance(r, disturbance) for r in results.values()) if d is not None]
+    dists = [
+        d for d in (run_disturbance(r, disturbance) for r in results.values()) if d is not None
+    ]
     for j in range(3):
         axes[1, j].axhline(0.0, color="0.6", lw=0.8)
         title_j = _INPUT_TITLES[j] + (
@@ -562,7 +416,7 @@ def plot_comparison(
         )
         _finish_axes(axes[1, j], _INPUT_LABELS[j], title_j)
     if dists:
-        _mark_disturbance(fig, list(axes.ravel()), dists)
+        mark_disturbance(fig, list(axes.ravel()), dists)
     axes[0, 0].legend(loc="best", fontsize="small")
     axes[0, 1].axhline(0.0, color="0.6", lw=0.8)
     _bottom_labels_only(axes)
