@@ -14,6 +14,7 @@ pub mod model;
 pub mod noise;
 pub mod params;
 pub mod real;
+pub mod sampled;
 pub mod sim;
 pub mod trajectory;
 

@@ -23,6 +23,7 @@ use crate::integrate::rk4_step;
 use crate::model;
 use crate::params::Params;
 use crate::real::sin_cos;
+use crate::sampled;
 use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
 use crate::trajectory::{Flat, Trajectory, ORDER};
 
@@ -605,6 +606,60 @@ impl CoreController {
             c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext)?
         );
         record_dict(py, rec, out, ext)
+    }
+
+    /// Sampled-data simulation (see `docs/sampled_data.md`): the law every `steps_per_period`
+    /// steps at `rate` [Hz], delayed by `delay` periods, with the hardware array
+    /// `[noise_q (4), noise_qdot (4), resolution_q (4), difference (0/1), limit (3), tau]` and
+    /// the noise stream of (`seed`, `sample`). Returns the dict of [`simulate`] plus `u_cmd`,
+    /// `q_meas` and `qdot_meas`.
+    #[pyo3(signature = (plant, x0, dt, n_steps, record_every, state_bound, steps_per_period, rate, delay, hardware, seed, sample=0, disturbance=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn simulate_sampled<'py>(
+        &self,
+        py: Python<'py>,
+        plant: PyReadonlyArray1<'py, f64>,
+        x0: PyReadonlyArray1<'py, f64>,
+        dt: f64,
+        n_steps: u64,
+        record_every: u64,
+        state_bound: f64,
+        steps_per_period: u64,
+        rate: f64,
+        delay: u64,
+        hardware: PyReadonlyArray1<'py, f64>,
+        seed: u64,
+        sample: u64,
+        disturbance: Option<PyReadonlyArray1<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let plant = params(&plant)?;
+        let x0 = fixed::<8>("x0", &x0)?;
+        if x0.iter().any(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err("x0: must be finite"));
+        }
+        let dist = self::disturbance(disturbance)?;
+        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let hw = fixed::<{ sampled::HARDWARE_LEN }>("hardware", &hardware)?;
+        let smp =
+            sampled::Sampling::from_slice(steps_per_period, rate, delay, &hw, seed).map_err(ve)?;
+        let ext = self.state_dim() == 12;
+        let mut rec = sampled::IoRecorder::new(&opts, record_every, ext).map_err(ve)?;
+        let out = interruptible(py, &opts, |opts| {
+            with_law!(
+                &self.law,
+                c => sampled::run_sampled(c, &plant, &dist, &x0, opts, &smp, sample, &mut rec)
+            )
+        })?
+        .map_err(ve)?;
+        let n = rec.rec.len();
+        let u_cmd = std::mem::take(&mut rec.u_cmd);
+        let q_meas = std::mem::take(&mut rec.q_meas);
+        let qd_meas = std::mem::take(&mut rec.qd_meas);
+        let d = record_dict(py, rec.rec, out, ext)?;
+        d.set_item("u_cmd", u_cmd.into_pyarray(py).reshape([n, 3])?)?;
+        d.set_item("q_meas", q_meas.into_pyarray(py).reshape([n, 4])?)?;
+        d.set_item("qdot_meas", qd_meas.into_pyarray(py).reshape([n, 4])?)?;
+        Ok(d)
     }
 
     /// Metrics of many runs, (n, 8): rms_error, max_error, final_error, effort_l2, effort_peak,
