@@ -22,6 +22,12 @@ pub trait Real:
     fn splat(v: f64) -> Self;
     /// (sin, cos), lane-wise.
     fn sin_cos(self) -> (Self, Self);
+    /// Number of lanes.
+    const WIDTH: usize;
+    /// Lane `i` (`i < WIDTH`).
+    fn lane(&self, i: usize) -> f64;
+    /// Set lane `i` (`i < WIDTH`).
+    fn set_lane(&mut self, i: usize, v: f64);
 }
 
 impl Real for f64 {
@@ -32,6 +38,15 @@ impl Real for f64 {
     #[inline(always)]
     fn sin_cos(self) -> (f64, f64) {
         sin_cos(self)
+    }
+    const WIDTH: usize = 1;
+    #[inline(always)]
+    fn lane(&self, _i: usize) -> f64 {
+        *self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _i: usize, v: f64) {
+        *self = v;
     }
 }
 
@@ -156,6 +171,15 @@ impl Real for F4 {
     #[inline(always)]
     fn splat(v: f64) -> F4 {
         F4([v; LANES])
+    }
+    const WIDTH: usize = LANES;
+    #[inline(always)]
+    fn lane(&self, i: usize) -> f64 {
+        self.0[i]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, v: f64) {
+        self.0[i] = v;
     }
     #[inline(always)]
     fn sin_cos(self) -> (F4, F4) {

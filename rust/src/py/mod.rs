@@ -24,8 +24,11 @@ use crate::model;
 use crate::params::Params;
 use crate::real::sin_cos;
 use crate::sampled;
+
+mod law;
 use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
 use crate::trajectory::{Flat, Trajectory, ORDER};
+use law::PyLaw;
 
 /// Core errors are the caller's fault: `ValueError` with the field named.
 fn ve(e: Error) -> PyErr {
@@ -271,6 +274,7 @@ macro_rules! with_law {
         match $law {
             Law::Pbc($c) => $body,
             Law::Flat($c) => $body,
+            Law::Py($c) => $body,
         }
     };
 }
@@ -278,6 +282,7 @@ macro_rules! with_law {
 enum Law {
     Pbc(Passivity),
     Flat(Flatness),
+    Py(PyLaw),
 }
 
 /// A controller built once from plain numbers, then used for stepping, simulating and batches.
@@ -449,6 +454,31 @@ fn batch_inputs(
     Ok((samples, opts))
 }
 
+impl CoreController {
+    /// The first failure of a Python law during the last run, if any (taken).
+    fn law_failure(&self) -> Option<PyErr> {
+        match &self.law {
+            Law::Py(l) => l.take_failure(),
+            _ => None,
+        }
+    }
+
+    /// Raise a Python law's failure with the partial record `d` attached as `.partial`.
+    fn finish_record<'py>(
+        &self,
+        py: Python<'py>,
+        d: Bound<'py, PyDict>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        match self.law_failure() {
+            Some(err) => {
+                err.value(py).setattr("partial", &d)?;
+                Err(err)
+            }
+            None => Ok(d),
+        }
+    }
+}
+
 #[pymethods]
 impl CoreController {
     /// The passivity-based controller (3.2).
@@ -510,11 +540,42 @@ impl CoreController {
         })
     }
 
+    /// A law written in Python, `law(t, q, qdot) -> (F1, F2, T)`, with the controller's model
+    /// and an optional plan (for `q_ref`).
+    #[staticmethod]
+    #[pyo3(signature = (params_, law, breaks=None, coeffs=None, start=None, goal=None))]
+    fn python(
+        params_: PyReadonlyArray1<'_, f64>,
+        law: Bound<'_, PyAny>,
+        breaks: Option<PyReadonlyArray1<'_, f64>>,
+        coeffs: Option<PyReadonlyArray3<'_, f64>>,
+        start: Option<PyReadonlyArray1<'_, f64>>,
+        goal: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Self> {
+        if !law.is_callable() {
+            return Err(pyo3::exceptions::PyTypeError::new_err(
+                "law must be callable as law(t, q, qdot)",
+            ));
+        }
+        let traj = match (breaks, coeffs, start, goal) {
+            (Some(b), Some(c), Some(s), Some(g)) => Some(trajectory(&b, &c, &s, &g)?),
+            (None, None, None, None) => None,
+            _ => {
+                return Err(PyValueError::new_err(
+                    "traj: give breaks, coeffs, start and goal together",
+                ))
+            }
+        };
+        Ok(CoreController {
+            law: Law::Py(PyLaw::new(law.unbind(), params(&params_)?, traj)),
+        })
+    }
+
     /// Closed-loop state size (8 for the PBC, 12 with the dynamic extension).
     #[getter]
     fn state_dim(&self) -> usize {
         match &self.law {
-            Law::Pbc(_) => 8,
+            Law::Pbc(_) | Law::Py(_) => 8,
             Law::Flat(_) => 12,
         }
     }
@@ -553,7 +614,7 @@ impl CoreController {
                     s.as_slice().to_vec().into_pyarray(py),
                 ))
             }
-            Law::Flat(_) => Err(PyValueError::new_err(
+            Law::Flat(_) | Law::Py(_) => Err(PyValueError::new_err(
                 "pbc_full_law: not a passivity controller",
             )),
         }
@@ -605,7 +666,8 @@ impl CoreController {
             &self.law,
             c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext)?
         );
-        record_dict(py, rec, out, ext)
+        let d = record_dict(py, rec, out, ext)?;
+        self.finish_record(py, d)
     }
 
     /// Sampled-data simulation (see `docs/sampled_data.md`): the law every `steps_per_period`
@@ -659,7 +721,7 @@ impl CoreController {
         d.set_item("u_cmd", u_cmd.into_pyarray(py).reshape([n, 3])?)?;
         d.set_item("q_meas", q_meas.into_pyarray(py).reshape([n, 4])?)?;
         d.set_item("qdot_meas", qd_meas.into_pyarray(py).reshape([n, 4])?)?;
-        Ok(d)
+        self.finish_record(py, d)
     }
 
     /// Metrics of many runs, (n, 8): rms_error, max_error, final_error, effort_l2, effort_peak,
@@ -697,6 +759,9 @@ impl CoreController {
             |opts| with_law!(&self.law, c => batch::run_batch(c, &samples, opts, threads, kernel)),
         )?
         .map_err(ve)?;
+        if let Some(err) = self.law_failure() {
+            return Err(err);
+        }
         let n = metrics.len();
         let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
         flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])

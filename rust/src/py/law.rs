@@ -1,0 +1,147 @@
+//! A control law written in Python, `law(t, q, qdot) -> (F1, F2, T)`, run on the Rust plant.
+//!
+//! [`PyLaw`] is a [`Controller`] like the built-in laws, so the continuous loop (a call per RK4
+//! stage), the sampled-data loop (a call per sampling instant) and the batch drive it unchanged.
+//! The GIL is taken only around each call. The first failure (an exception in the law, or a
+//! value that is not three finite numbers) is kept, the law answers NaN from then on so that
+//! the run stops there, and the binding raises the kept exception with the partial result.
+
+use std::sync::Mutex;
+
+use nalgebra::{SVector, Vector4};
+use numpy::PyArray1;
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::control::Controller;
+use crate::flatness::desired_q;
+use crate::params::Params;
+use crate::real::Real;
+use crate::trajectory::Trajectory;
+
+/// A Python callable as a control law, with the controller's model and an optional plan (for
+/// `q_ref` and the tracking metrics; zeros without one).
+pub struct PyLaw {
+    law: Py<PyAny>,
+    params: Params,
+    traj: Option<Trajectory>,
+    failure: Mutex<Option<PyErr>>,
+}
+
+impl PyLaw {
+    /// Wrap `law`.
+    pub fn new(law: Py<PyAny>, params: Params, traj: Option<Trajectory>) -> Self {
+        PyLaw {
+            law,
+            params,
+            traj,
+            failure: Mutex::new(None),
+        }
+    }
+
+    /// The first failure of the law, if any (taken: a second call returns None).
+    pub fn take_failure(&self) -> Option<PyErr> {
+        self.failure
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take()
+    }
+
+    fn failed(&self) -> bool {
+        self.failure
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .is_some()
+    }
+
+    fn fail(&self, e: PyErr) {
+        let mut slot = self
+            .failure
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if slot.is_none() {
+            *slot = Some(e);
+        }
+    }
+
+    /// One call of the law; NaN inputs after a failure.
+    fn call(&self, t: f64, q: [f64; 4], qd: [f64; 4]) -> [f64; 3] {
+        const NAN3: [f64; 3] = [f64::NAN; 3];
+        if self.failed() {
+            return NAN3;
+        }
+        let got = Python::attach(|py| -> PyResult<[f64; 3]> {
+            let qa = PyArray1::from_slice(py, &q);
+            let qda = PyArray1::from_slice(py, &qd);
+            let out = self.law.bind(py).call1((t, qa, qda))?;
+            let v: Vec<f64> = out.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "law must return 3 real numbers (F1, F2, T), got {}",
+                    out.get_type()
+                        .name()
+                        .map(|n| n.to_string())
+                        .unwrap_or_else(|_| "an unknown type".into())
+                ))
+            })?;
+            let u: [f64; 3] = v.as_slice().try_into().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "law must return 3 values (F1, F2, T), got {} at t = {t}",
+                    v.len()
+                ))
+            })?;
+            if !u.iter().all(|x| x.is_finite()) {
+                return Err(PyValueError::new_err(format!(
+                    "law returned a non-finite input {u:?} at t = {t}"
+                )));
+            }
+            Ok(u)
+        });
+        match got {
+            Ok(u) => u,
+            Err(e) => {
+                self.fail(e);
+                NAN3
+            }
+        }
+    }
+}
+
+impl Controller for PyLaw {
+    type State = SVector<f64, 8>;
+    /// The time and the plan's desired q there.
+    type Ref = (f64, Vector4<f64>);
+
+    fn params(&self) -> &Params {
+        &self.params
+    }
+
+    fn initial(&self, x0: &[f64; 8]) -> Self::State {
+        SVector::<f64, 8>::from_column_slice(x0)
+    }
+
+    fn reference(&self, t: f64) -> Self::Ref {
+        let q_ref = match &self.traj {
+            Some(tr) => desired_q(&self.params, &tr.eval(t))[0],
+            None => Vector4::zeros(),
+        };
+        (t, q_ref)
+    }
+
+    fn q_ref(r: &Self::Ref) -> Vector4<f64> {
+        r.1
+    }
+
+    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], _s: T, _c: T) -> ([T; 3], [T; 4]) {
+        let zero = T::splat(0.0);
+        let mut u = [zero; 3];
+        for lane in 0..T::WIDTH {
+            let q = std::array::from_fn(|i| z[i].lane(lane));
+            let qd = std::array::from_fn(|i| z[4 + i].lane(lane));
+            let ui = self.call(r.0, q, qd);
+            for (j, v) in ui.iter().enumerate() {
+                u[j].set_lane(lane, *v);
+            }
+        }
+        (u, [zero; 4])
+    }
+}
