@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -234,6 +235,9 @@ def test_disturbance_given_explicitly() -> None:
     p, traj = ppr_rs.RobotParams(), ppr_rs.plan.rest_to_rest(t0=1.0, t1=3.0)
     dist = ppr_rs.Disturbance(constant=(0.0, 0.0, 0.01))
     res = ppr_rs.simulate(ppr_rs.PassivityController(p, traj), t_final=4.0, disturbance=dist)
+    assert res.meta["disturbance"] == dist  # simulate records it, so the figure marks it
+    assert _marks(plotting.plot_inputs(res))
+    res = dataclasses.replace(res, meta={})
     assert not _marks(plotting.plot_inputs(res))  # nothing recorded in meta: nothing claimed
     fig = plotting.plot_inputs(res, disturbance=dist)
     (caption,) = [m for m in _marks(fig) if hasattr(m, "get_text")]

@@ -11,6 +11,8 @@ from . import plan
 from ._validate import MAX_RECORDS, MAX_STEPS, PAPER_X0, STATE_BOUND
 from .control import FlatnessController, PassivityController, beta_from_poles
 from .disturbance import Disturbance
+from .hardware import Actuator, Sensor
+from .law import PythonController
 from .model import coriolis, energy, forward_dynamics, mass_matrix, stiffness_matrix
 
 # Imported eagerly: a lazily imported submodule would shadow the function of the same name
@@ -28,11 +30,14 @@ __all__ = [
     "MAX_STEPS",
     "PAPER_X0",
     "STATE_BOUND",
+    "Actuator",
     "Disturbance",
     "FlatnessController",
     "MCResult",
     "PassivityController",
+    "PythonController",
     "RobotParams",
+    "Sensor",
     "SimResult",
     "SimulationDiverged",
     "Trajectory",

@@ -1,5 +1,6 @@
 """Type stubs for the compiled core ``ppr_rs._core`` (Rust, pyo3)."""
 
+from collections.abc import Callable
 from typing import Any, final
 
 import numpy as np
@@ -47,6 +48,15 @@ class CoreController:
     def flatness(
         params_: _F, breaks: _F, coeffs: _F, start: _F, goal: _F, beta: _F, extension0: _F
     ) -> CoreController: ...
+    @staticmethod
+    def python(
+        params_: _F,
+        law: Callable[..., Any],
+        breaks: _F | None = None,
+        coeffs: _F | None = None,
+        start: _F | None = None,
+        goal: _F | None = None,
+    ) -> CoreController: ...
     @property
     def state_dim(self) -> int: ...
     def control(self, t: float, z: _F) -> tuple[_F, _F, _F]: ...
@@ -62,6 +72,22 @@ class CoreController:
         n_steps: int,
         record_every: int,
         state_bound: float,
+        disturbance: _F | None = None,
+    ) -> dict[str, Any]: ...
+    def simulate_sampled(
+        self,
+        plant: _F,
+        x0: _F,
+        dt: float,
+        n_steps: int,
+        record_every: int,
+        state_bound: float,
+        steps_per_period: int,
+        rate: float,
+        delay: int,
+        hardware: _F,
+        seed: int,
+        sample: int = 0,
         disturbance: _F | None = None,
     ) -> dict[str, Any]: ...
     def batch(

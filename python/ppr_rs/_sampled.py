@@ -26,13 +26,15 @@ from ._validate import check_int
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
 from .hardware import Actuator, Sensor
+from .law import PythonController
 from .noise import normals
 from .params import RobotParams
+from .result import SimResult
 
 __all__ = ["SampledConfig", "SampledRun", "run_reference", "sampled_config"]
 
 FloatArray = npt.NDArray[np.float64]
-Controller = PassivityController | FlatnessController
+Controller = PassivityController | FlatnessController | PythonController
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,8 @@ def sampled_config(
     if control_rate is None:
         if sensor is not None and not sensor.exact:
             raise ValueError("sensor noise, quantisation or differencing needs a control_rate")
+        if actuator is not None and not actuator.ideal:
+            raise ValueError("actuator limits or lag need a control_rate (a sampled-data loop)")
         if delay:
             raise ValueError("control_delay needs a control_rate")
         return None
@@ -116,6 +120,26 @@ class SampledRun:
     t_diverged: float | None
     message: str
 
+    def to_result(self, dt: float, record_every: int, meta: dict[str, Any]) -> SimResult:
+        """The run as a :class:`~ppr_rs.SimResult`."""
+        return SimResult(
+            t=self.t,
+            q=self.q,
+            qdot=self.qdot,
+            u=self.u,
+            q_ref=self.q_ref,
+            status=self.status,
+            t_diverged=self.t_diverged,
+            extension=self.extension,
+            message=self.message,
+            dt=dt,
+            record_every=record_every,
+            meta=meta,
+            u_cmd=self.u_cmd,
+            q_meas=self.q_meas,
+            qdot_meas=self.qdot_meas,
+        )
+
 
 class _Sample(NamedTuple):
     """What one sampling instant produced: the command and what it was computed from."""
@@ -131,6 +155,51 @@ def _quantize(v: FloatArray, resolution: FloatArray) -> FloatArray:
     nz = resolution > 0
     out[nz] = resolution[nz] * np.round(v[nz] / resolution[nz])
     return out
+
+
+def _command(
+    controller: Controller,
+    t: float,
+    x_meas: FloatArray,
+    ext: FloatArray | None,
+    period: float,
+) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+    """The command at sampling instant ``t`` from the measurement: ``(u, the extension it was
+    computed with, the extension advanced over one period)``. Overflow gives NaN (the run then
+    diverges there); a Python law's own exceptions propagate."""
+    from . import reference as ref
+
+    try:
+        with np.errstate(all="ignore"):
+            if isinstance(controller, FlatnessController):
+                assert ext is not None
+                u, ext_dot, _ = ref.flatness_control(controller, t, x_meas, ext)
+                f1dd, f2dd = ext_dot[1], ext_dot[3]
+                # Exact advance of the double integrators over one period, (F1'', F2'') held.
+                nxt = np.array(
+                    [
+                        ext[0] + ext[1] * period + 0.5 * f1dd * period * period,
+                        ext[1] + f1dd * period,
+                        ext[2] + ext[3] * period + 0.5 * f2dd * period * period,
+                        ext[3] + f2dd * period,
+                    ]
+                )
+                return u, ext.copy(), nxt
+            if isinstance(controller, PythonController):
+                return ref.python_control(controller, t, x_meas)[0], None, None
+            return ref.pbc_control(controller, t, x_meas)[0], None, None
+    except (ArithmeticError, np.linalg.LinAlgError):
+        nan4 = None if ext is None else np.full(4, np.nan)
+        return np.full(3, np.nan), nan4, nan4
+
+
+def _q_ref(controller: Controller, t: float) -> FloatArray:
+    """The controller's desired q at ``t`` (zeros for a law without a plan)."""
+    from . import reference as ref
+
+    if controller.traj is None:
+        return np.zeros(4)
+    return ref.desired_q(controller.params, controller.traj.eval(t, order=4))[0]
 
 
 def _rhs_held(
@@ -221,41 +290,33 @@ def run_reference(
                 qdm = np.zeros(4) if q_prev is None else (qm - q_prev) * f
             q_prev = qm
             x_meas = np.concatenate([qm, qdm])
-            if isinstance(controller, FlatnessController):
-                assert ext is not None
-                u_k, ext_dot, _ = ref.flatness_control(controller, t_j, x_meas, ext)
-                f1dd, f2dd = ext_dot[1], ext_dot[3]
-                ext_k = ext.copy()
-                # Exact advance of the double integrators over one period, (F1'', F2'') held.
-                ext = np.array(
-                    [
-                        ext[0] + ext[1] * period + 0.5 * f1dd * period * period,
-                        ext[1] + f1dd * period,
-                        ext[2] + ext[3] * period + 0.5 * f2dd * period * period,
-                        ext[3] + f2dd * period,
-                    ]
-                )
-            else:
-                u_k, _ = ref.pbc_control(controller, t_j, x_meas)
-                ext_k = None
+            u_k, ext_k, ext = _command(controller, t_j, x_meas, ext, period)
             queue.append(_Sample(u_k, qm, qdm, ext_k))
             if len(queue) > sc.delay:
                 in_force = queue.popleft()
         cmd = in_force.u_cmd
         if k % record_every == 0 and kept < n_rec:
             t_k = k * dt
+            with np.errstate(all="ignore"):
+                q_ref_k = _q_ref(controller, t_k)
+            u_k_applied = applied(z, cmd)
+            if not (np.all(np.isfinite(u_k_applied)) and np.all(np.isfinite(cmd))) or not np.all(
+                np.isfinite(q_ref_k)
+            ):
+                status, t_div = "diverged", t_k
+                message = f"the input or the reference became non-finite at t = {t_k:g} s"
+                break
             rec["q"][kept], rec["qdot"][kept] = z[:4], z[4:8]
-            rec["u"][kept] = applied(z, cmd)
+            rec["u"][kept] = u_k_applied
             rec["u_cmd"][kept] = cmd
             rec["qm"][kept], rec["qdm"][kept] = in_force.q_meas, in_force.qdot_meas
-            y_ref = controller.traj.eval(t_k, order=4)
-            rec["q_ref"][kept] = ref.desired_q(controller.params, y_ref)[0]
+            rec["q_ref"][kept] = q_ref_k
             if ext_rec is not None and in_force.extension is not None:
                 ext_rec[kept] = in_force.extension
             kept += 1
         if k == n_steps:
             break
-        z_new = ref.rk4(functools.partial(_rhs_held, rhs, cmd), k * dt, z, dt)
+        z_new = ref._step(functools.partial(_rhs_held, rhs, cmd), k * dt, z, dt)
         finite = bool(np.all(np.isfinite(z_new)))
         if not finite or not np.all(np.abs(z_new) <= state_bound):
             status, t_div = "diverged", (k + 1) * dt

@@ -29,9 +29,12 @@ import numpy as np
 import numpy.typing as npt
 
 from ._checks import check_bool, check_instance, real_array
+from ._sampled import run_reference, sampled_config
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
+from .hardware import Actuator, Sensor
+from .law import PythonController
 from .params import RobotParams
 from .result import SimResult, SimulationDiverged
 
@@ -59,7 +62,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
-Controller = PassivityController | FlatnessController
+Controller = PassivityController | FlatnessController | PythonController
 
 #: Index of theta2 in q (the only coordinate D depends on).
 _THETA2 = 3
@@ -641,8 +644,39 @@ def _evaluate(
     """``(u, controller-state derivative, q_ref)`` at closed-loop state ``z``."""
     if isinstance(controller, FlatnessController):
         return flatness_control(controller, t, z[:8], z[8:])
+    if isinstance(controller, PythonController):
+        u, q_ref = python_control(controller, t, z)
+        return u, np.zeros(0), q_ref
     u, q_ref = pbc_control(controller, t, z)
     return u, np.zeros(0), q_ref
+
+
+def python_control(
+    controller: PythonController, t: float, x: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """A :class:`~ppr_rs.PythonController`'s law at ``(t, x)``: ``(u, q_ref)``.
+
+    ``q_ref`` is the plan's desired ``q`` ((4.2) for theta), zeros without a plan. Raises
+    ``TypeError``/``ValueError`` naming ``law`` when the law does not return 3 finite numbers
+    (its own exceptions propagate).
+    """
+    xa = np.asarray(x, dtype=np.float64)
+    out = controller.law(float(t), xa[:4].copy(), xa[4:8].copy())
+    if out is None or isinstance(out, (str, bytes)):
+        raise TypeError(f"law must return 3 real numbers (F1, F2, T), got {type(out).__name__}")
+    try:
+        u = np.asarray(out, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"law must return 3 real numbers (F1, F2, T), got {type(out).__name__}"
+        ) from None
+    if u.shape != (3,):
+        raise ValueError(f"law must return 3 values (F1, F2, T), got shape {u.shape} at t = {t}")
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"law returned a non-finite input {u.tolist()} at t = {t}")
+    if controller.traj is None:
+        return u, np.zeros(4)
+    return u, desired_q(controller.params, controller.traj.eval(t, order=4))[0]
 
 
 def closed_loop_rhs(
@@ -762,6 +796,11 @@ def simulate(
     strict: bool = False,
     state_bound: float = STATE_BOUND,
     disturbance: Disturbance | None = None,
+    control_rate: float | None = None,
+    control_delay: int = 0,
+    sensor: Sensor | None = None,
+    actuator: Actuator | None = None,
+    seed: int = 0,
 ) -> SimResult:
     """Closed-loop simulation with fixed-step RK4 (the reference for ``ppr_rs.simulate``).
 
@@ -814,8 +853,8 @@ def simulate(
     check_instance(
         "controller",
         controller,
-        (PassivityController, FlatnessController),
-        "a PassivityController or FlatnessController",
+        (PassivityController, FlatnessController, PythonController),
+        "a PassivityController, FlatnessController or PythonController",
     )
     cfg = sim_config(
         controller.params, x0, t_final, dt, plant, record_every, state_bound, traj=controller.traj
@@ -823,6 +862,27 @@ def simulate(
     if disturbance is not None:
         check_instance("disturbance", disturbance, Disturbance, "a ppr_rs.Disturbance or None")
     strict = check_bool("strict", strict)
+    sc = sampled_config(cfg.dt, control_rate, control_delay, sensor, actuator, seed)
+    if sc is not None:
+        run = run_reference(
+            controller,
+            cfg.plant,
+            cfg.x0,
+            cfg.n_steps,
+            cfg.dt,
+            cfg.record_every,
+            cfg.state_bound,
+            disturbance,
+            sc,
+        )
+        result = run.to_result(
+            cfg.dt,
+            cfg.record_every,
+            {"implementation": "reference", "controller": controller.kind, "n_steps": cfg.n_steps},
+        )
+        if strict and result.status != "ok":
+            raise SimulationDiverged(result.message, result)
+        return result
     with_ext = isinstance(controller, FlatnessController)
     if isinstance(controller, FlatnessController):
         z = np.concatenate([cfg.x0, controller.extension0])

@@ -51,6 +51,8 @@ COLUMN_UNITS: dict[str, str] = {
 #: Format tag written into ``SimResult.save`` files.
 NPZ_FORMAT = "ppr_rs.SimResult/1"
 _ARRAYS = ("t", "q", "qdot", "u", "q_ref")
+#: The sampled-data arrays and the array each one is in continuous mode.
+_MEASURED = {"u_cmd": "u", "q_meas": "q", "qdot_meas": "qdot"}
 
 
 @dataclasses.dataclass(eq=False)
@@ -66,7 +68,8 @@ class SimResult:
     qdot : ndarray, shape (n, 4)
         Their rates.
     u : ndarray, shape (n, 3)
-        ``F1 [N], F2 [N], T [N·m]`` applied at ``t[i]``.
+        ``F1 [N], F2 [N], T [N·m]``: the input the plant receives at ``t[i]`` (after the delay,
+        limit and lag of sampled-data control; without the disturbance).
     q_ref : ndarray, shape (n, 4)
         The controller's desired ``q`` at ``t[i]`` (``theta_d`` from the flatness map (4.2)).
     status : str
@@ -79,6 +82,12 @@ class SimResult:
         Human-readable detail on the status.
     dt, record_every : float, int
         Integration step [s] and recording decimation.
+    u_cmd : ndarray, shape (n, 3)
+        The controller's command in force at ``t[i]`` (sampled-data control: after the delay,
+        before the actuator); ``u`` itself in continuous mode.
+    q_meas, qdot_meas : ndarray, shape (n, 4)
+        The measurement that command was computed from (noise, quantisation, differenced
+        rates); ``q`` and ``qdot`` themselves in continuous mode.
     """
 
     t: FloatArray
@@ -93,6 +102,22 @@ class SimResult:
     dt: float = float("nan")
     record_every: int = 1
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    u_cmd: FloatArray = None  # type: ignore[assignment]  # None: the same array as u
+    q_meas: FloatArray = None  # type: ignore[assignment]  # None: the same array as q
+    qdot_meas: FloatArray = None  # type: ignore[assignment]  # None: the same array as qdot
+
+    def __post_init__(self) -> None:
+        for name, same in _MEASURED.items():
+            if getattr(self, name) is None:
+                setattr(self, name, getattr(self, same))
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the command or the measurement differ from ``u`` / ``(q, qdot)`` arrays
+        (a sampled-data run); False in continuous mode."""
+        return any(
+            getattr(self, name) is not getattr(self, same) for name, same in _MEASURED.items()
+        )
 
     @property
     def ok(self) -> bool:
@@ -214,12 +239,15 @@ class SimResult:
             "dt": self.dt,
             "record_every": self.record_every,
             "has_extension": self.extension is not None,
+            "sampled": self.sampled,
             "meta": self.meta,
         }
         text = json.dumps(_encode(header, "result"), allow_nan=False)
         arrays: dict[str, Any] = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
         if self.extension is not None:
             arrays["extension"] = np.asarray(self.extension)
+        if self.sampled:
+            arrays.update({name: np.asarray(getattr(self, name)) for name in _MEASURED})
         with atomic_file(target) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, header=np.array(text), **arrays)
         return target
@@ -269,6 +297,9 @@ _SHAPES: dict[str, tuple[int, ...]] = {
     "u": (3,),
     "q_ref": (4,),
     "extension": (4,),
+    "u_cmd": (3,),
+    "q_meas": (4,),
+    "qdot_meas": (4,),
 }
 
 
@@ -309,11 +340,16 @@ def _from_archive(cls: type[SimResult], data: Any) -> SimResult:
     has_ext = header.get("has_extension")
     if not isinstance(has_ext, bool):
         raise _BadFile(f"has_extension must be true or false, got {has_ext!r}")
+    sampled = header.get("sampled", False)
+    if not isinstance(sampled, bool):
+        raise _BadFile(f"sampled must be true or false, got {sampled!r}")
     message, meta = header.get("message"), header.get("meta")
     if not isinstance(message, str) or not isinstance(meta, dict):
         raise _BadFile("the header's message must be a text and its meta a table")
 
-    names = list(_ARRAYS) + (["extension"] if has_ext else [])
+    names = (
+        list(_ARRAYS) + (["extension"] if has_ext else []) + (list(_MEASURED) if sampled else [])
+    )
     missing = [n for n in names if n not in files]
     if missing:
         raise _BadFile(f"missing array(s) {missing}")
@@ -350,6 +386,9 @@ def _from_archive(cls: type[SimResult], data: Any) -> SimResult:
         dt=float(dt),
         record_every=every,
         meta=meta,
+        u_cmd=arrays.get("u_cmd"),  # type: ignore[arg-type]
+        q_meas=arrays.get("q_meas"),  # type: ignore[arg-type]
+        qdot_meas=arrays.get("qdot_meas"),  # type: ignore[arg-type]
     )
 
 

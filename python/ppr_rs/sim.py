@@ -8,9 +8,12 @@ import numpy as np
 
 from . import _core
 from ._checks import check_bool, check_instance
+from ._sampled import sampled_config
 from ._validate import PAPER_X0, STATE_BOUND, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import Disturbance
+from .hardware import Actuator, Sensor
+from .law import PythonController
 from .result import SimResult, SimulationDiverged
 
 __all__ = ["core_array", "core_controller", "simulate"]
@@ -22,11 +25,25 @@ def core_array(a: Any) -> np.ndarray[Any, np.dtype[np.float64]]:
     return np.require(a, dtype=np.float64, requirements=["C", "A"])
 
 
-def core_controller(controller: PassivityController | FlatnessController) -> Any:
+Controller = PassivityController | FlatnessController | PythonController
+
+
+def core_controller(controller: Controller) -> Any:
     """The compiled controller for ``controller``, built once and cached on it."""
     cached = controller.__dict__.get("_core_cache")
     if cached is not None:
         return cached
+    if isinstance(controller, PythonController):
+        # Built per call: the law is a live Python object (never cached, never pickled).
+        tr_py = controller.traj
+        plan = (
+            ()
+            if tr_py is None
+            else tuple(core_array(a) for a in (tr_py.breaks, tr_py.coeffs, tr_py.start, tr_py.goal))
+        )
+        return _core.CoreController.python(
+            core_array(controller.params.as_array()), controller.law, *plan
+        )
     tr = controller.traj
     args = (
         core_array(controller.params.as_array()),
@@ -56,8 +73,8 @@ def check_controller(controller: Any) -> None:
     check_instance(
         "controller",
         controller,
-        (PassivityController, FlatnessController),
-        "a PassivityController or FlatnessController",
+        (PassivityController, FlatnessController, PythonController),
+        "a PassivityController, FlatnessController or PythonController",
     )
 
 
@@ -72,7 +89,7 @@ def check_disturbance(disturbance: Any) -> Disturbance | None:
 
 
 def simulate(
-    controller: PassivityController | FlatnessController,
+    controller: Controller,
     x0: Any = PAPER_X0,
     t_final: float = 40.0,
     dt: float = 1e-3,
@@ -82,8 +99,14 @@ def simulate(
     strict: bool = False,
     state_bound: float = STATE_BOUND,
     disturbance: Disturbance | None = None,
+    control_rate: float | None = None,
+    control_delay: int = 0,
+    sensor: Sensor | None = None,
+    actuator: Actuator | None = None,
+    seed: int = 0,
 ) -> SimResult:
-    """Simulate the closed loop with fixed-step classical RK4 (control law at every stage).
+    """Simulate the closed loop with fixed-step classical RK4 (control law at every stage, or
+    once per control period with ``control_rate``).
 
     Parameters
     ----------
@@ -114,6 +137,19 @@ def simulate(
         ``inf`` included). Default 1e6.
     disturbance : Disturbance, optional
         Additive input disturbance at the plant.
+    control_rate : float, optional
+        Sampled-data control at this rate [Hz]: the law reads the measured state at
+        ``t_k = k / control_rate`` and its command is held (zero-order hold); ``1 / (rate dt)``
+        must be a whole number. None (default): the continuous closed loop, unchanged.
+        Semantics: ``docs/sampled_data.md``.
+    control_delay : int
+        Whole periods between a sample and its command acting (zero before the first arrives).
+    sensor : Sensor, optional
+        Noise, quantisation and differenced rates of the measurement (needs ``control_rate``).
+    actuator : Actuator, optional
+        Saturation and first-order lag of the inputs (needs ``control_rate``).
+    seed : int
+        Seed of the sensor noise (0 .. 2**64 - 1): the same seed gives the same result.
 
     Returns
     -------
@@ -134,17 +170,46 @@ def simulate(
     )
     dist = check_disturbance(disturbance)
     strict = check_bool("strict", strict)
+    sc = sampled_config(cfg.dt, control_rate, control_delay, sensor, actuator, seed)
     core = core_controller(controller)
-    out = core.simulate(
+    common = (
         core_array(cfg.plant.as_array()),
         cfg.x0,
         cfg.dt,
         cfg.n_steps,
         cfg.record_every,
         cfg.state_bound,
-        None if dist is None else dist.as_array(),
     )
-    meta = {"controller": controller.kind, "plant": cfg.plant, "t_final": cfg.t_final}
+    d_arr = None if dist is None else dist.as_array()
+    meta: dict[str, Any] = {
+        "controller": controller.kind,
+        "plant": cfg.plant,
+        "t_final": cfg.t_final,
+    }
+    if dist is not None:
+        meta["disturbance"] = dist
+    try:
+        if sc is None:
+            out = core.simulate(*common, d_arr)
+        else:
+            meta["control_rate"] = sc.control_rate
+            hw = np.concatenate([sc.sensor.as_array(), sc.actuator.as_array()])
+            out = core.simulate_sampled(
+                *common,
+                sc.steps_per_period,
+                sc.control_rate,
+                sc.delay,
+                hw,
+                sc.seed,
+                0,
+                d_arr,
+            )
+    except Exception as exc:
+        partial = getattr(exc, "partial", None)
+        if isinstance(partial, dict):  # a Python law failed: attach what ran before
+            exc.result = finish(partial, cfg.dt, cfg.record_every, False, meta)  # type: ignore[attr-defined]
+            del exc.partial  # type: ignore[attr-defined]
+        raise
     return finish(out, cfg.dt, cfg.record_every, strict, meta)
 
 
@@ -165,9 +230,9 @@ def finish(
     Non-finite always means diverged: a record holding a non-finite value (state, input or
     reference) ends the kept prefix there, whatever the core's bound check said.
     """
-    names = ["t", "q", "qdot", "u", "q_ref"] + (
-        ["extension"] if out.get("extension") is not None else []
-    )
+    names = ["t", "q", "qdot", "u", "q_ref"] + [
+        name for name in ("extension", "u_cmd", "q_meas", "qdot_meas") if out.get(name) is not None
+    ]
     arrays = {name: out[name] for name in names}
     status = str(out["status"])
     t_div = None if out.get("t_diverged") is None else float(out["t_diverged"])
@@ -196,6 +261,9 @@ def finish(
         dt=dt,
         record_every=record_every,
         meta=meta,
+        u_cmd=arrays.get("u_cmd"),  # type: ignore[arg-type]
+        q_meas=arrays.get("q_meas"),  # type: ignore[arg-type]
+        qdot_meas=arrays.get("qdot_meas"),  # type: ignore[arg-type]
     )
     if strict and status != "ok":
         raise SimulationDiverged(msg, res)
