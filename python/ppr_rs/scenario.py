@@ -18,11 +18,12 @@ import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from ._toml import MISSING, ScenarioError, Table, number, pole, type_name, vector
 from ._validate import PAPER_X0, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
@@ -82,148 +83,6 @@ RESERVED_LABELS: frozenset[str] = frozenset(
 )
 _LABEL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")
 _PI_4 = math.pi / 4
-
-
-class ScenarioError(ValueError):
-    """A scenario is invalid; ``key`` is the dotted path of the offending entry ('' if none)."""
-
-    def __init__(self, key: str, problem: str, source: str | None = None) -> None:
-        self.key = key
-        self.problem = problem
-        self.source = source
-        where = f"{key}: " if key else ""
-        prefix = f"{source}: " if source else ""
-        super().__init__(f"{prefix}{where}{problem}")
-
-
-# ---------------------------------------------------------------------- reading helpers
-_MISSING: Any = object()
-
-
-def _type_name(value: Any) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, (int, float)):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, (list, tuple)):
-        return "an array"
-    if isinstance(value, Mapping):
-        return "a table"
-    return f"a {type(value).__name__}"
-
-
-class _Table:
-    """A mapping being read; remembers the keys used so the rest can be rejected as unknown."""
-
-    def __init__(self, data: Any, path: str) -> None:
-        if not isinstance(data, Mapping):
-            raise ScenarioError(path, f"expected a table, got {_type_name(data)}")
-        for k in data:
-            if not isinstance(k, str):
-                raise ScenarioError(path, f"keys must be strings, got {k!r}")
-        self.data: Mapping[str, Any] = data
-        self.path = path
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.path}.{name}" if self.path else name
-
-    def fail(self, name: str, problem: str) -> NoReturn:
-        raise ScenarioError(self.key(name), problem)
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def get(self, name: str, default: Any = _MISSING) -> Any:
-        self.used.add(name)
-        if name not in self.data:
-            if default is _MISSING:
-                self.fail(name, "required key is missing")
-            return default
-        return self.data[name]
-
-    def number(self, name: str, default: Any = _MISSING, *, positive: bool = False) -> float:
-        value = self.get(name, default)
-        return _number(self.key(name), value, positive=positive)
-
-    def integer(self, name: str, default: Any = _MISSING, *, minimum: int = 1) -> int:
-        value = self.get(name, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(name, f"expected an integer, got {_type_name(value)}")
-        if value < minimum:
-            self.fail(name, f"must be >= {minimum}, got {value}")
-        return int(value)
-
-    def string(self, name: str, default: Any = _MISSING) -> str:
-        value = self.get(name, default)
-        if not isinstance(value, str):
-            self.fail(name, f"expected a string, got {_type_name(value)}")
-        return value
-
-    def vector(
-        self, name: str, n: int | tuple[int, ...], default: Any = _MISSING
-    ) -> tuple[float, ...]:
-        value = self.get(name, default)
-        return _vector(self.key(name), value, n)
-
-    def table(self, name: str) -> _Table | None:
-        value = self.get(name, None)
-        if value is None:
-            return None
-        return _Table(value, self.key(name))
-
-    def allow(self, *names: str) -> None:
-        """Reject any key not in ``names`` at once (before reporting missing or invalid ones)."""
-        unknown = [k for k in self.data if k not in names]
-        if unknown:
-            allowed = ", ".join(names) or "none"
-            raise ScenarioError(self.key(unknown[0]), f"unknown key (allowed here: {allowed})")
-
-    def finish(self) -> None:
-        """Reject the keys that were never read."""
-        self.allow(*(k for k in self.data if k in self.used))
-
-
-def _number(key: str, value: Any, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ScenarioError(key, f"expected a number, got {_type_name(value)}")
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ScenarioError(
-            key, f"too large for a float ({len(str(abs(int(value))))} digits)"
-        ) from None
-    if not math.isfinite(v):
-        raise ScenarioError(key, f"must be finite, got {v}")
-    if positive and v <= 0.0:
-        raise ScenarioError(key, f"must be > 0, got {v:g}")
-    return v
-
-
-def _vector(key: str, value: Any, n: int | tuple[int, ...]) -> tuple[float, ...]:
-    sizes = (n,) if isinstance(n, int) else n
-    want = " or ".join(str(k) for k in sizes)
-    if not isinstance(value, (list, tuple)):
-        raise ScenarioError(key, f"expected an array of {want} numbers, got {_type_name(value)}")
-    if len(value) not in sizes:
-        raise ScenarioError(key, f"expected {want} numbers, got {len(value)}")
-    return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
-
-
-def _pole(key: str, value: Any) -> complex:
-    if isinstance(value, str):
-        try:
-            z = complex(value.replace(" ", ""))
-        except ValueError:
-            raise ScenarioError(
-                key, f"expected a number or a complex string like '-1+2j', got {value!r}"
-            ) from None
-        if not (math.isfinite(z.real) and math.isfinite(z.imag)):
-            raise ScenarioError(key, f"must be finite, got {value!r}")
-        return z
-    return complex(_number(key, value))
 
 
 # ---------------------------------------------------------------------- specifications
@@ -662,7 +521,7 @@ _LIMIT_KEYS = ("F1", "F2", "T", "phi")
 
 
 def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
-    top = _Table(data, "")
+    top = Table(data, "")
     top.allow(*_TOP_KEYS)
     name = top.string("name", default_name or "scenario")
     description = top.string("description", "")
@@ -710,9 +569,9 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
             if dist_tab.has(f):
                 v = dist_tab.get(f)
                 fields[f] = (
-                    _vector(dist_tab.key(f), v, 3)
+                    vector(dist_tab.key(f), v, 3)
                     if isinstance(v, list)
-                    else _number(dist_tab.key(f), v)
+                    else number(dist_tab.key(f), v)
                 )
         dist_tab.finish()
         disturbance = Disturbance(**fields)
@@ -749,7 +608,7 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
     return scen
 
 
-def _params(tab: _Table | None, base: RobotParams, path: str) -> RobotParams:
+def _params(tab: Table | None, base: RobotParams, path: str) -> RobotParams:
     if tab is None:
         return base
     tab.allow(*PARAM_NAMES)
@@ -758,7 +617,7 @@ def _params(tab: _Table | None, base: RobotParams, path: str) -> RobotParams:
     return base.replace(**values)
 
 
-def _x0(top: _Table) -> tuple[float, ...] | Literal["matched"]:
+def _x0(top: Table) -> tuple[float, ...] | Literal["matched"]:
     if not top.has("x0"):
         top.used.add("x0")
         return PAPER_X0
@@ -769,15 +628,15 @@ def _x0(top: _Table) -> tuple[float, ...] | Literal["matched"]:
         return "matched"
     if isinstance(value, Mapping):
         # A partial table: the names not given keep the paper's initial state (PAPER_X0).
-        tab = _Table(value, "x0")
+        tab = Table(value, "x0")
         tab.allow(*STATE_NAMES)
         vals = tuple(tab.number(n, d) for n, d in zip(STATE_NAMES, PAPER_X0, strict=True))
         tab.finish()
         return vals
-    return _vector("x0", value, 8)
+    return vector("x0", value, 8)
 
 
-def _plan(top: _Table) -> PlanSpec:
+def _plan(top: Table) -> PlanSpec:
     tab = top.table("plan")
     if tab is None:
         top.fail("plan", "required table is missing")
@@ -799,14 +658,14 @@ def _plan(top: _Table) -> PlanSpec:
             tab.fail(
                 "points",
                 "expected an array of at least 2 points [xB, "
-                f"yB, theta2], got {_type_name(pts_raw)}"
+                f"yB, theta2], got {type_name(pts_raw)}"
                 + (f" of length {len(pts_raw)}" if isinstance(pts_raw, list) else ""),
             )
         points = tuple(
-            _xyz(_vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw)
+            _xyz(vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw)
         )
         times_raw = tab.get("times")
-        times = _vector(tab.key("times"), times_raw, len(points))
+        times = vector(tab.key("times"), times_raw, len(points))
         for i in range(1, len(times)):
             if not times[i] > times[i - 1]:
                 raise ScenarioError(
@@ -824,7 +683,7 @@ def _xyz(v: tuple[float, ...]) -> tuple[float, float, float]:
     return (v[0], v[1], v[2])
 
 
-def _controllers(tab: _Table, params: RobotParams, traj: Trajectory) -> tuple[ControllerSpec, ...]:
+def _controllers(tab: Table, params: RobotParams, traj: Trajectory) -> tuple[ControllerSpec, ...]:
     if not tab.data:
         raise ScenarioError(
             "controllers",
@@ -841,7 +700,7 @@ def _controllers(tab: _Table, params: RobotParams, traj: Trajectory) -> tuple[Co
             raise ScenarioError(tab.key(label), f"the label {label!r} is reserved; choose another")
         sub = tab.table(label)
         assert sub is not None
-        default_kind = label if label in ("pbc", "flatness") else _MISSING
+        default_kind = label if label in ("pbc", "flatness") else MISSING
         kind = sub.string("kind", default_kind)
         if kind in _CONTROLLER_KEYS:
             sub.allow(*_CONTROLLER_KEYS[kind])
@@ -891,11 +750,11 @@ def _controllers(tab: _Table, params: RobotParams, traj: Trajectory) -> tuple[Co
     return tuple(specs)
 
 
-def _rows(tab: _Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
+def _rows(tab: Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
     value = tab.get(name)
     key = tab.key(name)
     if not isinstance(value, list):
-        tab.fail(name, f"expected 4 values or 3 rows of 4, got {_type_name(value)}")
+        tab.fail(name, f"expected 4 values or 3 rows of 4, got {type_name(value)}")
     rows = value if value and isinstance(value[0], list) else [value]
     if len(rows) not in (1, 3):
         tab.fail(name, f"expected 4 values or 3 rows of 4 (xB, yB, theta2), got {len(rows)} rows")
@@ -905,13 +764,13 @@ def _rows(tab: _Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
         if not isinstance(row, list) or len(row) != 4:
             raise ScenarioError(
                 rkey,
-                f"expected 4 values, got {_type_name(row)}"
+                f"expected 4 values, got {type_name(row)}"
                 + (f" of length {len(row)}" if isinstance(row, list) else ""),
             )
         if real:
-            out.append(tuple(_number(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
+            out.append(tuple(number(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
         else:
-            out.append(tuple(_pole(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
+            out.append(tuple(pole(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
     if not real:
         # Keep real poles as floats so that scenarios compare equal after a round trip.
         return tuple(tuple(float(z.real) if z.imag == 0 else z for z in row) for row in out)
