@@ -118,8 +118,24 @@ def _setup_line(scenario: Scenario) -> str:
         f"m={p.m:g} l={p.l:g} I={p.I:g} K={p.K:g}{plant}; "
         f"plan {scenario.plan.kind}; x0 {x0}; t_final "
         f"{scenario.t_final:g} s, dt {scenario.dt:g} s; "
-        f"controllers {', '.join(scenario.labels)}"
+        f"controllers {', '.join(scenario.labels)}{_digital_text(scenario)}"
     )
+
+
+def _digital_text(scenario: Scenario) -> str:
+    """The sampled-data settings in a few words ('' for a continuous scenario)."""
+    d = scenario.digital
+    if d is None:
+        return ""
+    parts = [f"sampled at {d.control_rate:g} Hz"]
+    if d.control_delay:
+        parts.append(f"delay {d.control_delay} period(s)")
+    if d.sensor is not None and not d.sensor.exact:
+        parts.append(f"sensor {d.sensor.velocity} rates (seed {d.seed})")
+    if d.actuator is not None and not d.actuator.ideal:
+        lim = ", ".join(f"{v:g}" for v in d.actuator.limit)  # type: ignore[union-attr]
+        parts.append(f"actuator limit ({lim}), lag {d.actuator.time_constant:g} s")
+    return "; " + ", ".join(parts)
 
 
 def _figures(

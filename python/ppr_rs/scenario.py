@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from ._sampled import sampled_config
 from ._toml import MISSING, ScenarioError, Table, number, pole, type_name, vector
 from ._validate import PAPER_X0, sim_config
 from .control import FlatnessController, PassivityController
@@ -31,6 +32,7 @@ from .flatness import matched_state
 from .params import PARAM_NAMES, RobotParams
 from .plan import Feedforward, Trajectory, rest_to_rest, waypoints
 from .result import SimResult
+from .scenario_digital import DigitalSpec, parse_digital
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -262,6 +264,8 @@ class Scenario:
         Additive input disturbance at the plant.
     limits : Limits or None
         Limits for the feasibility check of the feedforward.
+    digital : DigitalSpec or None
+        Sampled-data control (``[sampling]``, ``[sensor]``, ``[actuator]``); None: continuous.
     source : str or None
         The file the scenario came from (not compared).
     """
@@ -278,6 +282,7 @@ class Scenario:
     record_every: int = 1
     disturbance: Disturbance | None = None
     limits: Limits | None = None
+    digital: DigitalSpec | None = None
     source: str | None = dataclasses.field(default=None, compare=False)
 
     # ------------------------------------------------------------------ construction
@@ -332,6 +337,8 @@ class Scenario:
             out["disturbance"] = {k: list(getattr(self.disturbance, k)) for k in DISTURBANCE_FIELDS}
         if self.limits is not None:
             out["limits"] = self.limits.to_dict()
+        if self.digital is not None:
+            out.update(self.digital.to_dict())
         return out
 
     # ------------------------------------------------------------------ use
@@ -433,6 +440,7 @@ class Scenario:
                 plant=self.plant,
                 record_every=self.record_every,
                 disturbance=self.disturbance,
+                **({} if self.digital is None else self.digital.kwargs()),
             )
             res.meta.update(
                 {"scenario": scen, "controller": lab, "kind": ctl.kind, "gains": ctl.describe()}
@@ -508,6 +516,9 @@ _TOP_KEYS = (
     "controllers",
     "disturbance",
     "limits",
+    "sampling",
+    "sensor",
+    "actuator",
 )
 _PLAN_KEYS = {
     "rest_to_rest": ("kind", "start", "goal", "t0", "t1"),
@@ -585,6 +596,12 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
         }
         lim_tab.finish()
         limits = Limits(**vals)
+    digital = parse_digital(top)
+    if digital is not None:
+        try:
+            sampled_config(dt, **digital.kwargs())
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError("sampling.control_rate", str(exc)) from None
     top.finish()
 
     scen = Scenario(
@@ -600,6 +617,7 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
         record_every=record_every,
         disturbance=disturbance,
         limits=limits,
+        digital=digital,
     )
     try:
         sim_config(params, scen.initial_state(traj), t_final, dt, plant, record_every)
