@@ -9,7 +9,7 @@
 use std::sync::Mutex;
 
 use nalgebra::{SVector, Vector4};
-use numpy::PyArray1;
+use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -74,15 +74,19 @@ impl PyLaw {
             let qa = PyArray1::from_slice(py, &q);
             let qda = PyArray1::from_slice(py, &qd);
             let out = self.law.bind(py).call1((t, qa, qda))?;
-            let v: Vec<f64> = out.extract().map_err(|_| {
-                PyTypeError::new_err(format!(
-                    "law must return 3 real numbers (F1, F2, T), got {}",
-                    out.get_type()
-                        .name()
-                        .map(|n| n.to_string())
-                        .unwrap_or_else(|_| "an unknown type".into())
-                ))
-            })?;
+            // A float64 array is read directly; anything else through the sequence protocol.
+            let v: Vec<f64> = match out.extract::<PyReadonlyArray1<'_, f64>>() {
+                Ok(a) => a.as_array().iter().copied().collect(),
+                Err(_) => out.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "law must return 3 real numbers (F1, F2, T), got {}",
+                        out.get_type()
+                            .name()
+                            .map(|n| n.to_string())
+                            .unwrap_or_else(|_| "an unknown type".into())
+                    ))
+                })?,
+            };
             let u: [f64; 3] = v.as_slice().try_into().map_err(|_| {
                 PyValueError::new_err(format!(
                     "law must return 3 values (F1, F2, T), got {} at t = {t}",

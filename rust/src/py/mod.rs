@@ -375,9 +375,10 @@ fn simulate_with<C: Controller>(
     opts: &Options,
     every: u64,
     has_ext: bool,
+    here: bool,
 ) -> PyResult<(Recorder, Outcome)> {
     let mut rec = Recorder::new(opts, every, has_ext).map_err(ve)?;
-    let out = interruptible(py, opts, |opts| {
+    let out = interruptible(py, opts, here, |opts| {
         sim::run(ctrl, plant, dist, x0, opts, &mut rec)
     })?;
     Ok((rec, out))
@@ -386,11 +387,19 @@ fn simulate_with<C: Controller>(
 /// Run `work` on a worker thread, the GIL released, while this thread looks for signals every
 /// 50 ms: on Ctrl-C it raises the run's cancel flag (the core stops within 1024 steps), waits for
 /// the worker and returns the `KeyboardInterrupt`, leaving the interpreter usable.
+///
+/// With `here` (a law written in Python) `work` runs on this thread instead, the GIL released
+/// around it and taken back by the law for each call (a cheap re-entry on the same thread);
+/// Ctrl-C then surfaces as a `KeyboardInterrupt` raised inside the law.
 fn interruptible<T: Send>(
     py: Python<'_>,
     opts: &Options,
+    here: bool,
     work: impl FnOnce(&Options) -> T + Send,
 ) -> PyResult<T> {
+    if here {
+        return Ok(py.detach(|| work(opts)));
+    }
     let flag = Arc::new(AtomicBool::new(false));
     let mut opts = opts.clone();
     opts.cancel = Some(Arc::clone(&flag));
@@ -455,6 +464,11 @@ fn batch_inputs(
 }
 
 impl CoreController {
+    /// Whether the law is written in Python.
+    fn is_python(&self) -> bool {
+        matches!(self.law, Law::Py(_))
+    }
+
     /// The first failure of a Python law during the last run, if any (taken).
     fn law_failure(&self) -> Option<PyErr> {
         match &self.law {
@@ -664,7 +678,7 @@ impl CoreController {
         let ext = self.state_dim() == 12;
         let (rec, out) = with_law!(
             &self.law,
-            c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext)?
+            c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext, self.is_python())?
         );
         let d = record_dict(py, rec, out, ext)?;
         self.finish_record(py, d)
@@ -706,7 +720,7 @@ impl CoreController {
             sampled::Sampling::from_slice(steps_per_period, rate, delay, &hw, seed).map_err(ve)?;
         let ext = self.state_dim() == 12;
         let mut rec = sampled::IoRecorder::new(&opts, record_every, ext).map_err(ve)?;
-        let out = interruptible(py, &opts, |opts| {
+        let out = interruptible(py, &opts, self.is_python(), |opts| {
             with_law!(
                 &self.law,
                 c => sampled::run_sampled(c, &plant, &dist, &x0, opts, &smp, sample, &mut rec)
@@ -756,6 +770,7 @@ impl CoreController {
         let metrics = interruptible(
             py,
             &opts,
+            self.is_python(),
             |opts| with_law!(&self.law, c => batch::run_batch(c, &samples, opts, threads, kernel)),
         )?
         .map_err(ve)?;
@@ -785,7 +800,7 @@ impl CoreController {
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        let (metrics, rec) = interruptible(py, &opts, |opts| {
+        let (metrics, rec) = interruptible(py, &opts, self.is_python(), |opts| {
             with_law!(
                 &self.law,
                 c => batch::run_batch_record(c, &samples, opts, threads, record_every)
