@@ -296,8 +296,53 @@ fn plant_deriv(
 /// observer sees at grid point `k` the plant state with the extension of the command in force,
 /// and a [`ControlEval`] whose `u` is the input the plant receives (after delay, limit and lag,
 /// without the disturbance) and whose `q_ref` is the controller's desired q at `t_k`.
+///
+/// On x86-64 CPUs with AVX2 the loop runs in a build compiled for it (chosen at run time, the
+/// same IEEE operations in the same order).
 #[allow(clippy::too_many_arguments)]
 pub fn run_sampled<C: Controller, O: SampledObserver<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    smp: &Sampling,
+    sample: u64,
+    obs: &mut O,
+) -> Result<Outcome> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::real::has_avx2_fma() {
+            // SAFETY: both features were just detected on this CPU.
+            return unsafe { run_sampled_avx2(ctrl, plant, dist, x0, opts, smp, sample, obs) };
+        }
+    }
+    run_sampled_impl(ctrl, plant, dist, x0, opts, smp, sample, obs)
+}
+
+/// [`run_sampled_impl`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn run_sampled_avx2<C: Controller, O: SampledObserver<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    smp: &Sampling,
+    sample: u64,
+    obs: &mut O,
+) -> Result<Outcome> {
+    run_sampled_impl(ctrl, plant, dist, x0, opts, smp, sample, obs)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,
