@@ -62,7 +62,7 @@ def pack_plan(traj: ppr_rs.Trajectory) -> FloatArray:
         raise ValueError("the numba peer supports single-segment rest-to-rest plans only")
     assert traj.start is not None and traj.goal is not None
     a, b = traj.start, traj.goal
-    step = ppr_plan.REST_STEP
+    step = ppr_plan.SYMMETRIC_STEP  # the step _flat_ref hard-codes
     want = a[:, None] * np.eye(1, step.size)[0] + (b - a)[:, None] * step
     same_shape = traj.coeffs.shape[2] == want.shape[1]
     if not same_shape or not np.allclose(traj.coeffs[0], want, rtol=0, atol=1e-15):

@@ -4,10 +4,12 @@ Run from the repository root::
 
     python benches/suite.py [--quick] [--reps N] [--out docs/benchmarks_suite.md]
 
-The paper scenario (Section 5): ``RobotParams()`` defaults, ``plan.rest_to_rest()`` defaults,
-``x0 = PAPER_X0``, 40 s at dt = 1 ms (40 000 RK4 steps), the PBC with ``lam = (1, 1, 1, 1)``,
-``kv = (10, 10, 2)`` and the flatness controller with poles -2 x4 (``beta = (16, 32, 24, 8)``
-per flat output). Every peer integrates the same closed loop:
+The paper scenario (Section 5): ``RobotParams()`` defaults, ``plan.rest_to_rest()`` defaults but
+with ``profile="symmetric"`` (the degree-9 step the peers hard-code; the cost per step is the
+same as with the default degree-10 step), ``x0 = PAPER_X0``, 40 s at dt = 1 ms (40 000 RK4
+steps), the PBC with ``lam = (1, 1, 1, 1)``, ``kv = (10, 10, 2)`` and the flatness controller
+with poles -2 x4 (``beta = (16, 32, 24, 8)`` per flat output).
+Every peer integrates the same closed loop:
 
 * ``ppr_rs.simulate`` (one trajectory, the Python call and its returned arrays included);
 * ``ppr_rs.reference.simulate`` (pure NumPy), on a short horizon, reported per step and scaled;
@@ -158,7 +160,7 @@ def make_config(args: argparse.Namespace) -> Config:
 def make_controller(kind: str) -> ppr_rs.PassivityController | ppr_rs.FlatnessController:
     """The paper scenario's controller of ``kind`` (``"pbc"`` or ``"flatness"``)."""
     params = ppr_rs.RobotParams()
-    traj = plan.rest_to_rest()
+    traj = plan.rest_to_rest(profile="symmetric")  # the step the peers hard-code
     if kind == "pbc":
         return ppr_rs.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
     ctrl = ppr_rs.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
@@ -728,7 +730,8 @@ def run(cfg: Config) -> Report:
         f"- versions: Python {info['python']}, ppr_rs {info['ppr_rs']} ({info['commit']}), "
         f"numpy {info['numpy']}, scipy {info['scipy']}, numba {info['numba']}, "
         f"jax {info['jax']} (jaxlib {info['jaxlib']})",
-        f"- scenario: paper Section 5, RobotParams() defaults, plan.rest_to_rest(), "
+        f"- scenario: paper Section 5, RobotParams() defaults, plan.rest_to_rest("
+        'profile="symmetric"), '
         f"x0 = PAPER_X0; {cfg.t_final:g} s at dt = {cfg.dt:g} s ({cfg.n_steps:,} RK4 steps); "
         "PBC lam = (1, 1, 1, 1), kv = (10, 10, 2); flatness poles -2 x4 "
         "(beta = (16, 32, 24, 8) per flat output)",

@@ -937,7 +937,8 @@ def test_errata_model_matrices_and_spring_sign() -> None:
 
 
 def test_trajectory_polynomial_section5() -> None:
-    """Section 5's step: printed form, restored degree-10 form, and the project's degree 9."""
+    """Section 5's step: the printed form, the restored degree-10 form (``profile="paper"``, the
+    default) and the least-degree symmetric step of degree 9 (``profile="symmetric"``)."""
     g = sp.Symbol("g")
     r = [252, 1050, 1800, 1575, 700, 126]
     printed = g**5 * sum(g ** (j - 1) for j in range(1, 7))
@@ -950,10 +951,15 @@ def test_trajectory_polynomial_section5() -> None:
     d = [sp.diff(restored, g, k) for k in range(1, 7)]
     assert [dk.subs(g, 0) == 0 for dk in d] == [True] * 4 + [False] * 2
     assert [dk.subs(g, 1) == 0 for dk in d] == [True] * 5 + [False]
+    # ppr_rs.plan.PAPER_STEP is exactly the restored polynomial, and it is the default.
+    assert np.array_equal(plan.PAPER_STEP, np.round(plan.PAPER_STEP))
+    paper = sum(sp.Integer(round(c)) * g**j for j, c in enumerate(plan.PAPER_STEP))
+    assert sp.expand(paper - restored) == 0
+    assert plan.REST_STEP is plan.PAPER_STEP
 
-    # The project's step (ppr_rs.plan.REST_STEP): degree 9, p' = 630 g⁴ (1 - g)⁴.
-    assert np.array_equal(plan.REST_STEP, np.round(plan.REST_STEP))
-    coeffs = [sp.Integer(round(c)) for c in plan.REST_STEP]
+    # The symmetric step (ppr_rs.plan.SYMMETRIC_STEP): degree 9, p' = 630 g⁴ (1 - g)⁴.
+    assert np.array_equal(plan.SYMMETRIC_STEP, np.round(plan.SYMMETRIC_STEP))
+    coeffs = [sp.Integer(round(c)) for c in plan.SYMMETRIC_STEP]
     project = sum(c * g**j for j, c in enumerate(coeffs))
     assert sp.expand(project - (126 * g**5 - 420 * g**6 + 540 * g**7 - 315 * g**8 + 70 * g**9)) == 0
     assert sp.expand(sp.diff(project, g) - 630 * g**4 * (1 - g) ** 4) == 0
@@ -969,13 +975,23 @@ def test_trajectory_polynomial_section5() -> None:
     assert len(sol) == 1 and [sol[0][aj] for aj in a] == coeffs
 
 
-def test_trajectory_polynomial_plan_eval_matches_sympy() -> None:
-    """Trajectory.eval's derivatives 0..4 follow x0 + (xf - x0) p((t - t0)/(t1 - t0))."""
-    g, tt = sp.symbols("g t")
-    p9 = 126 * g**5 - 420 * g**6 + 540 * g**7 - 315 * g**8 + 70 * g**9
+_G = sp.Symbol("g")
+SECTION5_STEPS = {
+    "paper": 252 * _G**5 - 1050 * _G**6 + 1800 * _G**7 - 1575 * _G**8 + 700 * _G**9 - 126 * _G**10,
+    "symmetric": 126 * _G**5 - 420 * _G**6 + 540 * _G**7 - 315 * _G**8 + 70 * _G**9,
+}
+
+
+@pytest.mark.parametrize("profile", ["default", "paper", "symmetric"])
+def test_trajectory_polynomial_plan_eval_matches_sympy(profile: str) -> None:
+    """Trajectory.eval's derivatives 0..4 follow x0 + (xf - x0) p((t - t0)/(t1 - t0)), for both
+    steps (the default is the paper's)."""
+    tt = sp.Symbol("t")
+    step = SECTION5_STEPS["paper" if profile == "default" else profile]
     t0, t1, x0, xf = 10, 30, sp.Rational(1, 2), sp.Rational(3, 2)
-    x_t = x0 + (xf - x0) * p9.subs(g, (tt - t0) / (t1 - t0))
-    traj = plan.rest_to_rest(start=(0.5, 0.5, 0.7), goal=(1.5, 1.5, 0.7), t0=t0, t1=t1)
+    x_t = x0 + (xf - x0) * step.subs(_G, (tt - t0) / (t1 - t0))
+    kw: dict[str, Any] = {} if profile == "default" else {"profile": profile}
+    traj = plan.rest_to_rest(start=(0.5, 0.5, 0.7), goal=(1.5, 1.5, 0.7), t0=t0, t1=t1, **kw)
     for tv in (9.0, 10.0, 13.7, 20.0, 29.2, 30.0, 31.0):
         got = traj.eval(tv, order=4)[:, 0]
         if t0 <= tv <= t1:

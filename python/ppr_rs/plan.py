@@ -6,12 +6,21 @@ output is ``sum_j coeffs[k, i, j] * g**j`` with the normalised time
 holds its start, after ``breaks[-1]`` its goal, with all derivatives zero. Rust receives exactly
 these arrays and evaluates positions and derivatives 0..4 itself.
 
-The rest-to-rest step (paper, Section 5) is the degree-9 polynomial
+Two rest-to-rest steps ``p(g)`` are available (``profile=``):
 
-    p(g) = 126 g^5 - 420 g^6 + 540 g^7 - 315 g^8 + 70 g^9,   p'(g) = 630 g^4 (1 - g)^4,
+* ``"paper"`` (the default), the paper's Section 5 step with its printed coefficients
+  ``r1..r6 = 252, 1050, 1800, 1575, 700, 126`` and the alternating signs the print dropped::
 
-the unique polynomial of least degree with ``p(0) = 0``, ``p(1) = 1`` and four vanishing
-derivatives at both ends. The paper's printed formula is garbled (see ``docs/errata.md``).
+      p(g) = g^5 (252 - 1050 g + 1800 g^2 - 1575 g^3 + 700 g^4 - 126 g^5),
+      p'(g) = 1260 g^4 (1 - g)^5
+
+  (degree 10; four vanishing derivatives at the start, five at the end);
+* ``"symmetric"``, the polynomial of least degree with ``p(0) = 0``, ``p(1) = 1`` and four
+  vanishing derivatives at both ends::
+
+      p(g) = 126 g^5 - 420 g^6 + 540 g^7 - 315 g^8 + 70 g^9,   p'(g) = 630 g^4 (1 - g)^4.
+
+``docs/errata.md`` (erratum 10) shows how the printed formula lost its signs.
 """
 
 from __future__ import annotations
@@ -19,30 +28,85 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from ._checks import check_real, real_array
+
 if TYPE_CHECKING:
     from .params import RobotParams
 
-__all__ = ["REST_STEP", "Feedforward", "Trajectory", "feedforward", "rest_to_rest", "waypoints"]
+__all__ = [
+    "PAPER_STEP",
+    "PROFILES",
+    "REST_STEP",
+    "SYMMETRIC_STEP",
+    "Feedforward",
+    "Trajectory",
+    "feedforward",
+    "rest_to_rest",
+    "waypoints",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Power-basis coefficients (g^0 .. g^9) of the rest-to-rest step p(g).
-REST_STEP: FloatArray = np.array(
-    [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0], dtype=np.float64
+#: A step profile's name, see :data:`PROFILES`.
+Profile = Literal["paper", "symmetric"]
+
+
+def frozen_array(values: Any) -> FloatArray:
+    """A float64 copy of ``values`` that can never be written to.
+
+    Its memory belongs to an immutable ``bytes`` object, so ``setflags(write=True)`` fails too
+    (a plain read-only array can be made writeable again by whoever holds it).
+    """
+    arr = np.ascontiguousarray(values, dtype=np.float64)
+    return np.frombuffer(arr.tobytes(), dtype=np.float64).reshape(arr.shape)
+
+
+#: Power-basis coefficients (g^0 .. g^10) of the paper's step (Section 5, signs restored):
+#: p(g) = g^5 (252 - 1050 g + 1800 g^2 - 1575 g^3 + 700 g^4 - 126 g^5).
+PAPER_STEP: FloatArray = frozen_array(
+    [0.0, 0.0, 0.0, 0.0, 0.0, 252.0, -1050.0, 1800.0, -1575.0, 700.0, -126.0]
 )
+
+#: Power-basis coefficients (g^0 .. g^9) of the least-degree symmetric step
+#: p(g) = 126 g^5 - 420 g^6 + 540 g^7 - 315 g^8 + 70 g^9.
+SYMMETRIC_STEP: FloatArray = frozen_array(
+    [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0]
+)
+
+#: The step of each ``profile`` of :func:`rest_to_rest` and :func:`waypoints`.
+PROFILES: dict[str, FloatArray] = {"paper": PAPER_STEP, "symmetric": SYMMETRIC_STEP}
+
+#: The default step (``profile="paper"``).
+REST_STEP: FloatArray = PAPER_STEP
 
 #: Largest number of polynomial coefficients per segment the Rust core accepts.
 MAX_COEFFS = 16
 
+#: Highest derivative :meth:`Trajectory.eval` computes.
+MAX_ORDER = 8
 
-@dataclasses.dataclass(frozen=True, eq=False)
+
+def _step(profile: Any) -> FloatArray:
+    if not isinstance(profile, str):
+        raise TypeError(
+            f"profile must be one of {sorted(PROFILES)} (a string), got {type(profile).__name__}"
+        )
+    try:
+        return PROFILES[profile]
+    except KeyError:
+        raise ValueError(f"profile must be one of {sorted(PROFILES)}, got {profile!r}") from None
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class Trajectory:
     """A piecewise-polynomial plan for the flat outputs ``(xB, yB, theta2)``.
+
+    Immutable: its arrays can never be written to. Two plans are equal when their arrays are.
 
     Parameters
     ----------
@@ -62,16 +126,20 @@ class Trajectory:
     goal: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        breaks = np.array(self.breaks, dtype=np.float64, copy=True)
-        coeffs = np.array(self.coeffs, dtype=np.float64, copy=True)
+        breaks = real_array("breaks", self.breaks, finite=False, what="times [s]")
+        coeffs = real_array("coeffs", self.coeffs, finite=False)
         if breaks.ndim != 1 or breaks.size < 2:
             raise ValueError(
                 f"breaks must be a 1-D array of at least 2 times, got shape {breaks.shape}"
             )
         if not np.all(np.isfinite(breaks)):
             raise ValueError("breaks must be finite")
-        if not np.all(np.diff(breaks) > 0):
+        with np.errstate(over="ignore"):
+            steps = np.diff(breaks)
+        if not np.all(steps > 0):
             raise ValueError("breaks must be strictly increasing (each t1 > t0)")
+        if not np.all(np.isfinite(steps)):
+            raise ValueError("breaks must be finite and span less than 1.8e308 s")
         nseg = breaks.size - 1
         if coeffs.ndim != 3 or coeffs.shape[0] != nseg or coeffs.shape[1] != 3:
             raise ValueError(
@@ -84,13 +152,40 @@ class Trajectory:
             raise ValueError("coeffs must be finite (check the plan's points)")
         start = coeffs[0, :, 0].copy() if self.start is None else _point("start", self.start)
         goal = coeffs[-1].sum(axis=1) if self.goal is None else _point("goal", self.goal)
+        if not np.all(np.isfinite(goal)):
+            raise ValueError("coeffs must be finite (check the plan's points)")
         for name, arr in (("breaks", breaks), ("coeffs", coeffs), ("start", start), ("goal", goal)):
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, frozen_array(arr))
 
     def __reduce__(self) -> tuple[Any, ...]:
-        # Rebuild through __init__ on unpickling, so the copy is validated and read-only too.
+        # Rebuild through __init__ on unpickling, so the copy is validated and immutable too.
         return (Trajectory, (self.breaks, self.coeffs, self.start, self.goal))
+
+    def _key(self) -> tuple[Any, ...]:
+        assert self.start is not None and self.goal is not None
+        return (
+            self.coeffs.shape,
+            tuple(self.breaks.tolist()),
+            tuple(self.coeffs.reshape(-1).tolist()),
+            tuple(self.start.tolist()),
+            tuple(self.goal.tolist()),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Trajectory):
+            return NotImplemented
+        return self is other or self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        assert self.start is not None and self.goal is not None
+        return (
+            f"Trajectory(t0={self.t0!r}, t1={self.t1!r}, segments={self.breaks.size - 1}, "
+            f"ncoef={self.coeffs.shape[2]}, start={self.start.tolist()}, "
+            f"goal={self.goal.tolist()})"
+        )
 
     # ------------------------------------------------------------------ properties
     @property
@@ -110,7 +205,7 @@ class Trajectory:
         Parameters
         ----------
         t : float or array_like, shape (n,)
-            Time(s) [s].
+            Finite time(s) [s].
         order : int
             Highest derivative, 0..8.
 
@@ -119,16 +214,24 @@ class Trajectory:
         ndarray
             Shape ``(order + 1, 3)`` for a scalar ``t`` (row k = k-th derivative of
             ``(xB, yB, theta2)``), or ``(n, order + 1, 3)`` for an array.
+
+        Raises
+        ------
+        TypeError
+            ``t`` is not real numbers, ``order`` not an int.
+        ValueError
+            ``t`` is non-finite or not a scalar or 1-D; ``order`` is outside 0..8.
         """
-        if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
-            raise TypeError("order must be an int")
-        if not 0 <= order <= 8:
-            raise ValueError(f"order must be in 0..8, got {order}")
-        tt = np.asarray(t, dtype=np.float64)
+        if isinstance(order, (bool, np.bool_)) or not isinstance(order, (int, np.integer)):
+            raise TypeError(f"order must be an int, got {type(order).__name__}")
+        if not 0 <= order <= MAX_ORDER:
+            raise ValueError(f"order must be in 0..{MAX_ORDER}, got {order}")
+        order = int(order)
+        tt = real_array("t", t, what="times [s]")
         scalar = tt.ndim == 0
         tv = np.atleast_1d(tt)
         if tv.ndim != 1:
-            raise ValueError("t must be a scalar or a 1-D array")
+            raise ValueError(f"t must be a scalar or a 1-D array, got shape {tt.shape}")
         out = np.zeros((tv.size, order + 1, 3))
         nseg = self.breaks.size - 1
         ncoef = self.coeffs.shape[2]
@@ -137,23 +240,25 @@ class Trajectory:
         assert self.start is not None and self.goal is not None
         out[before, 0, :] = self.start
         out[after, 0, :] = self.goal
-        inside = ~(before | after) & np.isfinite(tv)
+        inside = ~(before | after)
         if np.any(inside):
             ti = tv[inside]
             k = np.clip(np.searchsorted(self.breaks, ti, side="right") - 1, 0, nseg - 1)
             dur = self.breaks[k + 1] - self.breaks[k]
             g = (ti - self.breaks[k]) / dur
+            inv_t = 1.0 / dur
             c = self.coeffs[k]  # (m, 3, ncoef)
             res = np.zeros((ti.size, order + 1, 3))
             for d in range(order + 1):
+                # Horner on the d-th derivative's coefficients j!/(j-d)! (1/T)^d c_j, rounded
+                # in the same order as the Rust core's tables (rust/src/trajectory.rs).
+                scale = _powi(inv_t, d)[:, None]
                 acc = np.zeros((ti.size, 3))
-                # Horner on the d-th derivative coefficients j!/(j-d)! c_j.
                 for j in range(ncoef - 1, d - 1, -1):
-                    fac = math.perm(j, d)
-                    acc = acc * g[:, None] + fac * c[:, :, j]
-                res[:, d, :] = acc / dur[:, None] ** d
+                    fall = float(math.perm(j, d))
+                    acc = acc * g[:, None] + (fall * scale) * c[:, :, j]
+                res[:, d, :] = acc
             out[inside] = res
-        out[~np.isfinite(tv)] = np.nan
         return out[0] if scalar else out
 
     def __call__(self, t: float | npt.ArrayLike) -> FloatArray:
@@ -168,16 +273,34 @@ class Trajectory:
         ----------
         params : RobotParams
             The model to invert.
-        t : array_like, shape (n,), optional
-            Times [s]; default 2001 points over the motion widened by 5 % of its
+        t : float or array_like, shape (n,), optional
+            Finite times [s]; default 2001 points over the motion widened by 5 % of its
             duration on each side.
+
+        Raises
+        ------
+        TypeError
+            ``params`` is not a ``RobotParams`` instance, ``t`` not real numbers.
+        ValueError
+            ``t`` is non-finite or not a scalar or 1-D.
         """
         from . import flatness
+        from .params import RobotParams
 
+        if not isinstance(params, RobotParams):
+            what = (
+                f"the class {params.__name__} (an instance is needed)"
+                if isinstance(params, type)
+                else type(params).__name__
+            )
+            raise TypeError(f"params must be a RobotParams, got {what}")
         if t is None:
             span = self.t1 - self.t0
             t = np.linspace(self.t0 - 0.05 * span, self.t1 + 0.05 * span, 2001)
-        tv = np.asarray(t, dtype=np.float64).reshape(-1)
+        tv = real_array("t", t, what="times [s]")
+        if tv.ndim > 1:
+            raise ValueError(f"t must be a scalar or a 1-D array, got shape {tv.shape}")
+        tv = tv.reshape(-1)
         derivs = self.eval(tv, order=4)
         theta, f1, f2, torque = flatness.feedforward_from_flat(params, derivs)
         return Feedforward(t=tv, theta=theta, phi=derivs[:, 0, 2] - theta, F1=f1, F2=f2, T=torque)
@@ -218,22 +341,41 @@ class Feedforward:
         }
 
 
+def _powi(x: FloatArray, n: int) -> FloatArray:
+    """``x**n`` by binary powering, the rounding of the Rust core's ``f64::powi``."""
+    r = np.ones_like(x)
+    while n:
+        if n & 1:
+            r = r * x
+        n >>= 1
+        if n:
+            x = x * x
+    return r
+
+
 def _point(name: str, value: Any) -> FloatArray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (3,):
-        raise ValueError(f"{name} must be 3 values (xB, yB, theta2), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
+    return real_array(name, value, (3,), what="3 real numbers (xB [m], yB [m], theta2 [rad])")
 
 
 def _time(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    v = float(value)
+    v = check_real(name, value)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {v}")
     return v
+
+
+def _legs(points: FloatArray, step: FloatArray, names: str) -> FloatArray:
+    """Coefficients ``(k - 1, 3, step.size)`` of rest-to-rest legs between consecutive points."""
+    e0 = np.eye(1, step.size)[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        legs = [
+            points[k][:, None] * e0 + (points[k + 1] - points[k])[:, None] * step[None, :]
+            for k in range(points.shape[0] - 1)
+        ]
+        out = np.stack(legs)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{names} are too far apart: the plan's coefficients overflow")
+    return out
 
 
 def rest_to_rest(
@@ -241,11 +383,13 @@ def rest_to_rest(
     goal: Sequence[float] | npt.ArrayLike = (1.5, 1.5, math.pi / 4),
     t0: float = 10.0,
     t1: float = 30.0,
+    *,
+    profile: Profile = "paper",
 ) -> Trajectory:
     """A rest-to-rest motion of the flat outputs (paper, Section 5).
 
     Each flat output moves as ``start + (goal - start) * p(g)``, ``g = (t - t0)/(t1 - t0)``,
-    with the degree-9 step ``p`` (four vanishing derivatives at both ends).
+    with the step ``p`` of ``profile`` (see the module docstring).
 
     Parameters
     ----------
@@ -253,18 +397,32 @@ def rest_to_rest(
         ``(xB [m], yB [m], theta2 [rad])`` held before ``t0`` and after ``t1``.
     t0, t1 : float
         Start and end of the motion [s]; ``t1 > t0``.
+    profile : {"paper", "symmetric"}
+        ``"paper"``: the paper's degree-10 step, ``p'(g) = 1260 g^4 (1 - g)^5`` (default);
+        ``"symmetric"``: the least-degree step of degree 9, ``p'(g) = 630 g^4 (1 - g)^4``.
+
+    Raises
+    ------
+    TypeError
+        An argument is not of the right kind (numbers, a string for ``profile``).
+    ValueError
+        Wrong shape, non-finite values, ``t1 <= t0`` or an unknown ``profile``.
     """
+    step = _step(profile)
     a = _point("start", start)
     b = _point("goal", goal)
     t0f, t1f = _time("t0", t0), _time("t1", t1)
     if not t1f > t0f:
         raise ValueError(f"t1 must be > t0, got t0={t0f}, t1={t1f}")
-    coeffs = a[:, None] * np.eye(1, REST_STEP.size)[0] + (b - a)[:, None] * REST_STEP[None, :]
-    return Trajectory(np.array([t0f, t1f]), coeffs[None, :, :], start=a, goal=b)
+    coeffs = _legs(np.stack([a, b]), step, "start and goal")
+    return Trajectory(np.array([t0f, t1f]), coeffs, start=a, goal=b)
 
 
 def waypoints(
-    points: Sequence[Sequence[float]] | npt.ArrayLike, times: Sequence[float] | npt.ArrayLike
+    points: Sequence[Sequence[float]] | npt.ArrayLike,
+    times: Sequence[float] | npt.ArrayLike,
+    *,
+    profile: Profile = "paper",
 ) -> Trajectory:
     """A tour through waypoints, coming to rest at each one.
 
@@ -275,11 +433,21 @@ def waypoints(
     times : array_like, shape (k,)
         Strictly increasing arrival times [s]; the plan rests at ``points[0]`` before
         ``times[0]`` and moves rest-to-rest between consecutive points.
+    profile : {"paper", "symmetric"}
+        The step of every leg, as in :func:`rest_to_rest`.
+
+    Raises
+    ------
+    TypeError
+        An argument is not of the right kind.
+    ValueError
+        Wrong shapes, non-finite values, times not increasing or an unknown ``profile``.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    tms = np.asarray(times, dtype=np.float64)
+    step = _step(profile)
+    pts = real_array("points", points, finite=False, what="waypoints (k, 3) of real numbers")
     if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
         raise ValueError(f"points must have shape (k, 3) with k >= 2, got {pts.shape}")
+    tms = real_array("times", times, finite=False, what="arrival times [s]")
     if tms.shape != (pts.shape[0],):
         raise ValueError(f"times must have shape ({pts.shape[0]},), one per point, got {tms.shape}")
     if not np.all(np.isfinite(pts)):
@@ -288,14 +456,7 @@ def waypoints(
         raise ValueError("times must be finite")
     if not np.all(np.diff(tms) > 0):
         raise ValueError("times must be strictly increasing")
-    e0 = np.eye(1, REST_STEP.size)[0]
-    coeffs = np.stack(
-        [
-            pts[k][:, None] * e0 + (pts[k + 1] - pts[k])[:, None] * REST_STEP[None, :]
-            for k in range(pts.shape[0] - 1)
-        ]
-    )
-    return Trajectory(tms, coeffs, start=pts[0], goal=pts[-1])
+    return Trajectory(tms, _legs(pts, step, "points"), start=pts[0], goal=pts[-1])
 
 
 def feedforward(
@@ -319,5 +480,10 @@ def feedforward(
         the largest magnitudes, a quick check of whether a maneuver asks too much.
     """
     if not isinstance(traj, Trajectory):
-        raise TypeError(f"traj must be a Trajectory, got {type(traj).__name__}")
+        what = (
+            f"the class {traj.__name__} (an instance is needed)"
+            if isinstance(traj, type)
+            else type(traj).__name__
+        )
+        raise TypeError(f"traj must be a Trajectory, got {what}")
     return traj.feedforward(params, t)

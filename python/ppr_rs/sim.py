@@ -22,7 +22,11 @@ def core_array(a: Any) -> np.ndarray[Any, np.dtype[np.float64]]:
 
 
 def core_controller(controller: PassivityController | FlatnessController) -> Any:
-    """The compiled controller for ``controller``, built once and cached on it."""
+    """The compiled controller for ``controller``, built once and kept on it.
+
+    Controllers are immutable, so the compiled form can never go stale: it is stored once as
+    ``_core_cache`` (bypassing the frozen ``__setattr__``) and dropped on pickling.
+    """
     cached = controller.__dict__.get("_core_cache")
     if cached is not None:
         return cached
@@ -46,7 +50,7 @@ def core_controller(controller: PassivityController | FlatnessController) -> Any
             "controller must be a PassivityController or FlatnessController, "
             f"got {type(controller).__name__}"
         )
-    controller.__dict__["_core_cache"] = core
+    object.__setattr__(controller, "_core_cache", core)
     return core
 
 

@@ -165,13 +165,35 @@ impl Trajectory {
     }
 }
 
-/// Coefficients g^0..g^9 of the rest-to-rest step p(g) = 126g^5 - 420g^6 + 540g^7 - 315g^8 + 70g^9
-/// (four vanishing derivatives at both ends; the Section 5 step, corrected).
-pub const REST_STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+/// Coefficients g^0..g^10 of the paper's rest-to-rest step (Section 5, with the alternating signs
+/// the print dropped): p(g) = g^5 (252 - 1050g + 1800g^2 - 1575g^3 + 700g^4 - 126g^5),
+/// p'(g) = 1260 g^4 (1 - g)^5. The default step, as in the Python `plan.rest_to_rest`.
+pub const PAPER_STEP: [f64; 11] = [
+    0.0, 0.0, 0.0, 0.0, 0.0, 252.0, -1050.0, 1800.0, -1575.0, 700.0, -126.0,
+];
 
-/// A tour through `points` (flat outputs) arriving at `times`, at rest at each point: the same
-/// plan as the Python `plan.waypoints` (`plan.rest_to_rest` for two points).
+/// Coefficients g^0..g^9 of the least-degree symmetric step
+/// p(g) = 126g^5 - 420g^6 + 540g^7 - 315g^8 + 70g^9, p'(g) = 630 g^4 (1 - g)^4
+/// (Python `profile="symmetric"`).
+pub const SYMMETRIC_STEP: [f64; 10] = [0.0, 0.0, 0.0, 0.0, 0.0, 126.0, -420.0, 540.0, -315.0, 70.0];
+
+/// The default rest-to-rest step ([`PAPER_STEP`]).
+pub const REST_STEP: [f64; 11] = PAPER_STEP;
+
+/// A tour through `points` (flat outputs) arriving at `times`, at rest at each point, with the
+/// paper's step: the same plan as the Python `plan.waypoints` (`plan.rest_to_rest` for two
+/// points).
 pub fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Result<Trajectory> {
+    rest_to_rest_tour_with(points, times, &PAPER_STEP)
+}
+
+/// [`rest_to_rest_tour`] with another step polynomial `step` (coefficients of g^0, g^1, ...;
+/// `step[0] = 0` and the coefficients summing to 1), e.g. [`SYMMETRIC_STEP`].
+pub fn rest_to_rest_tour_with(
+    points: &[[f64; 3]],
+    times: &[f64],
+    step: &[f64],
+) -> Result<Trajectory> {
     if points.len() < 2 || points.len() != times.len() {
         return Err(Error::invalid(
             "points",
@@ -181,12 +203,12 @@ pub fn rest_to_rest_tour(points: &[[f64; 3]], times: &[f64]) -> Result<Trajector
     let mut c = Vec::new();
     for w in points.windows(2) {
         for (a, b) in w[0].iter().zip(&w[1]) {
-            for (j, s) in REST_STEP.iter().enumerate() {
+            for (j, s) in step.iter().enumerate() {
                 c.push(if j == 0 { *a } else { 0.0 } + (b - a) * s);
             }
         }
     }
-    Trajectory::new(times, &c, REST_STEP.len())?.with_holds(points[0], points[points.len() - 1])
+    Trajectory::new(times, &c, step.len())?.with_holds(points[0], points[points.len() - 1])
 }
 
 #[cfg(test)]
@@ -197,17 +219,9 @@ mod tests {
         rest_to_rest_tour(&[a, b], &[t0, t1]).unwrap()
     }
 
-    #[test]
-    fn rest_to_rest_holds_and_reaches_goal() {
-        let tr = rest_to_rest([0.5, 0.5, 0.7], [1.5, 1.2, -0.3], 10.0, 30.0);
+    fn holds_and_rests(tr: &Trajectory) {
         assert_eq!(tr.eval(0.0)[0], [0.5, 0.5, 0.7]);
         assert_eq!(tr.eval(31.0)[0], [1.5, 1.2, -0.3]);
-        let mid = tr.eval(20.0);
-        for i in 0..3 {
-            let a = [0.5, 0.5, 0.7][i];
-            let b = [1.5, 1.2, -0.3][i];
-            assert!((mid[0][i] - 0.5 * (a + b)).abs() < 1e-12);
-        }
         // Derivatives 1..4 vanish (to rounding) at both ends.
         for t in [10.0, 30.0 - 1e-12] {
             let f = tr.eval(t);
@@ -216,6 +230,43 @@ mod tests {
                     assert!(v.abs() < 1e-9, "{v}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn rest_to_rest_holds_and_reaches_goal() {
+        let (a, b) = ([0.5, 0.5, 0.7], [1.5, 1.2, -0.3]);
+        // The paper's step (the default): p(1/2) = 319/512.
+        let tr = rest_to_rest(a, b, 10.0, 30.0);
+        holds_and_rests(&tr);
+        let mid = tr.eval(20.0);
+        for i in 0..3 {
+            assert!((mid[0][i] - (a[i] + (b[i] - a[i]) * 319.0 / 512.0)).abs() < 1e-12);
+        }
+        // The symmetric step: p(1/2) = 1/2.
+        let tr = rest_to_rest_tour_with(&[a, b], &[10.0, 30.0], &SYMMETRIC_STEP).unwrap();
+        holds_and_rests(&tr);
+        let mid = tr.eval(20.0);
+        for i in 0..3 {
+            assert!((mid[0][i] - 0.5 * (a[i] + b[i])).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn steps_have_their_closed_form_derivatives() {
+        // On [0, 1] with 0 -> 1, the first time derivative is p'(g) itself.
+        let one = [[0.0; 3], [1.0; 3]];
+        let paper = rest_to_rest_tour(&one, &[0.0, 1.0]).unwrap();
+        let sym = rest_to_rest_tour_with(&one, &[0.0, 1.0], &SYMMETRIC_STEP).unwrap();
+        assert_eq!(REST_STEP, PAPER_STEP);
+        assert_eq!(PAPER_STEP.iter().sum::<f64>(), 1.0);
+        assert_eq!(SYMMETRIC_STEP.iter().sum::<f64>(), 1.0);
+        for k in 1..20 {
+            let g = f64::from(k) / 20.0;
+            let want_paper = 1260.0 * g.powi(4) * (1.0 - g).powi(5);
+            let want_sym = 630.0 * g.powi(4) * (1.0 - g).powi(4);
+            assert!((paper.eval(g)[1][0] - want_paper).abs() < 1e-12, "g={g}");
+            assert!((sym.eval(g)[1][0] - want_sym).abs() < 1e-12, "g={g}");
         }
     }
 
