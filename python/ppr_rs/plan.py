@@ -151,9 +151,11 @@ class Trajectory:
         if not np.all(np.isfinite(coeffs)):
             raise ValueError("coeffs must be finite (check the plan's points)")
         start = coeffs[0, :, 0].copy() if self.start is None else _point("start", self.start)
-        goal = coeffs[-1].sum(axis=1) if self.goal is None else _point("goal", self.goal)
-        if not np.all(np.isfinite(goal)):
-            raise ValueError("coeffs must be finite (check the plan's points)")
+        with np.errstate(over="ignore", invalid="ignore"):
+            ends = coeffs[-1].sum(axis=1)
+        if not np.all(np.isfinite(ends)):
+            raise ValueError("coeffs are too large: the polynomials' end values overflow")
+        goal = ends if self.goal is None else _point("goal", self.goal)
         for name, arr in (("breaks", breaks), ("coeffs", coeffs), ("start", start), ("goal", goal)):
             object.__setattr__(self, name, frozen_array(arr))
 

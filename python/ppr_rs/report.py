@@ -555,8 +555,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     plan = scen["plan"]
     if plan["kind"] == "rest_to_rest":
         lines.append(
-            "- Plan: rest-to-rest (degree-9 step, four "
-            "vanishing derivatives at both ends) of the flat "
+            "- Plan: rest-to-rest (the paper's degree-10 step, "
+            "p'(g) = 1260 g^4 (1 - g)^5) of the flat "
             "outputs (xB [m], yB [m], theta2 [rad]) from "
             f"{_vec(plan['start'])} to {_vec(plan['goal'])}, "
             f"moving from t0 = {_f(plan['t0'])} s to t1 = {_f(plan['t1'])} s."
