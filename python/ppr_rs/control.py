@@ -129,11 +129,11 @@ class _Frozen:
 
     def _key(self) -> tuple[Any, ...]:
         out: list[Any] = [type(self)]
-        for v in self._fields().values():
+        for name, v in self._fields().items():
             if isinstance(v, np.ndarray):
-                out.append((v.shape, tuple(v.reshape(-1).tolist())))
+                out.append((name, v.shape, tuple(v.reshape(-1).tolist())))
             else:
-                out.append(v)
+                out.append((name, v))
         return tuple(out)
 
     def __eq__(self, other: object) -> bool:
