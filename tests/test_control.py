@@ -263,3 +263,20 @@ def test_pickle_round_trip_drops_the_core_and_stays_immutable(ctrl: Any) -> None
                 with pytest.raises(ValueError):
                     v.setflags(write=True)
         assert bits(sim(clone)) == bits(first)
+
+
+def _simulate_in_worker(ctrl: Any) -> list[bytes]:
+    return bits(sim(ctrl))
+
+
+def test_controllers_cross_process_boundaries_with_their_gains() -> None:
+    """A process pool receives each controller rebuilt from its fields (never a stale core)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    base = PassivityController(P, TRAJ)
+    sim(base)  # the parent's copy holds a compiled core
+    sweep = [base, base.replace(kv=(50, 50, 10)), FlatnessController(P, TRAJ, (-1, -2, -3, -4))]
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        remote = list(pool.map(_simulate_in_worker, sweep))
+    assert remote == [bits(sim(c)) for c in sweep]
+    assert remote[0] != remote[1]
