@@ -43,17 +43,15 @@ def rates() -> st.SearchStrategy[np.ndarray]:
 
 @st.composite
 def plans(draw: st.DrawFn, horizon: float = 2.0) -> ppr_rs.Trajectory:
-    """A rest-to-rest plan (theta2 moving too) or a two-leg waypoint tour within ``horizon``,
-    with either step profile."""
+    """A rest-to-rest plan (theta2 moving too) or a two-leg waypoint tour within ``horizon``."""
     start = draw(vec(3, -1.0, 1.0))
     goal = draw(vec(3, -1.0, 1.0))
     t0 = draw(finite(-0.5, 0.5 * horizon))
     t1 = t0 + draw(finite(0.5, 2.0 * horizon))
-    profile = draw(st.sampled_from(["paper", "symmetric"]))
     if draw(st.booleans()):
-        return plan.rest_to_rest(start=start, goal=goal, t0=t0, t1=t1, profile=profile)
+        return plan.rest_to_rest(start=start, goal=goal, t0=t0, t1=t1)
     mid = draw(vec(3, -1.0, 1.0))
-    return plan.waypoints([start, mid, goal], times=[t0, 0.5 * (t0 + t1), t1], profile=profile)
+    return plan.waypoints([start, mid, goal], times=[t0, 0.5 * (t0 + t1), t1])
 
 
 @st.composite
