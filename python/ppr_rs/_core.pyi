@@ -10,6 +10,7 @@ _F = npt.NDArray[np.float64]
 __all__ = [
     "MAX_RECORDS",
     "MAX_STEPS",
+    "MAX_THREADS",
     "CoreController",
     "coriolis",
     "energy",
@@ -18,6 +19,7 @@ __all__ = [
     "flat_from_state",
     "forward_dynamics",
     "mass_matrix",
+    "pool_threads",
     "stiffness_matrix",
     "theta_d",
     "trajectory_eval",
@@ -25,6 +27,7 @@ __all__ = [
 
 MAX_STEPS: int
 MAX_RECORDS: int
+MAX_THREADS: int
 
 def mass_matrix(params_: _F, q: _F) -> _F: ...
 def coriolis(params_: _F, q: _F, qdot: _F) -> _F: ...
@@ -35,6 +38,7 @@ def theta_d(params_: _F, flat: _F) -> _F: ...
 def flat_from_state(params_: _F, x: _F, ext: _F) -> _F: ...
 def extension_inverse(params_: _F, flat: _F) -> _F: ...
 def feedforward(params_: _F, derivs: _F) -> _F: ...
+def pool_threads() -> int: ...
 def trajectory_eval(breaks: _F, coeffs: _F, start: _F, goal: _F, t: _F) -> _F: ...
 
 @final

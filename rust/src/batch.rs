@@ -3,18 +3,16 @@
 //! Each sample is computed alone and written to its own index, so results are bitwise
 //! identical whatever the thread count or the chunking.
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex, OnceLock};
-
-use rayon::prelude::*;
+use std::sync::{Mutex, PoisonError};
 
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::{Disturbance, PER_INPUT};
-use crate::error::{Error, Result};
+use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
-use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
+use crate::sim::{point_ok, run, Metrics, MetricsAcc, Observer, Options, Outcome};
+use crate::workers;
 
 /// Number of disturbance values per sample.
 pub const DIST_LEN: usize = 3 * PER_INPUT;
@@ -54,8 +52,9 @@ pub fn samples(plants: &[f64], x0: &[f64], dist: Option<&[f64]>) -> Result<Vec<S
             ));
         }
     }
-    (0..n)
-        .map(|i| {
+    let mut out = try_vec("plant", n)?;
+    for i in 0..n {
+        out.push({
             let pr: [f64; 5] = plants[5 * i..5 * i + 5].try_into().expect("5 values");
             let plant = Params::from_array(pr)
                 .map_err(|e| Error::invalid("plant", format!("sample {i}: {e}")))?;
@@ -68,13 +67,14 @@ pub fn samples(plants: &[f64], x0: &[f64], dist: Option<&[f64]>) -> Result<Vec<S
                     .map_err(|e| Error::invalid("disturbance", format!("sample {i}: {e}")))?,
                 None => Disturbance::none(),
             };
-            Ok(Sample {
+            Sample {
                 plant,
                 x0: xi,
                 dist: d,
-            })
-        })
-        .collect()
+            }
+        });
+    }
+    Ok(out)
 }
 
 /// Metrics of one sample.
@@ -189,6 +189,8 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         let t_mid = t + half;
         let t_next = (k + 1) as f64 * h;
         let (k1, u) = deriv(t, &r_now, &z);
+        let mut park = [false; LANES];
+        refuse_non_finite::<C>(&mut alive, &mut outcome, &mut park, n, &z, &r_now, &u, k, t);
         observe(&mut acc, &alive, &z, &r_now, &u);
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
@@ -198,12 +200,18 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         r_now = r_next;
         for i in 0..LANES {
-            if alive[i] && !z[..dim].iter().all(|v| v.0[i].abs() <= opts.state_bound) {
+            let bad = !z[..dim]
+                .iter()
+                .all(|v| v.0[i].is_finite() && v.0[i].abs() <= opts.state_bound);
+            if alive[i] && bad {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged {
                     step: k + 1,
                     t: t_next,
                 };
+                park[i] = true;
+            }
+            if park[i] {
                 // Park the lane on a harmless state so it costs nothing more.
                 for v in z.iter_mut() {
                     v.0[i] = 0.0;
@@ -217,9 +225,47 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     if alive[..n].iter().any(|a| *a) {
         let t = opts.n_steps as f64 * h;
         let (_, u) = deriv(t, &r_now, &z);
+        let mut park = [false; LANES];
+        refuse_non_finite::<C>(
+            &mut alive,
+            &mut outcome,
+            &mut park,
+            n,
+            &z,
+            &r_now,
+            &u,
+            opts.n_steps,
+            t,
+        );
         observe(&mut acc, &alive, &z, &r_now, &u);
     }
     (0..n).map(|i| acc[i].finish(outcome[i])).collect()
+}
+
+/// Mark the live lanes whose grid point `k` may not be kept ([`point_ok`]) as diverged there,
+/// as the scalar kernel does, and flag them for parking.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn refuse_non_finite<C: Controller>(
+    alive: &mut [bool; LANES],
+    outcome: &mut [Outcome; LANES],
+    park: &mut [bool; LANES],
+    n: usize,
+    z: &[F4; 12],
+    r: &C::Ref,
+    u: &[F4; 3],
+    k: u64,
+    t: f64,
+) {
+    let qr: [f64; 4] = C::q_ref(r).into();
+    for i in 0..n {
+        let q = [z[0].0[i], z[1].0[i], z[2].0[i], z[3].0[i]];
+        if alive[i] && !point_ok(&q, &[u[0].0[i], u[1].0[i], u[2].0[i]], &qr) {
+            alive[i] = false;
+            outcome[i] = Outcome::Diverged { step: k, t };
+            park[i] = true;
+        }
+    }
 }
 
 /// [`run_lanes`] compiled for AVX2.
@@ -248,7 +294,7 @@ fn run_lanes_best<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> 
     run_lanes(ctrl, group, opts)
 }
 
-/// Metrics of every sample, computed on `threads` worker threads (1 = the calling thread).
+/// Metrics of every sample, computed on up to `threads` workers of the shared pool.
 pub fn run_batch<C: Controller>(
     ctrl: &C,
     samples: &[Sample],
@@ -256,9 +302,19 @@ pub fn run_batch<C: Controller>(
     threads: usize,
     kernel: Kernel,
 ) -> Result<Vec<Metrics>> {
-    if threads == 0 {
-        return Err(Error::invalid("threads", "must be >= 1"));
-    }
+    run_batch_polled(ctrl, samples, opts, threads, kernel, || true)
+}
+
+/// [`run_batch`], calling `poll` every [`workers::POLL_INTERVAL`] while it waits (see
+/// [`workers::map`]; `false` stops it with [`Error::Cancelled`]).
+pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
+    ctrl: &C,
+    samples: &[Sample],
+    opts: &Options,
+    threads: usize,
+    kernel: Kernel,
+    poll: P,
+) -> Result<Vec<Metrics>> {
     let work = |s: &[Sample]| -> Vec<Metrics> {
         match kernel {
             // A lone sample gains nothing from lanes (the unused lanes would still be computed).
@@ -266,11 +322,18 @@ pub fn run_batch<C: Controller>(
             _ => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
         }
     };
-    if threads == 1 {
-        return Ok(samples.chunks(LANES).flat_map(work).collect());
+    let groups = samples.len().div_ceil(LANES);
+    let per_group = workers::map(
+        threads,
+        groups,
+        |g| work(&samples[g * LANES..((g + 1) * LANES).min(samples.len())]),
+        poll,
+    )?;
+    let mut out = try_vec("metrics", samples.len())?;
+    for g in per_group {
+        out.extend_from_slice(&g);
     }
-    let pool = pool(threads)?;
-    Ok(pool.install(|| samples.par_chunks(LANES).flat_map_iter(work).collect()))
+    Ok(out)
 }
 
 /// Decimated trajectories of a batch, row-major: `q[(i * n_rec + r) * 4 + j]` is coordinate
@@ -327,6 +390,18 @@ pub fn run_batch_record<C: Controller>(
     threads: usize,
     every: u64,
 ) -> Result<(Vec<Metrics>, BatchRecord)> {
+    run_batch_record_polled(ctrl, samples, opts, threads, every, || true)
+}
+
+/// [`run_batch_record`] with a `poll` function, as [`run_batch_polled`].
+pub fn run_batch_record_polled<C: Controller, P: FnMut() -> bool>(
+    ctrl: &C,
+    samples: &[Sample],
+    opts: &Options,
+    threads: usize,
+    every: u64,
+    poll: P,
+) -> Result<(Vec<Metrics>, BatchRecord)> {
     if threads == 0 {
         return Err(Error::invalid("threads", "must be >= 1"));
     }
@@ -345,39 +420,40 @@ pub fn run_batch_record<C: Controller>(
         ));
     }
     let n_rec = n_rec as usize;
+    let len = samples.len() * n_rec;
+    // Allocated up front and fallibly: a refused allocation is an error, not an abort.
     let mut rec = BatchRecord {
         n_rec,
-        q: vec![f64::NAN; samples.len() * n_rec * 4],
-        qd: vec![f64::NAN; samples.len() * n_rec * 4],
-        u: vec![f64::NAN; samples.len() * n_rec * 3],
-        q_ref: vec![f64::NAN; n_rec * 4],
-    };
-    let one = |(s, ((q, qd), u)): (&Sample, SampleSlices<'_>)| {
-        let mut obs = SampleRecorder {
-            acc: MetricsAcc::new(opts.dt),
-            every,
-            q,
-            qd,
-            u,
-        };
-        let out = run(ctrl, &s.plant, &s.dist, &s.x0, opts, &mut obs);
-        obs.acc.finish(out)
+        q: try_filled("q", len * 4, f64::NAN)?,
+        qd: try_filled("qdot", len * 4, f64::NAN)?,
+        u: try_filled("u", len * 3, f64::NAN)?,
+        q_ref: try_filled("q_ref", n_rec * 4, f64::NAN)?,
     };
     let metrics: Vec<Metrics> = {
-        let items: Vec<_> = samples
-            .iter()
-            .zip(
-                rec.q
-                    .chunks_mut(4 * n_rec)
-                    .zip(rec.qd.chunks_mut(4 * n_rec))
-                    .zip(rec.u.chunks_mut(3 * n_rec)),
-            )
-            .collect();
-        if threads == 1 {
-            items.into_iter().map(one).collect()
-        } else {
-            pool(threads)?.install(|| items.into_par_iter().map(one).collect())
-        }
+        // One sample's output slices, each behind its own (uncontended) lock.
+        let mut items: Vec<Mutex<SampleSlices<'_>>> = try_vec("q", samples.len())?;
+        items.extend(
+            rec.q
+                .chunks_mut(4 * n_rec)
+                .zip(rec.qd.chunks_mut(4 * n_rec))
+                .zip(rec.u.chunks_mut(3 * n_rec))
+                .map(Mutex::new),
+        );
+        let one = |i: usize| {
+            let mut slices = items[i].lock().unwrap_or_else(PoisonError::into_inner);
+            let ((q, qd), u) = &mut *slices;
+            let mut obs = SampleRecorder {
+                acc: MetricsAcc::new(opts.dt),
+                every,
+                q,
+                qd,
+                u,
+            };
+            let s = &samples[i];
+            let out = run(ctrl, &s.plant, &s.dist, &s.x0, opts, &mut obs);
+            obs.acc.finish(out)
+        };
+        workers::map(threads, samples.len(), one, poll)?
     };
     // The reference depends on time only: the same grid times as the runs, k * dt.
     for (r, row) in rec.q_ref.chunks_mut(4).enumerate() {
@@ -385,23 +461,6 @@ pub fn run_batch_record<C: Controller>(
         row.copy_from_slice(C::q_ref(&ctrl.reference(t)).as_slice());
     }
     Ok((metrics, rec))
-}
-
-/// A rayon pool with `threads` workers, built once per thread count and reused.
-fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
-    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut map = pools.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = map.get(&threads) {
-        return Ok(Arc::clone(p));
-    }
-    let p = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| Error::invalid("threads", format!("could not start a thread pool: {e}")))?;
-    let p = Arc::new(p);
-    map.insert(threads, Arc::clone(&p));
-    Ok(p)
 }
 
 #[cfg(test)]
@@ -520,6 +579,78 @@ mod tests {
         assert!(rec.q[101 * 4].is_finite());
         assert!(rec.q[2 * 101 * 4 - 1].is_nan());
         assert!(m[1].diverged);
+    }
+
+    /// Positive feedback on xB: F1 = gain * xB_dot, so xB_dot grows like exp(gain t / M) and
+    /// every moving sample overflows sooner or later; nothing stops it but finiteness when the
+    /// bound is infinite.
+    struct Runaway(Params, f64);
+    impl Controller for Runaway {
+        type State = nalgebra::SVector<f64, 8>;
+        type Ref = ();
+        fn params(&self) -> &Params {
+            &self.0
+        }
+        fn initial(&self, x0: &[f64; 8]) -> Self::State {
+            Self::State::from_column_slice(x0)
+        }
+        fn reference(&self, _t: f64) {}
+        fn q_ref(_r: &()) -> nalgebra::Vector4<f64> {
+            nalgebra::Vector4::zeros()
+        }
+        fn law<T: Real>(&self, _r: &(), z: &[T; 12], _s: T, _c: T) -> ([T; 3], [T; 4]) {
+            let zero = T::splat(0.0);
+            ([z[4] * T::splat(self.1), zero, zero], [zero; 4])
+        }
+    }
+
+    #[test]
+    fn non_finite_is_divergence_whatever_the_bound_in_both_kernels() {
+        let p = Params::default();
+        let c = Runaway(p, 20000.0);
+        // Initial xB rates from 0 (never moves) to 1e150 (|u|^2 overflows at once).
+        let rates = [0.0, 1e-300, 1e-20, 1.0, 1e100, 1e150, 1e300];
+        let plants: Vec<f64> = rates.iter().flat_map(|_| p.to_array()).collect();
+        let x0: Vec<f64> = rates
+            .iter()
+            .flat_map(|&v| [0.0, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0])
+            .collect();
+        let s = samples(&plants, &x0, None).unwrap();
+        let opts = Options::new(1e-3, 2000, f64::INFINITY).unwrap();
+        let a = run_batch(&c, &s, &opts, 1, Kernel::Scalar).unwrap();
+        let b = run_batch(&c, &s, &opts, 2, Kernel::Lanes).unwrap();
+        let bits = |m: &[Metrics]| {
+            m.iter()
+                .map(|x| x.to_array().map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert!(!a[0].diverged && a[0].effort_l2 == 0.0);
+        for m in &a[1..] {
+            assert!(m.diverged, "{m:?}");
+            assert!(m.rms_error.is_nan() && m.t_diverged.is_finite());
+        }
+        // Larger initial rates overflow no later; the largest ones at the first grid point.
+        let t: Vec<f64> = a[1..].iter().map(|m| m.t_diverged).collect();
+        assert!(t.windows(2).all(|w| w[0] >= w[1]), "{t:?}");
+        assert_eq!(a[6].t_diverged, 0.0);
+        // Every kept grid point is finite in every recorded array.
+        let (m, rec) = run_batch_record(&c, &s, &opts, 2, 1).unwrap();
+        assert_eq!(bits(&m), bits(&a));
+        for (i, mi) in m.iter().enumerate() {
+            let kept = if mi.diverged {
+                (mi.t_diverged / opts.dt).round() as usize
+            } else {
+                rec.n_rec
+            };
+            let row =
+                |v: &[f64], w: usize| v[i * rec.n_rec * w..(i * rec.n_rec + kept) * w].to_vec();
+            for v in [row(&rec.q, 4), row(&rec.qd, 4), row(&rec.u, 3)] {
+                assert!(v.iter().all(|x| x.is_finite()), "sample {i}");
+            }
+            let u = &rec.u[(i * rec.n_rec + kept) * 3..(i + 1) * rec.n_rec * 3];
+            assert!(u.iter().all(|x| x.is_nan()), "sample {i} after divergence");
+        }
     }
 
     #[test]

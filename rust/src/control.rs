@@ -62,8 +62,8 @@ macro_rules! loop_state {
             }
             #[inline]
             fn within(&self, bound: f64) -> bool {
-                // `!(|x| <= bound)` is also true for NaN.
-                self.iter().all(|x| x.abs() <= bound)
+                // Finiteness is checked on its own: an infinite bound admits no infinity.
+                self.iter().all(|x| x.is_finite() && x.abs() <= bound)
             }
             #[inline]
             fn as_slice(&self) -> &[f64] {

@@ -15,6 +15,7 @@ pub mod params;
 pub mod real;
 pub mod sim;
 pub mod trajectory;
+pub mod workers;
 
 #[cfg(feature = "python")]
 pub mod py;

@@ -8,7 +8,7 @@ use nalgebra::Vector4;
 
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
-use crate::error::{Error, Result};
+use crate::error::{try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::sin_cos;
@@ -28,7 +28,8 @@ pub struct Options {
     pub dt: f64,
     /// Number of RK4 steps; the run covers `[0, n_steps * dt]`.
     pub n_steps: u64,
-    /// The run diverges when an entry of the closed-loop state exceeds this in magnitude.
+    /// The run diverges when an entry of the closed-loop state exceeds this in magnitude (or is
+    /// not finite, whatever the bound, infinite included).
     pub state_bound: f64,
     /// When set and raised, runs stop early with [`Outcome::Cancelled`] (checked every 1024
     /// steps).
@@ -70,7 +71,8 @@ impl Options {
 pub enum Outcome {
     /// Reached `n_steps * dt`.
     Completed,
-    /// The state after step `step - 1` (at time `t = step * dt`) was non-finite or out of bound.
+    /// The state at grid point `step` (time `t = step * dt`) was non-finite or out of bound, or
+    /// the law gave a non-finite input there; grid points before it were all finite.
     Diverged {
         /// Index of the first bad state.
         step: u64,
@@ -98,10 +100,22 @@ impl Options {
 }
 
 /// Receives the closed-loop state and the control evaluation at every grid time `k * dt`,
-/// `k = 0..=n_steps` (only finite states are observed).
+/// `k = 0..=n_steps` (only finite points are observed: state, inputs and desired q).
 pub trait Observer<S: LoopState> {
     /// Called once per grid time.
     fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval);
+}
+
+/// Whether a grid point with (finite, in-bound) coordinates `q` may be kept: the inputs `u`
+/// and the desired `q_ref` are finite, and so are the squared norms the metrics take of them
+/// (|e|^2, |u|^2) and the deflection. Otherwise the run has diverged at that point, whatever
+/// the state bound.
+#[inline(always)]
+pub fn point_ok(q: &[f64; 4], u: &[f64; 3], q_ref: &[f64; 4]) -> bool {
+    let e = [q[0] - q_ref[0], q[1] - q_ref[1], q[3] - q_ref[3]];
+    let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+    let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+    e2.is_finite() && u2.is_finite() && (q[3] - q[2]).is_finite() && q_ref[2].is_finite()
 }
 
 /// Closed-loop derivative and the control evaluation at `(t, z)`.
@@ -203,6 +217,9 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
         let t_mid = t + half;
         let t_next = (k + 1) as f64 * h;
         let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
+        if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
+            return Outcome::Diverged { step: k, t };
+        }
         obs.observe(k, t, &z, &ev);
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
@@ -221,6 +238,12 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     }
     let t = opts.n_steps as f64 * h;
     let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
+    if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
+        return Outcome::Diverged {
+            step: opts.n_steps,
+            t,
+        };
+    }
     obs.observe(opts.n_steps, t, &z, &ev);
     Outcome::Completed
 }
@@ -261,17 +284,18 @@ impl Recorder {
             ));
         }
         let n = n as usize;
+        // Allocated up front and fallibly: a refused allocation is an error, not an abort.
         Ok(Recorder {
             every,
             countdown: 0,
             dt: opts.dt,
             has_ext,
-            t: Vec::with_capacity(n),
-            q: Vec::with_capacity(4 * n),
-            qd: Vec::with_capacity(4 * n),
-            u: Vec::with_capacity(3 * n),
-            q_ref: Vec::with_capacity(4 * n),
-            ext: Vec::with_capacity(if has_ext { 4 * n } else { 0 }),
+            t: try_vec("t", n)?,
+            q: try_vec("q", 4 * n)?,
+            qd: try_vec("qdot", 4 * n)?,
+            u: try_vec("u", 3 * n)?,
+            q_ref: try_vec("q_ref", 4 * n)?,
+            ext: try_vec("extension", if has_ext { 4 * n } else { 0 })?,
         })
     }
 
@@ -320,6 +344,9 @@ pub struct MetricsAcc {
     last_u2: f64,
     peak_u: f64,
     max_phi: f64,
+    /// First grid point at which a sum overflowed (finite states so large that |e|^2 or
+    /// |u|^2 is infinite); such a run counts as diverged there.
+    overflow_at: Option<u64>,
 }
 
 /// Final metrics of one run; NaN where undefined (diverged runs).
@@ -386,11 +413,25 @@ impl MetricsAcc {
         self.last_u2 = u2;
         self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs()).max(u[2].abs());
         self.max_phi = self.max_phi.max(phi.abs());
+        if self.overflow_at.is_none()
+            && !(self.sum_e2.is_finite() && self.effort_int.is_finite() && self.max_phi.is_finite())
+        {
+            self.overflow_at = Some(self.n);
+        }
         self.n += 1;
     }
 
     /// The metrics of a run that ended with `outcome`.
     pub fn finish(&self, outcome: Outcome) -> Metrics {
+        let overflowed = |step: u64| Outcome::Diverged {
+            step,
+            t: step as f64 * self.dt,
+        };
+        let outcome = match (outcome, self.overflow_at) {
+            (Outcome::Completed, Some(k)) => overflowed(k),
+            (Outcome::Diverged { step, .. }, Some(k)) if k < step => overflowed(k),
+            (o, _) => o,
+        };
         match outcome {
             Outcome::Completed => Metrics {
                 rms_error: (self.sum_e2 / self.n as f64).sqrt(),
@@ -592,6 +633,46 @@ mod tests {
         let out = run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc);
         assert_eq!(out, Outcome::Cancelled { step: 0 });
         assert!(acc.finish(out).rms_error.is_nan());
+    }
+
+    #[test]
+    fn an_infinite_bound_still_stops_at_the_first_non_finite_state() {
+        let p = Params::default();
+        let opts = Options::new(1e-2, 1000, f64::INFINITY).unwrap();
+        let mut rec = Recorder::new(&opts, 1, false).unwrap();
+        // The free plant at 1e308 m/s: xB overflows to infinity after a few steps.
+        let x0 = [1e308, 0.0, 0.0, 0.0, 1e308, 0.0, 0.0, 0.0];
+        let out = run(&Free(p), &p, &Disturbance::none(), &x0, &opts, &mut rec);
+        match out {
+            Outcome::Diverged { step, .. } => assert_eq!(step as usize, rec.len()),
+            other => panic!("should diverge, got {other:?}"),
+        }
+        for v in [&rec.t, &rec.q, &rec.qd, &rec.u, &rec.q_ref] {
+            assert!(v.iter().all(|x| x.is_finite()));
+        }
+        let mut acc = MetricsAcc::new(1e-2);
+        let out = run(&Free(p), &p, &Disturbance::none(), &x0, &opts, &mut acc);
+        let m = acc.finish(out);
+        assert!(m.diverged && m.rms_error.is_nan());
+    }
+
+    #[test]
+    fn overflowing_metric_sums_count_as_divergence() {
+        let mut acc = MetricsAcc::new(1.0);
+        acc.push([0.0; 3], [1e153, 0.0, 0.0], 0.0);
+        acc.push([0.0; 3], [1e153, 0.0, 0.0], 0.0);
+        let ok = acc.finish(Outcome::Completed);
+        assert!(!ok.diverged && ok.effort_l2.is_finite());
+        for _ in 0..1000 {
+            acc.push([1e153, 0.0, 0.0], [0.0; 3], 0.0);
+        }
+        let m = acc.finish(Outcome::Completed);
+        assert!(m.diverged && m.rms_error.is_nan() && m.t_diverged > 1.0);
+        let early = acc.finish(Outcome::Diverged {
+            step: 5000,
+            t: 5000.0,
+        });
+        assert_eq!(early.t_diverged, m.t_diverged);
     }
 
     #[test]

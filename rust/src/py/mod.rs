@@ -1,5 +1,5 @@
 //! Python bindings (`ppr_rs._core`): convert numpy arrays to core types, call the core with the
-//! GIL released, and map core errors to `ValueError`.
+//! GIL released on the shared worker pool, and map core errors to Python exceptions.
 
 use nalgebra::{Matrix4, Vector3, Vector4};
 use numpy::{
@@ -7,17 +7,16 @@ use numpy::{
     PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Condvar, Mutex, PoisonError};
-use std::time::Duration;
+use std::sync::{Arc, Mutex, PoisonError};
 
-use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::batch;
 use crate::control::{Controller, Flatness, LoopState, Passivity};
 use crate::disturbance::Disturbance;
-use crate::error::Error;
+use crate::error::{try_vec, Error};
 use crate::flatness;
 use crate::integrate::rk4_step;
 use crate::model;
@@ -25,10 +24,19 @@ use crate::params::Params;
 use crate::real::sin_cos;
 use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
 use crate::trajectory::{Flat, Trajectory, ORDER};
+use crate::workers;
 
-/// Core errors are the caller's fault: `ValueError` with the field named.
+/// Core errors as Python exceptions: a bad input is a `ValueError` naming the field, a refused
+/// allocation a `MemoryError`, a refused thread a `RuntimeError`, a cancelled run a
+/// `KeyboardInterrupt`.
 fn ve(e: Error) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    let msg = e.to_string();
+    match e {
+        Error::InvalidArgument { .. } => PyValueError::new_err(msg),
+        Error::OutOfMemory { .. } => PyMemoryError::new_err(msg),
+        Error::Thread { .. } => PyRuntimeError::new_err(msg),
+        Error::Cancelled => PyKeyboardInterrupt::new_err(msg),
+    }
 }
 
 fn fixed<const N: usize>(field: &'static str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<[f64; N]> {
@@ -370,52 +378,57 @@ fn simulate_with<C: Controller>(
     every: u64,
     has_ext: bool,
 ) -> PyResult<(Recorder, Outcome)> {
-    let mut rec = Recorder::new(opts, every, has_ext).map_err(ve)?;
-    let out = interruptible(py, opts, |opts| {
-        sim::run(ctrl, plant, dist, x0, opts, &mut rec)
+    let rec = Mutex::new(Recorder::new(opts, every, has_ext).map_err(ve)?);
+    let out = interruptible(py, opts, |opts, poll| {
+        let one = |_: usize| {
+            let mut rec = rec.lock().unwrap_or_else(PoisonError::into_inner);
+            sim::run(ctrl, plant, dist, x0, opts, &mut *rec)
+        };
+        workers::map(1, 1, one, poll)?.pop().ok_or(Error::Cancelled)
     })?;
-    Ok((rec, out))
+    Ok((
+        rec.into_inner().unwrap_or_else(PoisonError::into_inner),
+        out,
+    ))
 }
 
-/// Run `work` on a worker thread, the GIL released, while this thread looks for signals every
-/// 50 ms: on Ctrl-C it raises the run's cancel flag (the core stops within 1024 steps), waits for
-/// the worker and returns the `KeyboardInterrupt`, leaving the interpreter usable.
+/// Run `work` with the GIL released (it runs on the shared worker pool, see [`workers::map`])
+/// while this thread looks for signals every 50 ms through the `poll` function it hands to
+/// `work`: on Ctrl-C it raises the run's cancel flag (the core stops within 1024 steps), waits
+/// for the workers and returns the `KeyboardInterrupt`, leaving the interpreter usable.
 fn interruptible<T: Send>(
     py: Python<'_>,
     opts: &Options,
-    work: impl FnOnce(&Options) -> T + Send,
+    work: impl FnOnce(&Options, &mut dyn FnMut() -> bool) -> crate::Result<T> + Send,
 ) -> PyResult<T> {
     let flag = Arc::new(AtomicBool::new(false));
     let mut opts = opts.clone();
     opts.cancel = Some(Arc::clone(&flag));
-    let opts = &opts;
-    let slot: (Mutex<Option<T>>, Condvar) = (Mutex::new(None), Condvar::new());
-    let slot = &slot;
-    std::thread::scope(|scope| {
-        scope.spawn(move || {
-            let value = work(opts);
-            let (m, cv) = slot;
-            *m.lock().unwrap_or_else(PoisonError::into_inner) = Some(value);
-            cv.notify_all();
-        });
-        loop {
-            let done = py.detach(|| {
-                let (m, cv) = slot;
-                let guard = m.lock().unwrap_or_else(PoisonError::into_inner);
-                let (mut guard, _) = cv
-                    .wait_timeout_while(guard, Duration::from_millis(50), |v| v.is_none())
-                    .unwrap_or_else(PoisonError::into_inner);
-                guard.take()
-            });
-            if let Some(value) = done {
-                return Ok(value);
-            }
-            if let Err(e) = py.check_signals() {
-                flag.store(true, Ordering::Relaxed);
-                return Err(e);
-            }
-        }
-    })
+    let mut signal: Option<PyErr> = None;
+    let out = py.detach(|| {
+        let mut poll = || {
+            Python::attach(|py| match py.check_signals() {
+                Ok(()) => true,
+                Err(e) => {
+                    flag.store(true, Ordering::Relaxed);
+                    signal = Some(e);
+                    false
+                }
+            })
+        };
+        work(&opts, &mut poll)
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    out.map_err(ve)
+}
+
+/// `a` as a row-major `Vec`, copied fallibly.
+fn copied(field: &'static str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
+    let mut v = try_vec(field, a.len()).map_err(ve)?;
+    v.extend(a.as_array().iter().copied());
+    Ok(v)
 }
 
 /// Validate the arrays of a batch call into core samples and options.
@@ -440,9 +453,12 @@ fn batch_inputs(
             x0.shape()
         )));
     }
-    let pl: Vec<f64> = plants.as_array().iter().copied().collect();
-    let xs: Vec<f64> = x0.as_array().iter().copied().collect();
-    let ds: Option<Vec<f64>> = disturbance.map(|d| d.as_array().iter().copied().collect());
+    let pl = copied("plant", plants)?;
+    let xs = copied("x0", x0)?;
+    let ds = match disturbance {
+        Some(d) => Some(copied("disturbance", &d)?),
+        None => None,
+    };
     let samples = batch::samples(&pl, &xs, ds.as_deref()).map_err(ve)?;
     let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
     Ok((samples, opts))
@@ -636,15 +652,13 @@ impl CoreController {
             }
         };
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        let metrics = interruptible(
-            py,
-            &opts,
-            |opts| with_law!(&self.law, c => batch::run_batch(c, &samples, opts, threads, kernel)),
-        )?
-        .map_err(ve)?;
-        let n = metrics.len();
-        let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
-        flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])
+        let metrics = interruptible(py, &opts, |opts, poll| {
+            with_law!(
+                &self.law,
+                c => batch::run_batch_polled(c, &samples, opts, threads, kernel, poll)
+            )
+        })?;
+        metrics_array(py, &metrics)
     }
 
     /// Metrics (n, 8) plus every `record_every`-th point of each trajectory:
@@ -665,24 +679,18 @@ impl CoreController {
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        let (metrics, rec) = interruptible(py, &opts, |opts| {
+        let (metrics, rec) = interruptible(py, &opts, |opts, poll| {
             with_law!(
                 &self.law,
-                c => batch::run_batch_record(c, &samples, opts, threads, record_every)
+                c => batch::run_batch_record_polled(c, &samples, opts, threads, record_every, poll)
             )
-        })?
-        .map_err(ve)?;
+        })?;
         let n = metrics.len();
         let n_rec = rec.n_rec;
-        let flat: Vec<f64> = metrics.iter().flat_map(|m| m.to_array()).collect();
-        let t: Vec<f64> = (0..n_rec)
-            .map(|r| r as f64 * dt * record_every as f64)
-            .collect();
+        let mut t = try_vec("t", n_rec).map_err(ve)?;
+        t.extend((0..n_rec).map(|r| r as f64 * dt * record_every as f64));
         let d = PyDict::new(py);
-        d.set_item(
-            "metrics",
-            flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])?,
-        )?;
+        d.set_item("metrics", metrics_array(py, &metrics)?)?;
         d.set_item("t", t.into_pyarray(py))?;
         d.set_item("q", rec.q.into_pyarray(py).reshape([n, n_rec, 4])?)?;
         d.set_item("qdot", rec.qd.into_pyarray(py).reshape([n, n_rec, 4])?)?;
@@ -690,6 +698,26 @@ impl CoreController {
         d.set_item("q_ref", rec.q_ref.into_pyarray(py).reshape([n_rec, 4])?)?;
         Ok(d)
     }
+}
+
+/// Metrics as an (n, 8) array, allocated fallibly.
+fn metrics_array<'py>(
+    py: Python<'py>,
+    metrics: &[sim::Metrics],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let n = metrics.len();
+    let mut flat = try_vec("metrics", n * sim::Metrics::COUNT).map_err(ve)?;
+    for m in metrics {
+        flat.extend_from_slice(&m.to_array());
+    }
+    flat.into_pyarray(py).reshape([n, sim::Metrics::COUNT])
+}
+
+/// Threads of the shared worker pool (0 before the first run): it has as many as the largest
+/// `threads` asked so far, at least the machine's parallelism.
+#[pyfunction]
+fn pool_threads() -> usize {
+    workers::pool_size()
 }
 
 /// The compiled core of ppr_rs.
@@ -705,7 +733,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(extension_inverse, m)?)?;
     m.add_function(wrap_pyfunction!(feedforward, m)?)?;
     m.add_function(wrap_pyfunction!(trajectory_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(pool_threads, m)?)?;
     m.add_class::<CoreController>()?;
+    m.add("MAX_THREADS", workers::MAX_THREADS)?;
     m.add("MAX_STEPS", sim::MAX_STEPS)?;
     m.add("MAX_RECORDS", sim::MAX_RECORDS)?;
     Ok(())
