@@ -58,7 +58,7 @@ def ctrl(request: pytest.FixtureRequest, pbc: Any, flat: Any) -> Any:
 
 
 PLANT = {"M": (4.0, 6.0), "m": st.uniform(0.4, 0.2), "l": (0.35, 0.45), "K": st.norm(2.0, 0.1)}
-X0 = {"xB": (0.4, 0.6), "theta2": st.norm(0.8, 0.05), "thetadot": (-0.2, 0.2)}
+X0 = {"xB": (0.4, 0.6), "theta2": st.norm(0.8, 0.05), "theta_dot": (-0.2, 0.2)}
 DIST = {
     "constant_F1": (-0.2, 0.2),
     "step_T": (-0.1, 0.1),

@@ -1,0 +1,241 @@
+"""Monte-Carlo results: ``MCResult`` (metrics and samples) and ``Trajectories``."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ._mc_sampling import DISTURBANCE_NAMES, X0_NAMES, disturbance_from_array
+from .metrics import METRIC_NAMES
+from .params import PARAM_NAMES, RobotParams
+
+__all__ = ["VALUE_METRICS", "MCResult", "Trajectories"]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Metrics that are real-valued (``diverged`` is bool, ``t_diverged`` only set when diverged).
+VALUE_METRICS: tuple[str, ...] = METRIC_NAMES[:6]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trajectories:
+    """Decimated closed-loop trajectories of every sample (``monte_carlo(record_every=...)``).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_rec,)
+        Times [s], ``t[r] = r * record_every * dt``.
+    q, qdot : ndarray, shape (n, n_rec, 4)
+        Coordinates ``xB [m], yB [m], theta [rad], theta2 [rad]`` and their rates per sample;
+        NaN after a sample diverged.
+    u : ndarray, shape (n, n_rec, 3)
+        Inputs ``F1 [N], F2 [N], T [N·m]`` commanded by the controller.
+    q_ref : ndarray, shape (n_rec, 4)
+        The controller's desired ``q`` (the same for every sample).
+    """
+
+    t: FloatArray
+    q: FloatArray
+    qdot: FloatArray
+    u: FloatArray
+    q_ref: FloatArray
+
+    @property
+    def flat_error(self) -> FloatArray:
+        """Flat-output error ``(xB - xB*, yB - yB*, theta2 - theta2*)``, shape (n, n_rec, 3)."""
+        out: FloatArray = self.q[:, :, [0, 1, 3]] - self.q_ref[None, :, [0, 1, 3]]
+        return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MCResult:
+    """The outcome of ``monte_carlo``.
+
+    Attributes
+    ----------
+    metrics : dict of str to ndarray, each shape (n,)
+        ``rms_error``, ``max_error``, ``final_error`` (flat-output error norm, m and rad
+        combined), ``effort_l2`` [sqrt(∫|u|² dt)], ``effort_peak`` [N or N·m],
+        ``max_deflection`` [rad], ``diverged`` (bool) and ``t_diverged`` [s, NaN when the sample
+        did not diverge]. The real-valued metrics are NaN for diverged samples and finite for
+        the others (a non-finite state, input or metric always counts as divergence).
+    plant : ndarray, shape (n, 5)
+        Sampled plant parameters ``M [kg], m [kg], l [m], I [kg·m²], K [N·m/rad]``.
+    x0 : ndarray, shape (n, 8)
+        Sampled initial states ``(xB, yB, theta, theta2, xB_dot, yB_dot, theta_dot, theta2_dot)``.
+    disturbance : ndarray, shape (n, 18), or None
+        Sampled disturbance parameters (columns ``DISTURBANCE_NAMES``), None when undisturbed.
+    seed : int or numpy.random.SeedSequence
+        The seed the samples were drawn from (the drawn entropy when ``seed=None`` was given).
+    n : int
+        Number of samples.
+    controller : str
+        ``"pbc"`` or ``"flatness"``.
+    t_final, dt : float
+        Horizon and RK4 step [s]; ``n_steps`` steps were taken.
+    n_steps : int
+        RK4 steps per sample.
+    state_bound : float
+        Divergence bound on the state entries.
+    wall_time : float
+        Wall-clock time of the integration [s].
+    trajectories : Trajectories or None
+        Decimated trajectories when ``record_every`` was given.
+    """
+
+    metrics: dict[str, npt.NDArray[Any]]
+    plant: FloatArray
+    x0: FloatArray
+    disturbance: FloatArray | None
+    seed: int | np.random.SeedSequence
+    n: int
+    controller: str
+    t_final: float
+    dt: float
+    n_steps: int
+    state_bound: float
+    wall_time: float = float("nan")
+    trajectories: Trajectories | None = None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        return (
+            f"MCResult(controller={self.controller!r}, n={self.n}, seed={self.seed!r}, "
+            f"t_final={self.t_final}, dt={self.dt}, divergence_rate={self.divergence_rate:.4g})"
+        )
+
+    @property
+    def diverged(self) -> BoolArray:
+        """Per-sample divergence flags, shape (n,)."""
+        return self.metrics["diverged"]
+
+    @property
+    def divergence_rate(self) -> float:
+        """Fraction of samples that diverged."""
+        return float(np.mean(self.diverged))
+
+    def summary(self, quantiles: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95)) -> dict[str, Any]:
+        """Distribution of each metric over the samples that did not diverge.
+
+        Non-finite values of samples that did not diverge (which the core does not produce, but a
+        result built by hand may hold) are left out of the statistics and counted in
+        ``dropped``, never dropped silently.
+
+        Parameters
+        ----------
+        quantiles : sequence of float in [0, 1]
+            Quantiles to report; key ``"p<100 q>"`` (``"p5"``, ``"p50"``, ``"p2.5"``, ...).
+
+        Returns
+        -------
+        dict
+            ``n``, ``n_diverged``, ``divergence_rate``, ``metrics`` (for each real-valued metric a
+            dict with ``count``, ``dropped`` (non-finite values left out), ``mean``, ``std``,
+            ``min``, the quantiles and ``max``; NaN when no value is left) and ``t_diverged``
+            (``count``, ``min``, ``median``, ``max`` over the diverged samples).
+        """
+        qs = _check_quantiles(quantiles)
+        ok = ~self.diverged
+        out_metrics: dict[str, dict[str, float]] = {}
+        for name in VALUE_METRICS:
+            v = self.metrics[name][ok]
+            finite = np.isfinite(v)
+            v = v[finite]
+            row: dict[str, float] = {"count": float(v.size), "dropped": float(np.sum(~finite))}
+            if v.size:
+                row["mean"] = float(np.mean(v))
+                row["std"] = float(np.std(v))
+                row["min"] = float(np.min(v))
+                for q, val in zip(qs, np.quantile(v, qs), strict=True):
+                    row[_qkey(q)] = float(val)
+                row["max"] = float(np.max(v))
+            else:
+                for key in ("mean", "std", "min", *(_qkey(q) for q in qs), "max"):
+                    row[key] = float("nan")
+            out_metrics[name] = row
+        td = self.metrics["t_diverged"][self.diverged]
+        return {
+            "n": self.n,
+            "n_diverged": int(np.sum(self.diverged)),
+            "divergence_rate": self.divergence_rate,
+            "metrics": out_metrics,
+            "t_diverged": {
+                "count": int(td.size),
+                "min": float(np.min(td)) if td.size else float("nan"),
+                "median": float(np.median(td)) if td.size else float("nan"),
+                "max": float(np.max(td)) if td.size else float("nan"),
+            },
+        }
+
+    def summary_table(self, quantiles: Sequence[float] = (0.05, 0.5, 0.95)) -> str:
+        """``summary`` as a Markdown table (one row per metric)."""
+        s = self.summary(quantiles)
+        keys = ["mean", *(_qkey(q) for q in _check_quantiles(quantiles))]
+        lines = [
+            "| metric | " + " | ".join(keys) + " |",
+            "|---|" + "---:|" * len(keys),
+        ]
+        for name, row in s["metrics"].items():
+            lines.append(f"| {name} | " + " | ".join(f"{row[k]:.4g}" for k in keys) + " |")
+        lines.append(
+            f"\n{s['n_diverged']} of {s['n']} samples diverged "
+            f"({100.0 * s['divergence_rate']:.3g} %) and are left out."
+        )
+        dropped = {k: int(r["dropped"]) for k, r in s["metrics"].items() if r["dropped"]}
+        if dropped:
+            lines.append(
+                "Non-finite values left out of samples that did not diverge: "
+                + ", ".join(f"{k} {v}" for k, v in dropped.items())
+                + "."
+            )
+        return "\n".join(lines)
+
+    def sample_kwargs(self, i: int) -> dict[str, Any]:
+        """Arguments reproducing sample ``i`` with ``ppr_rs.simulate``.
+
+        ``simulate(controller, **mc.sample_kwargs(i), t_final=mc.t_final, dt=mc.dt)`` integrates
+        the same plant, initial state and disturbance (pass ``state_bound=mc.state_bound`` too
+        when it is not the default).
+        """
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"i must be an int, got {type(i).__name__}")
+        if not -self.n <= int(i) < self.n:
+            raise IndexError(f"sample index {i} out of range for n={self.n}")
+        dist = None if self.disturbance is None else disturbance_from_array(self.disturbance[i])
+        return {
+            "plant": RobotParams.from_array(self.plant[i]),
+            "x0": self.x0[i].copy(),
+            "disturbance": dist,
+        }
+
+    def to_dataframe(self) -> Any:
+        """A ``pandas.DataFrame`` with one row per sample: metrics, plant, x0 (and disturbance)."""
+        import pandas as pd
+
+        cols: dict[str, Any] = dict(self.metrics)
+        cols.update({f"plant_{k}": self.plant[:, j] for j, k in enumerate(PARAM_NAMES)})
+        cols.update({f"x0_{k}": self.x0[:, j] for j, k in enumerate(X0_NAMES)})
+        if self.disturbance is not None:
+            cols.update({f"d_{k}": self.disturbance[:, j] for j, k in enumerate(DISTURBANCE_NAMES)})
+        return pd.DataFrame(cols)
+
+
+def _qkey(q: float) -> str:
+    return f"p{100.0 * q:g}"
+
+
+def _check_quantiles(quantiles: Sequence[float]) -> list[float]:
+    try:
+        qs = [float(q) for q in quantiles]
+    except (TypeError, ValueError) as exc:
+        raise TypeError("quantiles must be a sequence of numbers in [0, 1]") from exc
+    if not all(0.0 <= q <= 1.0 for q in qs):
+        raise ValueError(f"quantiles must lie in [0, 1], got {qs}")
+    return qs
