@@ -138,7 +138,7 @@ def run_job(job: MCJob) -> Any:
     rec = cfg.record_every
     if rec is not None:
         # Every grid point past the horizon is the same record: keeps the value in the core's range.
-        rec = min(rec, cfg.n_steps)
+        rec = min(rec, cfg.n_steps + 1)
     return run_chunk(
         job.controller,
         s.plant,
