@@ -83,9 +83,10 @@ def test_absurd_rates_diverge_with_finite_prefixes(bound: float, kind: int) -> N
         for arr in (res.q, res.qdot, res.u, res.q_ref):
             assert np.all(np.isfinite(arr))
         if mc.diverged[i]:
-            assert res.status == "diverged"
+            assert res.status == "diverged" and res.t_diverged is not None
             assert res.t_diverged == mc.metrics["t_diverged"][i]
-            assert len(res) == int(np.sum(mc.trajectories.t < res.t_diverged))  # type: ignore[union-attr]
+            assert mc.trajectories is not None
+            assert len(res) == int(np.sum(mc.trajectories.t < res.t_diverged))
         else:
             assert res.status == "ok"
 
