@@ -346,10 +346,7 @@ def _sample_named(
 
 def _as_table(arg: str, value: Any, width: int, n: int, what: str) -> FloatArray:
     """A fixed row ``(width,)`` tiled to ``(n, width)``, or an ``(n, width)`` array as given."""
-    try:
-        arr = real_array(arg, value, finite=False, what=what)
-    except ValueError as exc:  # ragged nesting: not an array of numbers at all
-        raise TypeError(f"{arg} must be {what}; got {type(value).__name__}") from exc
+    arr = real_array(arg, value, finite=False, what=what)
     if arr.shape == (width,):
         arr = np.tile(arr, (n, 1))
     elif arr.shape != (n, width):
