@@ -146,6 +146,38 @@ def test_refused_thread_by_stack_size_is_an_ordinary_exception() -> None:
     assert_clean(out, "RuntimeError True", "RuntimeError True", "5.0")
 
 
+def test_a_forked_child_builds_its_own_workers() -> None:
+    # A child made by fork inherits the parent's pool but none of its threads: it must not wait
+    # for them forever (multiprocessing's default start method on Linux is fork).
+    out = run_script(
+        """
+        import os, time
+        mc = ppr_rs.monte_carlo(pbc, n=8, t_final=0.2, threads=2, progress=False)
+        pid = os.fork()
+        if pid == 0:
+            try:
+                ok = ppr_rs.simulate(pbc, t_final=0.2).status == "ok"
+                again = ppr_rs.monte_carlo(pbc, n=8, t_final=0.2, threads=2, progress=False)
+                ok = ok and bool(np.array_equal(again.metrics["rms_error"], mc.metrics["rms_error"]))
+            finally:
+                os._exit(0 if ok else 3)
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                print("child exit", os.waitstatus_to_exitcode(status))
+                break
+            time.sleep(0.05)
+        else:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            print("child hung")
+        print(ppr_rs.simulate(pbc, t_final=0.2).status)
+        """
+    )
+    assert_clean(out, "child exit 0", "ok")
+
+
 def os_threads() -> int:
     status = Path("/proc/self/status").read_text()
     match = re.search(r"Threads:\s+(\d+)", status)

@@ -18,7 +18,9 @@ pub const POLL_INTERVAL: Duration = Duration::from_millis(50);
 /// Largest `threads` one call may ask for.
 pub const MAX_THREADS: usize = 1024;
 
-static POOL: Mutex<Option<Arc<rayon::ThreadPool>>> = Mutex::new(None);
+/// The shared pool and the id of the process that built it: a child made by `fork` inherits the
+/// pool but none of its threads, so it builds its own.
+static POOL: Mutex<Option<(u32, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
 
 /// The shared pool, with at least `threads` workers (built or replaced when needed).
 pub fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
@@ -28,11 +30,20 @@ pub fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
             format!("must be in 1..={MAX_THREADS}, got {threads}"),
         ));
     }
+    let pid = std::process::id();
     let mut slot = POOL.lock().unwrap_or_else(PoisonError::into_inner);
-    if let Some(p) = slot.as_ref() {
-        if p.current_num_threads() >= threads {
-            return Ok(Arc::clone(p));
+    match slot.take() {
+        Some((owner, p)) if owner == pid => {
+            if p.current_num_threads() >= threads {
+                *slot = Some((owner, Arc::clone(&p)));
+                return Ok(p);
+            }
+            // Replaced: its threads end once no run holds it any more.
+            drop(p);
         }
+        // Inherited through fork: its threads do not exist here, so it is never touched.
+        Some(stale) => std::mem::forget(stale),
+        None => {}
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let size = threads.max(cores).min(MAX_THREADS);
@@ -44,16 +55,18 @@ pub fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
             message: e.to_string(),
         })?;
     let p = Arc::new(p);
-    *slot = Some(Arc::clone(&p));
+    *slot = Some((pid, Arc::clone(&p)));
     Ok(p)
 }
 
 /// Number of threads of the shared pool (0 before the first call).
 pub fn pool_size() -> usize {
+    let pid = std::process::id();
     POOL.lock()
         .unwrap_or_else(PoisonError::into_inner)
         .as_ref()
-        .map_or(0, |p| p.current_num_threads())
+        .filter(|(owner, _)| *owner == pid)
+        .map_or(0, |(_, p)| p.current_num_threads())
 }
 
 /// Counts a worker as finished when dropped (also when its item panicked).
