@@ -155,10 +155,12 @@ def test_a_forked_child_builds_its_own_workers() -> None:
         mc = ppr_rs.monte_carlo(pbc, n=8, t_final=0.2, threads=2, progress=False)
         pid = os.fork()
         if pid == 0:
+            ok = False
             try:
                 ok = ppr_rs.simulate(pbc, t_final=0.2).status == "ok"
                 again = ppr_rs.monte_carlo(pbc, n=8, t_final=0.2, threads=2, progress=False)
-                ok = ok and bool(np.array_equal(again.metrics["rms_error"], mc.metrics["rms_error"]))
+                same = np.array_equal(again.metrics["rms_error"], mc.metrics["rms_error"])
+                ok = ok and bool(same)
             finally:
                 os._exit(0 if ok else 3)
         deadline = time.monotonic() + 120.0

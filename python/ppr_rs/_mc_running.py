@@ -47,7 +47,7 @@ FloatArray = npt.NDArray[np.float64]
 Controller = PassivityController | FlatnessController
 
 # Wall time of one RK4 step of one sample on one thread [s] (about 0.3 µs measured for both
-# controllers, with a margin); only used to size the first chunk and to decide on a progress bar.
+# controllers, with a margin); only used to size the first chunk and the executor tasks.
 STEP_COST_S = 4.0e-7
 # Target wall time of one local chunk [s]: Ctrl-C is handled between chunks.
 _LOCAL_CHUNK_S = 0.25

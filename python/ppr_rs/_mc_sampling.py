@@ -166,7 +166,7 @@ def check_samples(n: Any) -> int:
     if nn > MAX_SAMPLES:
         raise ValueError(
             f"n must be <= {MAX_SAMPLES:,} (got {nn:,}): the sampled tables alone would take "
-            f"about {nn * 312 / 1e9:.3g} GB; run the samples in several calls"
+            f"about {nn * 312 / 1e9:.3g} GB (39 values per sample); run them in several calls"
         )
     return nn
 

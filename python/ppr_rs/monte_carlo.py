@@ -33,7 +33,8 @@ samples (common random numbers). Uniform ranges draw ``low + (high - low) U`` fr
 ``U``, so the same seed gives the same quantiles at every range width. The drawn values are
 returned (``MCResult.plant``, ``.x0``, ``.disturbance``): passing them back as arrays reruns
 exactly the same samples even under other numpy or scipy versions, whose generators are not
-promised to stay bitwise stable.
+promised to stay bitwise stable. The rates keep the stream keys of their former spellings
+(``"x0.thetadot"``, ...), so a seed draws for ``theta_dot`` what it drew for ``thetadot``.
 
 ``x0="matched"`` starts every sample at rest on the controller's plan at t = 0 (the exact
 flatness state, ``ppr_rs.flatness.matched_state``).
@@ -49,7 +50,14 @@ Reproducibility
 ---------------
 Every sample is integrated alone by the same compiled code, so the same seed gives bitwise
 identical results whatever ``threads``, ``chunk_size`` or ``executor`` (on workers running the
-same build of the extension on the same platform).
+same build of the extension on the same platform), recorded trajectories included.
+
+Layout
+------
+This module is the public face; the work is split by concept: ``ppr_rs._mc_sampling`` (the
+sampled tables), ``ppr_rs._mc_running`` (the job record ``MCJob`` and the local and executor
+runners) and ``ppr_rs._mc_results`` (``MCResult``, ``Trajectories``). Every public name is
+importable from here.
 """
 
 from __future__ import annotations
@@ -117,6 +125,11 @@ __all__ = [
 ]
 
 Controller = PassivityController | FlatnessController
+
+# Public objects say they live here (help, repr and pickles name the public module).
+for _obj in (MCResult, Trajectories, MCJob, RunSettings, SampleTables, run_chunk, run_job):
+    _obj.__module__ = __name__
+del _obj
 
 
 def monte_carlo(
