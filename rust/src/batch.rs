@@ -11,7 +11,7 @@ use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
-use crate::sim::{point_ok, run, Metrics, MetricsAcc, Observer, Options, Outcome};
+use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
 use crate::workers;
 
 /// Number of disturbance values per sample.
@@ -160,23 +160,16 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     let mut acc = [MetricsAcc::new(opts.dt); LANES];
     let mut outcome = [Outcome::Completed; LANES];
     let mut alive = [true; LANES];
-    let observe = |acc: &mut [MetricsAcc; LANES],
-                   alive: &[bool; LANES],
-                   z: &[F4; 12],
-                   r: &C::Ref,
-                   u: &[F4; 3]| {
-        let qr = C::q_ref(r);
+    let observe = |acc: &mut [MetricsAcc; LANES], alive: &[bool; LANES], p: &LanePoint| {
         for i in (0..n).filter(|&i| alive[i]) {
-            let q = [z[0].0[i], z[1].0[i], z[2].0[i], z[3].0[i]];
-            acc[i].push(
-                [q[0] - qr[0], q[1] - qr[1], q[3] - qr[3]],
-                [u[0].0[i], u[1].0[i], u[2].0[i]],
-                q[3] - q[2],
-            );
+            let u = [p.u[0].0[i], p.u[1].0[i], p.u[2].0[i]];
+            acc[i].push_squared(p.e2.0[i], u, p.u2.0[i], p.phi.0[i]);
         }
     };
     let h = opts.dt;
     let half = 0.5 * h;
+    // Capped at the largest float: an infinite bound admits no infinity (see `within`).
+    let bound = opts.state_bound.min(f64::MAX);
     let two = F4::splat(2.0);
     let h6 = F4::splat(h / 6.0);
     let mut r_now = ctrl.reference(0.0);
@@ -189,9 +182,10 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         let t_mid = t + half;
         let t_next = (k + 1) as f64 * h;
         let (k1, u) = deriv(t, &r_now, &z);
+        let point = LanePoint::new::<C>(&z, &r_now, u);
         let mut park = [false; LANES];
-        refuse_non_finite::<C>(&mut alive, &mut outcome, &mut park, n, &z, &r_now, &u, k, t);
-        observe(&mut acc, &alive, &z, &r_now, &u);
+        point.refuse(&mut alive, &mut outcome, &mut park, n, k, t);
+        observe(&mut acc, &alive, &point);
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
         let (k2, _) = deriv(t_mid, &r_mid, &axpy(&z, &k1, half));
@@ -200,9 +194,7 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         r_now = r_next;
         for i in 0..LANES {
-            let bad = !z[..dim]
-                .iter()
-                .all(|v| v.0[i].is_finite() && v.0[i].abs() <= opts.state_bound);
+            let bad = !z[..dim].iter().all(|v| v.0[i].abs() <= bound);
             if alive[i] && bad {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged {
@@ -225,45 +217,77 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     if alive[..n].iter().any(|a| *a) {
         let t = opts.n_steps as f64 * h;
         let (_, u) = deriv(t, &r_now, &z);
-        let mut park = [false; LANES];
-        refuse_non_finite::<C>(
+        let point = LanePoint::new::<C>(&z, &r_now, u);
+        point.refuse(
             &mut alive,
             &mut outcome,
-            &mut park,
+            &mut [false; LANES],
             n,
-            &z,
-            &r_now,
-            &u,
             opts.n_steps,
             t,
         );
-        observe(&mut acc, &alive, &z, &r_now, &u);
+        observe(&mut acc, &alive, &point);
     }
     (0..n).map(|i| acc[i].finish(outcome[i])).collect()
 }
 
-/// Mark the live lanes whose grid point `k` may not be kept ([`point_ok`]) as diverged there,
-/// as the scalar kernel does, and flag them for parking.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn refuse_non_finite<C: Controller>(
-    alive: &mut [bool; LANES],
-    outcome: &mut [Outcome; LANES],
-    park: &mut [bool; LANES],
-    n: usize,
-    z: &[F4; 12],
-    r: &C::Ref,
-    u: &[F4; 3],
-    k: u64,
-    t: f64,
-) {
-    let qr: [f64; 4] = C::q_ref(r).into();
-    for i in 0..n {
-        let q = [z[0].0[i], z[1].0[i], z[2].0[i], z[3].0[i]];
-        if alive[i] && !point_ok(&q, &[u[0].0[i], u[1].0[i], u[2].0[i]], &qr) {
-            alive[i] = false;
-            outcome[i] = Outcome::Diverged { step: k, t };
-            park[i] = true;
+/// What the metrics take of one grid point of four lanes, computed on all lanes at once with
+/// the scalar kernel's operations in the scalar kernel's order ([`MetricsAcc::push`],
+/// [`crate::sim::point_ok`]), so that both kernels agree bitwise.
+struct LanePoint {
+    /// Inputs (F1, F2, T).
+    u: [F4; 3],
+    /// |e|^2, the squared flat-output error.
+    e2: F4,
+    /// |u|^2.
+    u2: F4,
+    /// Deflection theta2 - theta.
+    phi: F4,
+    /// The desired theta is finite (the rest of the reference enters `e2`).
+    ref_ok: bool,
+}
+
+impl LanePoint {
+    #[inline(always)]
+    fn new<C: Controller>(z: &[F4; 12], r: &C::Ref, u: [F4; 3]) -> Self {
+        let qr = C::q_ref(r);
+        let e = [
+            z[0] - F4::splat(qr[0]),
+            z[1] - F4::splat(qr[1]),
+            z[3] - F4::splat(qr[3]),
+        ];
+        LanePoint {
+            e2: e[0] * e[0] + e[1] * e[1] + e[2] * e[2],
+            u2: u[0] * u[0] + u[1] * u[1] + u[2] * u[2],
+            phi: z[3] - z[2],
+            u,
+            ref_ok: qr[2].abs() <= f64::MAX,
+        }
+    }
+
+    /// Mark the live lanes whose point may not be kept as diverged at grid point `k` (time
+    /// `t`), as the scalar kernel does, and flag them for parking.
+    #[inline(always)]
+    fn refuse(
+        &self,
+        alive: &mut [bool; LANES],
+        outcome: &mut [Outcome; LANES],
+        park: &mut [bool; LANES],
+        n: usize,
+        k: u64,
+        t: f64,
+    ) {
+        const MAX: f64 = f64::MAX;
+        for i in 0..n {
+            let ok = self.ref_ok
+                && self.e2.0[i] <= MAX
+                && self.u2.0[i] <= MAX
+                && self.phi.0[i].abs() <= MAX;
+            if alive[i] && !ok {
+                alive[i] = false;
+                outcome[i] = Outcome::Diverged { step: k, t };
+                park[i] = true;
+            }
         }
     }
 }

@@ -62,8 +62,10 @@ macro_rules! loop_state {
             }
             #[inline]
             fn within(&self, bound: f64) -> bool {
-                // Finiteness is checked on its own: an infinite bound admits no infinity.
-                self.iter().all(|x| x.is_finite() && x.abs() <= bound)
+                // Capped at the largest float, so that an infinite bound admits no infinity
+                // (and NaN fails every comparison): one comparison per entry.
+                let bound = bound.min(f64::MAX);
+                self.iter().all(|x| x.abs() <= bound)
             }
             #[inline]
             fn as_slice(&self) -> &[f64] {

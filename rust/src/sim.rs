@@ -115,7 +115,9 @@ pub fn point_ok(q: &[f64; 4], u: &[f64; 3], q_ref: &[f64; 4]) -> bool {
     let e = [q[0] - q_ref[0], q[1] - q_ref[1], q[3] - q_ref[3]];
     let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
     let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
-    e2.is_finite() && u2.is_finite() && (q[3] - q[2]).is_finite() && q_ref[2].is_finite()
+    // `x <= MAX` fails for infinities and NaN alike. The sums cover every entry of u and e.
+    const MAX: f64 = f64::MAX;
+    e2 <= MAX && u2 <= MAX && (q[3] - q[2]).abs() <= MAX && q_ref[2].abs() <= MAX
 }
 
 /// Closed-loop derivative and the control evaluation at `(t, z)`.
@@ -333,7 +335,7 @@ impl<S: LoopState> Observer<S> for Recorder {
 
 /// Tracking and effort metrics accumulated on the fly (definitions in API.md), on every grid
 /// point, in constant memory.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MetricsAcc {
     dt: f64,
     n: u64,
@@ -344,9 +346,10 @@ pub struct MetricsAcc {
     last_u2: f64,
     peak_u: f64,
     max_phi: f64,
-    /// First grid point at which a sum overflowed (finite states so large that |e|^2 or
-    /// |u|^2 is infinite); such a run counts as diverged there.
-    overflow_at: Option<u64>,
+    /// First grid point at which a sum overflowed (each point's |e|^2 and |u|^2 are finite,
+    /// [`point_ok`], but their sums can still overflow); such a run counts as diverged there.
+    /// `u64::MAX` when none did.
+    overflow_at: u64,
 }
 
 /// Final metrics of one run; NaN where undefined (diverged runs).
@@ -394,7 +397,15 @@ impl MetricsAcc {
     pub fn new(dt: f64) -> Self {
         MetricsAcc {
             dt,
-            ..Default::default()
+            n: 0,
+            sum_e2: 0.0,
+            max_e: 0.0,
+            last_e: 0.0,
+            effort_int: 0.0,
+            last_u2: 0.0,
+            peak_u: 0.0,
+            max_phi: 0.0,
+            overflow_at: u64::MAX,
         }
     }
 
@@ -402,8 +413,15 @@ impl MetricsAcc {
     #[inline]
     pub fn push(&mut self, e: [f64; 3], u: [f64; 3], phi: f64) {
         let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
-        let en = e2.sqrt();
         let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+        self.push_squared(e2, u, u2, phi);
+    }
+
+    /// [`MetricsAcc::push`] with `e2 = |e|^2` and `u2 = |u|^2` already computed (in that
+    /// order of operations).
+    #[inline]
+    pub fn push_squared(&mut self, e2: f64, u: [f64; 3], u2: f64, phi: f64) {
+        let en = e2.sqrt();
         if self.n > 0 {
             self.effort_int += 0.5 * self.dt * (self.last_u2 + u2);
         }
@@ -413,10 +431,10 @@ impl MetricsAcc {
         self.last_u2 = u2;
         self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs()).max(u[2].abs());
         self.max_phi = self.max_phi.max(phi.abs());
-        if self.overflow_at.is_none()
-            && !(self.sum_e2.is_finite() && self.effort_int.is_finite() && self.max_phi.is_finite())
-        {
-            self.overflow_at = Some(self.n);
+        // Sums of finite non-negative terms: only an overflow to infinity can make them
+        // non-finite (max_phi is a max of finite values).
+        if self.sum_e2.max(self.effort_int) > f64::MAX && self.overflow_at == u64::MAX {
+            self.overflow_at = self.n;
         }
         self.n += 1;
     }
@@ -427,10 +445,11 @@ impl MetricsAcc {
             step,
             t: step as f64 * self.dt,
         };
-        let outcome = match (outcome, self.overflow_at) {
-            (Outcome::Completed, Some(k)) => overflowed(k),
-            (Outcome::Diverged { step, .. }, Some(k)) if k < step => overflowed(k),
-            (o, _) => o,
+        let k = self.overflow_at;
+        let outcome = match outcome {
+            Outcome::Completed if k != u64::MAX => overflowed(k),
+            Outcome::Diverged { step, .. } if k < step => overflowed(k),
+            o => o,
         };
         match outcome {
             Outcome::Completed => Metrics {
