@@ -4,7 +4,9 @@
 //! parallelism); a larger request replaces it (the old pool's threads exit once no call uses
 //! it). A call runs on at most `threads` of the pool's workers, each pulling the next item from
 //! a shared counter, so concurrency follows `threads` whatever the pool's size. Starting a pool
-//! is fallible: a thread the system refuses is an [`Error::Thread`], not a panic.
+//! is fallible: a thread the system refuses is an [`Error::Thread`], not a panic. A call made
+//! from one of the workers runs on that worker alone, and a child made by `fork` builds its
+//! own pool.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, OnceLock, PoisonError};
@@ -96,6 +98,13 @@ where
     if n == 0 {
         return Ok(Vec::new());
     }
+    if rayon::current_thread_index().is_some() {
+        // Called from a worker (a run started from inside a run): waiting here for other
+        // workers could wait for ever if they all do the same, so this worker does it all.
+        let mut out = try_vec("results", n)?;
+        out.extend((0..n).map(f));
+        return Ok(out);
+    }
     let mut slots: Vec<OnceLock<T>> = try_vec("results", n)?;
     slots.resize_with(n, OnceLock::new);
     let workers = threads.min(n);
@@ -178,6 +187,23 @@ mod tests {
         assert!(p.current_num_threads() >= 6);
         assert_eq!(pool(0).unwrap_err().field(), "threads");
         assert_eq!(pool(MAX_THREADS + 1).unwrap_err().field(), "threads");
+    }
+
+    #[test]
+    fn a_map_inside_a_map_runs_on_its_worker() {
+        let outer = map(
+            2,
+            6,
+            |i| {
+                map(2, 5, |j| i * 10 + j, || true)
+                    .unwrap()
+                    .iter()
+                    .sum::<usize>()
+            },
+            || true,
+        )
+        .unwrap();
+        assert_eq!(outer, (0..6).map(|i| 50 * i + 10).collect::<Vec<_>>());
     }
 
     #[test]
