@@ -62,7 +62,9 @@ macro_rules! loop_state {
             }
             #[inline]
             fn within(&self, bound: f64) -> bool {
-                // `!(|x| <= bound)` is also true for NaN.
+                // Capped at the largest float, so that an infinite bound admits no infinity
+                // (and NaN fails every comparison): one comparison per entry.
+                let bound = bound.min(f64::MAX);
                 self.iter().all(|x| x.abs() <= bound)
             }
             #[inline]
