@@ -36,8 +36,9 @@ def _assert_diverged_finite(res: SimResult) -> None:
 
 def _coasting() -> ppr_rs.PassivityController:
     """No damping and almost no stiffness of the error: started at 1.7e308 m/s the base reaches
-    +inf in one step of 1 s, without a NaN (inf passes a check |z| <= inf)."""
-    return ppr_rs.PassivityController(ppr_rs.RobotParams(), TRAJ, lam=(1e-3,) * 4, kv=(0, 0, 0))
+    +inf in one step of 1 s, without a NaN (inf passes a check |z| <= inf). Lambda is small
+    enough that the first input's square, which the metrics take, stays finite."""
+    return ppr_rs.PassivityController(ppr_rs.RobotParams(), TRAJ, lam=(1e-160,) * 4, kv=(0, 0, 0))
 
 
 COAST_X0 = (0.0, 0.0, 0.0, 0.0, 1.7e308, 0.0, 0.0, 0.0)
@@ -50,7 +51,6 @@ def test_infinite_state_is_diverged_whatever_the_bound(run: Callable[..., SimRes
     assert res.t_diverged == 1.0 and len(res) == 1  # the first step's result is +inf
 
 
-@pytest.mark.xfail(strict=True, reason="core: non-finite with infinite bound")
 def test_core_finds_the_non_finite_step_between_records() -> None:
     # Only the core's own loop sees the state between records.
     res = ppr_rs.simulate(

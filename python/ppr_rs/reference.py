@@ -23,6 +23,7 @@ See ``docs/errata.md`` for where these equations differ from the paper's printed
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -739,6 +740,21 @@ def _step(
         return np.full_like(z, np.nan)
 
 
+def point_ok(q: FloatArray, u: FloatArray, q_ref: FloatArray) -> bool:
+    """Whether a grid point with finite coordinates ``q`` may be kept: the inputs and the
+    desired ``q_ref`` are finite, and so are the squared norms the metrics take of them
+    (``|e|^2``, ``|u|^2``) and the deflection; otherwise the run has diverged there, whatever
+    the state bound (the same rule as the core's)."""
+    qv = [float(v) for v in q]
+    uv = [float(v) for v in u]
+    rv = [float(v) for v in q_ref]
+    e = (qv[0] - rv[0], qv[1] - rv[1], qv[3] - rv[3])
+    e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    u2 = uv[0] * uv[0] + uv[1] * uv[1] + uv[2] * uv[2]
+    big = sys.float_info.max
+    return e2 <= big and u2 <= big and abs(qv[3] - qv[2]) <= big and abs(rv[2]) <= big
+
+
 def _record_values(
     controller: Controller, t: float, z: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -846,15 +862,16 @@ def simulate(
         f"completed {cfg.n_steps} RK4 steps to t = {cfg.n_steps * h:g} s",
     )
     for k in range(cfg.n_steps + 1):
+        # Every grid point is checked (as the core does), recorded or not.
+        u, q_ref = _record_values(controller, k * h, z)
+        if not point_ok(z[:4], u, q_ref):
+            status, t_div = "diverged", k * h
+            message = (
+                f"the input or the reference became non-finite at t = {t_div:g} s "
+                f"(step {k} of {cfg.n_steps}); kept {n_kept} record(s)"
+            )
+            break
         if k % every == 0 and n_kept < n_rec:
-            u, q_ref = _record_values(controller, k * h, z)
-            if not (np.all(np.isfinite(u)) and np.all(np.isfinite(q_ref))):
-                status, t_div = "diverged", k * h
-                message = (
-                    f"the input or the reference became non-finite at t = {t_div:g} s "
-                    f"(step {k} of {cfg.n_steps}); kept {n_kept} record(s)"
-                )
-                break
             q_rec[n_kept], qdot_rec[n_kept] = z[:4], z[4:8]
             u_rec[n_kept], ref_rec[n_kept] = u, q_ref
             if ext_rec is not None:

@@ -155,6 +155,8 @@ def simulate(
 def _first_non_finite(arrays: list[Any]) -> int | None:
     """Index of the first record holding a non-finite value in any of ``arrays``, or None."""
     n = len(arrays[0])
+    if n == 0:
+        return None
     bad = np.zeros(n, dtype=bool)
     for a in arrays:
         bad |= ~np.isfinite(np.asarray(a, dtype=np.float64).reshape(n, -1)).all(axis=1)
