@@ -29,7 +29,12 @@ Controller = PassivityController | FlatnessController | PythonController
 
 
 def core_controller(controller: Controller) -> Any:
-    """The compiled controller for ``controller``, built once and cached on it."""
+    """The compiled controller for ``controller``, built once and kept on it.
+
+    Controllers are immutable, so the compiled form can never go stale: it is stored once as
+    ``_core_cache`` (bypassing the frozen ``__setattr__``) and dropped on pickling. A
+    ``PythonController`` is compiled per call (its law is a live Python object).
+    """
     cached = controller.__dict__.get("_core_cache")
     if cached is not None:
         return cached
@@ -64,7 +69,7 @@ def core_controller(controller: Controller) -> Any:
             "controller must be a PassivityController or FlatnessController, "
             f"got {type(controller).__name__}"
         )
-    controller.__dict__["_core_cache"] = core
+    object.__setattr__(controller, "_core_cache", core)
     return core
 
 
@@ -216,6 +221,8 @@ def simulate(
 def _first_non_finite(arrays: list[Any]) -> int | None:
     """Index of the first record holding a non-finite value in any of ``arrays``, or None."""
     n = len(arrays[0])
+    if n == 0:
+        return None
     bad = np.zeros(n, dtype=bool)
     for a in arrays:
         bad |= ~np.isfinite(np.asarray(a, dtype=np.float64).reshape(n, -1)).all(axis=1)

@@ -17,6 +17,7 @@ pub mod real;
 pub mod sampled;
 pub mod sim;
 pub mod trajectory;
+pub mod workers;
 
 #[cfg(feature = "python")]
 pub mod py;
