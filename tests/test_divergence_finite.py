@@ -129,3 +129,14 @@ def test_overflowing_gains_are_divergence_not_an_exception(run: Callable[..., Si
         with np.errstate(all="raise"):
             res = run(big, t_final=0.05, dt=0.01, state_bound=math.inf)
     _assert_diverged_finite(res)
+
+
+def test_step_disturbance_on_a_grid_time_agrees_with_the_core() -> None:
+    # 220 * 0.005 is 1.1 exactly but 219 * 0.005 + 0.005 is not: both implementations must time
+    # RK4's last stage of step k at (k + 1) dt, or a step at t = 1.1 switches on a stage apart.
+    dist = ppr_rs.Disturbance(step=(0.0, 0.5, 0.0), step_time=(0.0, 1.1, 0.0))
+    ctrl = ppr_rs.PassivityController(ppr_rs.RobotParams(), TRAJ)
+    kw = {"t_final": 1.5, "dt": 5e-3, "disturbance": dist}
+    core = ppr_rs.simulate(ctrl, **kw)  # type: ignore[arg-type]
+    mine = ref.simulate(ctrl, **kw)  # type: ignore[arg-type]
+    np.testing.assert_allclose(mine.x, core.x, rtol=0, atol=1e-9)

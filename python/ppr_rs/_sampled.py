@@ -316,7 +316,7 @@ def run_reference(
             kept += 1
         if k == n_steps:
             break
-        z_new = ref._step(functools.partial(_rhs_held, rhs, cmd), k * dt, z, dt)
+        z_new = ref._step(functools.partial(_rhs_held, rhs, cmd), k, z, dt)
         finite = bool(np.all(np.isfinite(z_new)))
         if not finite or not np.all(np.abs(z_new) <= state_bound):
             status, t_div = "diverged", (k + 1) * dt

@@ -715,14 +715,23 @@ def closed_loop_rhs(
 
 
 def rk4(
-    f: Callable[[float, FloatArray], FloatArray], t: float, z: ArrayLike, dt: float
+    f: Callable[[float, FloatArray], FloatArray],
+    t: float,
+    z: ArrayLike,
+    dt: float,
+    t_next: float | None = None,
 ) -> FloatArray:
-    """One classical fourth-order Runge-Kutta step of ``z' = f(t, z)`` from ``t`` to ``t + dt``."""
+    """One classical fourth-order Runge-Kutta step of ``z' = f(t, z)`` from ``t`` to ``t + dt``.
+
+    ``t_next`` is the time of the last stage (default ``t + dt``); the simulation loops pass
+    the grid time ``(k + 1) dt``, which ``k dt + dt`` can miss by one rounding (it matters for a
+    step disturbance timed on the grid).
+    """
     za = np.asarray(z, dtype=np.float64)
     k1 = f(t, za)
     k2 = f(t + 0.5 * dt, za + 0.5 * dt * k1)
     k3 = f(t + 0.5 * dt, za + 0.5 * dt * k2)
-    k4 = f(t + dt, za + dt * k3)
+    k4 = f(t + dt if t_next is None else t_next, za + dt * k3)
     return np.asarray(za + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), dtype=np.float64)
 
 
@@ -763,13 +772,14 @@ _MATH_ERRORS = (ArithmeticError, np.linalg.LinAlgError)
 
 
 def _step(
-    f: Callable[[float, FloatArray], FloatArray], t: float, z: FloatArray, dt: float
+    f: Callable[[float, FloatArray], FloatArray], k: int, z: FloatArray, dt: float
 ) -> FloatArray:
-    """One RK4 step in which overflow and invalid operations give non-finite values (not
-    warnings or exceptions, whatever the warning filters)."""
+    """RK4 step ``k`` (from ``k dt`` to ``(k + 1) dt``, both grid times computed as products)
+    in which overflow and invalid operations give non-finite values (not warnings or
+    exceptions, whatever the warning filters)."""
     try:
         with np.errstate(all="ignore"):
-            return rk4(f, t, z, dt)
+            return rk4(f, k * dt, z, dt, (k + 1) * dt)
     except _MATH_ERRORS:
         return np.full_like(z, np.nan)
 
@@ -939,7 +949,7 @@ def simulate(
             n_kept += 1
         if k == cfg.n_steps:
             break
-        z_new = _step(rhs, k * h, z, h)
+        z_new = _step(rhs, k, z, h)
         # Finiteness first, then the bound: an infinite bound still catches inf and NaN.
         finite = bool(np.all(np.isfinite(z_new)))
         if not finite or not np.all(np.abs(z_new) <= cfg.state_bound):
