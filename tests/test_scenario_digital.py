@@ -122,3 +122,22 @@ def test_example_files_load_and_run(name: str) -> None:
     for res in short.run().values():
         assert res.status == "ok"
         assert res.sampled
+
+
+@pytest.mark.parametrize("kind", ["rest_to_rest", "waypoints"])
+def test_plan_profile_key(kind: str) -> None:
+    plan: dict[str, Any] = (
+        {"kind": kind, "start": [0.5, 0.5, 0.7], "goal": [0.7, 0.6, 0.9], "t0": 0.1, "t1": 0.8}
+        if kind == "rest_to_rest"
+        else {"kind": kind, "points": [[0.5, 0.5, 0.7], [0.7, 0.6, 0.9]], "times": [0.1, 0.8]}
+    )
+    default = Scenario.from_dict({**BASE, "plan": plan})
+    sym = Scenario.from_dict({**BASE, "plan": {**plan, "profile": "symmetric"}})
+    assert default.plan.profile == "paper" and sym.plan.profile == "symmetric"
+    g = 0.3 * 0.1 + 0.1  # a time inside the motion
+    a, b = default.trajectory().eval(g), sym.trajectory().eval(g)
+    assert not np.array_equal(a, b)
+    assert Scenario.from_dict(sym.to_dict()) == sym
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_dict({**BASE, "plan": {**plan, "profile": "cubic"}})
+    assert info.value.key == "plan.profile"

@@ -374,9 +374,13 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     lines.append("")
     plan = scen["plan"]
     if plan["kind"] == "rest_to_rest":
+        step = (
+            "the symmetric degree-9 step, p'(g) = 630 g^4 (1 - g)^4"
+            if plan.get("profile") == "symmetric"
+            else "the paper's degree-10 step, p'(g) = 1260 g^4 (1 - g)^5"
+        )
         lines.append(
-            "- Plan: rest-to-rest (the paper's degree-10 step, "
-            "p'(g) = 1260 g^4 (1 - g)^5) of the flat "
+            f"- Plan: rest-to-rest ({step}) of the flat "
             "outputs (xB [m], yB [m], theta2 [rad]) from "
             f"{_vec(plan['start'])} to {_vec(plan['goal'])}, "
             f"moving from t0 = {_given(plan['t0'])} s to t1 = {_given(plan['t1'])} s."

@@ -30,7 +30,7 @@ from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .flatness import matched_state
 from .params import PARAM_NAMES, RobotParams
-from .plan import Feedforward, Trajectory, rest_to_rest, waypoints
+from .plan import PROFILES, Feedforward, Profile, Trajectory, rest_to_rest, waypoints
 from .result import SimResult
 from .scenario_digital import DigitalSpec, parse_digital
 
@@ -99,11 +99,12 @@ class RestToRestPlan:
     goal: tuple[float, float, float] = (1.5, 1.5, _PI_4)
     t0: float = 10.0
     t1: float = 30.0
+    profile: Profile = "paper"
     kind: Literal["rest_to_rest"] = "rest_to_rest"
 
     def build(self) -> Trajectory:
         """The plan as a :class:`ppr_rs.Trajectory`."""
-        return rest_to_rest(self.start, self.goal, self.t0, self.t1)
+        return rest_to_rest(self.start, self.goal, self.t0, self.t1, profile=self.profile)
 
     def to_dict(self) -> dict[str, Any]:
         """TOML-ready description."""
@@ -113,6 +114,7 @@ class RestToRestPlan:
             "goal": list(self.goal),
             "t0": self.t0,
             "t1": self.t1,
+            "profile": self.profile,
         }
 
 
@@ -125,11 +127,12 @@ class WaypointsPlan:
 
     points: tuple[tuple[float, float, float], ...]
     times: tuple[float, ...]
+    profile: Profile = "paper"
     kind: Literal["waypoints"] = "waypoints"
 
     def build(self) -> Trajectory:
         """The plan as a :class:`ppr_rs.Trajectory`."""
-        return waypoints(self.points, self.times)
+        return waypoints(self.points, self.times, profile=self.profile)
 
     def to_dict(self) -> dict[str, Any]:
         """TOML-ready description."""
@@ -137,6 +140,7 @@ class WaypointsPlan:
             "kind": self.kind,
             "points": [list(p) for p in self.points],
             "times": list(self.times),
+            "profile": self.profile,
         }
 
 
@@ -521,8 +525,8 @@ _TOP_KEYS = (
     "actuator",
 )
 _PLAN_KEYS = {
-    "rest_to_rest": ("kind", "start", "goal", "t0", "t1"),
-    "waypoints": ("kind", "points", "times"),
+    "rest_to_rest": ("kind", "start", "goal", "t0", "t1", "profile"),
+    "waypoints": ("kind", "points", "times", "profile"),
 }
 _CONTROLLER_KEYS = {
     "pbc": ("kind", "lam", "kv"),
@@ -669,7 +673,9 @@ def _plan(top: Table) -> PlanSpec:
         t1 = tab.number("t1")
         if not t1 > t0:
             tab.fail("t1", f"must be > plan.t0 ({t0:g} s), got {t1:g}")
-        plan = RestToRestPlan(start=_xyz(start), goal=_xyz(goal), t0=t0, t1=t1)
+        plan = RestToRestPlan(
+            start=_xyz(start), goal=_xyz(goal), t0=t0, t1=t1, profile=_profile(tab)
+        )
     elif kind == "waypoints":
         pts_raw = tab.get("points")
         if not isinstance(pts_raw, list) or len(pts_raw) < 2:
@@ -690,11 +696,20 @@ def _plan(top: Table) -> PlanSpec:
                     f"{tab.key('times')}[{i}]",
                     f"times must increase, got {times[i]:g} after {times[i - 1]:g}",
                 )
-        plan = WaypointsPlan(points=points, times=times)
+        plan = WaypointsPlan(points=points, times=times, profile=_profile(tab))
     else:
         tab.fail("kind", f'expected "rest_to_rest" or "waypoints", got {kind!r}')
     tab.finish()
     return plan
+
+
+def _profile(tab: Table) -> Profile:
+    value = tab.string("profile", "paper")
+    if value == "paper":
+        return "paper"
+    if value == "symmetric":
+        return "symmetric"
+    tab.fail("profile", f"expected one of {', '.join(map(repr, PROFILES))}, got {value!r}")
 
 
 def _xyz(v: tuple[float, ...]) -> tuple[float, float, float]:
