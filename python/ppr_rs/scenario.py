@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from ._sampled import sampled_config
 from ._toml import MISSING, ScenarioError, Table, number, pole, type_name, vector
-from ._validate import PAPER_X0, sim_config
+from ._validate import PAPER_X0, STATE_NAMES, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .flatness import matched_state
@@ -56,17 +56,6 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Names of the 8 state entries, in order (accepted as keys of an ``x0`` table).
-STATE_NAMES: tuple[str, ...] = (
-    "xB",
-    "yB",
-    "theta",
-    "theta2",
-    "xB_dot",
-    "yB_dot",
-    "theta_dot",
-    "theta2_dot",
-)
 #: Controller labels that would collide with other entries of ``report.json``.
 RESERVED_LABELS: frozenset[str] = frozenset(
     {
