@@ -295,17 +295,16 @@ def run_reference(
             if len(queue) > sc.delay:
                 in_force = queue.popleft()
         cmd = in_force.u_cmd
+        # Every grid point is checked (as the core does), recorded or not.
+        t_k = k * dt
+        with np.errstate(all="ignore"):
+            q_ref_k = _q_ref(controller, t_k)
+        u_k_applied = applied(z, cmd)
+        if not (ref.point_ok(z[:4], u_k_applied, q_ref_k) and np.all(np.isfinite(cmd))):
+            status, t_div = "diverged", t_k
+            message = f"the input or the reference became non-finite at t = {t_k:g} s"
+            break
         if k % record_every == 0 and kept < n_rec:
-            t_k = k * dt
-            with np.errstate(all="ignore"):
-                q_ref_k = _q_ref(controller, t_k)
-            u_k_applied = applied(z, cmd)
-            if not (np.all(np.isfinite(u_k_applied)) and np.all(np.isfinite(cmd))) or not np.all(
-                np.isfinite(q_ref_k)
-            ):
-                status, t_div = "diverged", t_k
-                message = f"the input or the reference became non-finite at t = {t_k:g} s"
-                break
             rec["q"][kept], rec["qdot"][kept] = z[:4], z[4:8]
             rec["u"][kept] = u_k_applied
             rec["u_cmd"][kept] = cmd
