@@ -327,7 +327,9 @@ def test_help_says_dir_everywhere(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_python_dash_m_ppr_rs(tmp_path: Path) -> None:
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"))
+    # The interpreter's own ppr_rs (installed or editable): the source tree alone has no
+    # compiled core.
+    env = dict(os.environ)
     proc = subprocess.run(
         [sys.executable, "-m", "ppr_rs", "--version"],
         cwd=tmp_path,
