@@ -104,6 +104,12 @@ class CoreController:
         threads: int,
         disturbance: _F | None = None,
         kernel: str = "lanes",
+        hardware: _F | None = None,
+        steps_per_period: int = 1,
+        rate: float = 1.0,
+        delay: int = 0,
+        seed: int = 0,
+        first_sample: int = 0,
     ) -> _F: ...
     def batch_record(
         self,
@@ -115,4 +121,10 @@ class CoreController:
         threads: int,
         record_every: int,
         disturbance: _F | None = None,
+        hardware: _F | None = None,
+        steps_per_period: int = 1,
+        rate: float = 1.0,
+        delay: int = 0,
+        seed: int = 0,
+        first_sample: int = 0,
     ) -> dict[str, _F]: ...

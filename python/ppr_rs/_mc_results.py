@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ._mc_hardware import HARDWARE_NAMES, hardware_row_to_sensor_actuator
 from ._mc_sampling import DISTURBANCE_NAMES, X0_NAMES, disturbance_from_array
 from .metrics import METRIC_NAMES
 from .params import PARAM_NAMES, RobotParams
@@ -34,7 +35,8 @@ class Trajectories:
         Coordinates ``xB [m], yB [m], theta [rad], theta2 [rad]`` and their rates per sample;
         NaN after a sample diverged.
     u : ndarray, shape (n, n_rec, 3)
-        Inputs ``F1 [N], F2 [N], T [N·m]`` commanded by the controller.
+        Inputs ``F1 [N], F2 [N], T [N·m]``: commanded by the controller in continuous mode,
+        received by the plant (after delay, limit and lag) with a ``control_rate``.
     q_ref : ndarray, shape (n_rec, 4)
         The controller's desired ``q`` (the same for every sample).
     """
@@ -86,6 +88,17 @@ class MCResult:
         Wall-clock time of the integration [s].
     trajectories : Trajectories or None
         Decimated trajectories when ``record_every`` was given.
+    hardware : ndarray, shape (n, 17), or None
+        Sensor and actuator of each sample (columns ``HARDWARE_NAMES``: ``noise_q_*`` (4),
+        ``noise_qdot_*`` (4), ``resolution_q_*`` (4), ``velocity_difference`` (0/1),
+        ``limit_F1, limit_F2, limit_T``, ``time_constant``) with a ``control_rate``, else None.
+    control_rate : float or None
+        Control rate [Hz] of the sampled-data loop, None for the continuous loop.
+    control_delay : int
+        Delay in whole control periods.
+    noise_seed : int or None
+        Seed of the sensor noise streams (derived from ``seed``); sample ``i`` uses the stream
+        ``(noise_seed, i)``. None in continuous mode.
     """
 
     metrics: dict[str, npt.NDArray[Any]]
@@ -101,6 +114,10 @@ class MCResult:
     state_bound: float
     wall_time: float = float("nan")
     trajectories: Trajectories | None = None
+    hardware: FloatArray | None = None
+    control_rate: float | None = None
+    control_delay: int = 0
+    noise_seed: int | None = None
 
     def __len__(self) -> int:
         return self.n
@@ -202,21 +219,36 @@ class MCResult:
 
         ``simulate(controller, **mc.sample_kwargs(i), t_final=mc.t_final, dt=mc.dt)`` integrates
         the same plant, initial state and disturbance (pass ``state_bound=mc.state_bound`` too
-        when it is not the default).
+        when it is not the default). In sampled-data mode it also gives ``control_rate``,
+        ``control_delay``, the sample's ``sensor`` and ``actuator``, ``seed`` (the noise seed)
+        and ``noise_sample`` (the sample's global index, selecting its noise stream), so the
+        run is sample ``i`` bit for bit.
         """
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
             raise TypeError(f"i must be an int, got {type(i).__name__}")
         if not -self.n <= int(i) < self.n:
             raise IndexError(f"sample index {i} out of range for n={self.n}")
         dist = None if self.disturbance is None else disturbance_from_array(self.disturbance[i])
-        return {
+        out: dict[str, Any] = {
             "plant": RobotParams.from_array(self.plant[i]),
             "x0": self.x0[i].copy(),
             "disturbance": dist,
         }
+        if self.control_rate is not None and self.hardware is not None:
+            sensor, actuator = hardware_row_to_sensor_actuator(self.hardware[i])
+            out.update(
+                control_rate=self.control_rate,
+                control_delay=self.control_delay,
+                sensor=sensor,
+                actuator=actuator,
+                seed=self.noise_seed,
+                noise_sample=int(i) % self.n,
+            )
+        return out
 
     def to_dataframe(self) -> Any:
-        """A ``pandas.DataFrame`` with one row per sample: metrics, plant, x0 (and disturbance)."""
+        """A ``pandas.DataFrame`` with one row per sample: metrics, ``plant_*``, ``x0_*`` (and
+        ``d_*`` for the disturbance, ``hw_<name>`` for the hardware, ``HARDWARE_NAMES``)."""
         import pandas as pd
 
         cols: dict[str, Any] = dict(self.metrics)
@@ -224,6 +256,8 @@ class MCResult:
         cols.update({f"x0_{k}": self.x0[:, j] for j, k in enumerate(X0_NAMES)})
         if self.disturbance is not None:
             cols.update({f"d_{k}": self.disturbance[:, j] for j, k in enumerate(DISTURBANCE_NAMES)})
+        if self.hardware is not None:
+            cols.update({f"hw_{k}": self.hardware[:, j] for j, k in enumerate(HARDWARE_NAMES)})
         return pd.DataFrame(cols)
 
 

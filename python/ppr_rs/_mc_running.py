@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from ._mc_results import Trajectories
 from ._mc_sampling import SampleTables
+from ._sampled import SampledConfig
 from .control import FlatnessController, PassivityController
 from .metrics import METRIC_NAMES
 from .sim import core_array, core_controller
@@ -83,6 +84,10 @@ class RunSettings:
         Worker threads per batch call.
     chunk_size : int or None
         Samples per batch call (local) or per task (executor); None sizes them automatically.
+    sampled : SampledConfig or None
+        Sampled-data settings (rate, steps per period, delay, nominal sensor and actuator, and
+        the noise seed as ``sampled.seed``), None for the continuous loop. Each sample's own
+        sensor and actuator are the rows of ``SampleTables.hardware``.
     """
 
     dt: float
@@ -91,6 +96,7 @@ class RunSettings:
     record_every: int | None = None
     threads: int = 1
     chunk_size: int | None = None
+    sampled: SampledConfig | None = None
 
     @property
     def n_records(self) -> int | None:
@@ -149,6 +155,9 @@ def run_job(job: MCJob) -> Any:
         cfg.state_bound,
         cfg.threads,
         rec,
+        hardware=s.hardware,
+        sampled=cfg.sampled,
+        first_sample=s.first,
     )
 
 
@@ -162,6 +171,10 @@ def run_chunk(
     state_bound: float,
     threads: int = 1,
     record_every: int | None = None,
+    *,
+    hardware: FloatArray | None = None,
+    sampled: SampledConfig | None = None,
+    first_sample: int = 0,
 ) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
@@ -185,6 +198,14 @@ def run_chunk(
         Rayon threads for this chunk.
     record_every : int, optional
         Also keep every ``record_every``-th point of each trajectory.
+    hardware : ndarray, shape (k, 17), optional
+        Sampled-data mode (with ``sampled``): each sample's sensor and actuator.
+    sampled : SampledConfig, optional
+        Rate, steps per period, delay and noise seed of the sampled-data loop (with
+        ``hardware``); None runs the continuous loop.
+    first_sample : int
+        Global index of the chunk's first sample: sample ``j`` of the chunk draws its sensor
+        noise from the stream ``(sampled.seed, first_sample + j)``.
 
     Returns
     -------
@@ -195,6 +216,18 @@ def run_chunk(
     """
     core = core_controller(controller)
     dist = None if disturbance is None else core_array(disturbance)
+    if (hardware is None) != (sampled is None):
+        raise ValueError("hardware and sampled must be given together (sampled-data mode)")
+    smp: dict[str, Any] = {}
+    if sampled is not None and hardware is not None:
+        smp = {
+            "hardware": core_array(hardware),
+            "steps_per_period": int(sampled.steps_per_period),
+            "rate": float(sampled.control_rate),
+            "delay": int(sampled.delay),
+            "seed": int(sampled.seed),
+            "first_sample": int(first_sample),
+        }
     if record_every is not None:
         rec: dict[str, Any] = core.batch_record(
             core_array(plant),
@@ -205,6 +238,7 @@ def run_chunk(
             int(threads),
             int(record_every),
             dist,
+            **smp,
         )
         return rec
     out = core.batch(
@@ -215,6 +249,7 @@ def run_chunk(
         float(state_bound),
         int(threads),
         dist,
+        **smp,
     )
     return np.asarray(out, dtype=np.float64)
 

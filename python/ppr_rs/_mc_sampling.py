@@ -33,6 +33,7 @@ __all__ = [
     "SampleTables",
     "check_samples",
     "disturbance_from_array",
+    "draw_named",
     "relative_ranges",
     "sample_inputs",
     "sample_tables",
@@ -95,23 +96,31 @@ class SampleTables:
         Initial states (columns ``X0_NAMES``).
     disturbance : ndarray, shape (n, 18), or None
         Disturbance parameters (columns ``DISTURBANCE_NAMES``), None when undisturbed.
+    hardware : ndarray, shape (n, 17), or None
+        Sensor and actuator of each sample in sampled-data mode (columns
+        ``ppr_rs.monte_carlo.HARDWARE_NAMES``), None in continuous mode.
+    first : int
+        Global index of the first row (keys the rows' sensor noise streams).
     """
 
     plant: FloatArray
     x0: FloatArray
     disturbance: FloatArray | None
+    hardware: FloatArray | None = None
+    first: int = 0
 
     def __len__(self) -> int:
         return int(self.plant.shape[0])
 
     def rows(self, a: int, b: int) -> SampleTables:
-        """Samples ``a`` to ``b - 1`` (views, no copy)."""
+        """Samples ``a`` to ``b - 1`` (views, no copy); ``first`` becomes their global index."""
         d = None if self.disturbance is None else self.disturbance[a:b]
-        return SampleTables(self.plant[a:b], self.x0[a:b], d)
+        hw = None if self.hardware is None else self.hardware[a:b]
+        return SampleTables(self.plant[a:b], self.x0[a:b], d, hw, self.first + a)
 
     def freeze(self) -> SampleTables:
         """The same tables, made read-only."""
-        extra = () if self.disturbance is None else (self.disturbance,)
+        extra = tuple(a for a in (self.disturbance, self.hardware) if a is not None)
         for arr in (self.plant, self.x0, *extra):
             arr.setflags(write=False)
         return self
@@ -342,6 +351,26 @@ def _sample_named(
                 positive,
             )
     return out
+
+
+def draw_named(
+    arg: str,
+    spec: Mapping[Any, Any],
+    names: tuple[str, ...],
+    allowed: tuple[str, ...],
+    nominal: FloatArray,
+    n: int,
+    root: np.random.SeedSequence,
+) -> FloatArray:
+    """An ``(n, len(names))`` table: ``nominal`` in every row, the columns named in ``spec``
+    (among ``allowed``) drawn from their own streams ``"<arg>.<name>"`` of ``root``."""
+    bad_keys = [k for k in spec if not isinstance(k, str)]
+    if bad_keys:
+        raise TypeError(f"{arg}: names must be strings, got {bad_keys!r}")
+    unknown = sorted(set(spec) - set(allowed))
+    if unknown:
+        raise ValueError(f"{arg}: unknown name(s) {unknown}; expected among {list(allowed)}")
+    return _sample_named(arg, spec, names, nominal, n, root, False)
 
 
 def _as_table(arg: str, value: Any, width: int, n: int, what: str) -> FloatArray:

@@ -36,6 +36,22 @@ exactly the same samples even under other numpy or scipy versions, whose generat
 promised to stay bitwise stable. The rates keep the stream keys of their former spellings
 (``"x0.thetadot"``, ...), so a seed draws for ``theta_dot`` what it drew for ``thetadot``.
 
+Sampled-data control
+--------------------
+``control_rate``, ``control_delay``, ``sensor`` and ``actuator`` are ``simulate``'s keywords,
+checked by the same rule (``docs/sampled_data.md``). ``hardware`` samples the sensor and the
+actuator per sample like the plant: a dict from a name of ``SAMPLED_HARDWARE_NAMES``
+(``noise_q_<c>``, ``noise_qdot_<c>``, ``resolution_q_<c>`` with ``c`` in ``xB, yB, theta,
+theta2``; ``limit_F1``, ``limit_F2``, ``limit_T``; ``time_constant``) to a spec, the other
+columns keeping ``sensor``'s and ``actuator``'s values; each name draws from its own stream
+``"hardware.<name>"``. The table is ``MCResult.hardware`` (columns ``HARDWARE_NAMES``). Sample
+``i`` draws its sensor noise from the counter-based stream keyed by ``(noise_seed, i)``, ``i``
+the global sample index, with ``noise_seed`` (``MCResult.noise_seed``) the first 64-bit word
+of the stream ``"sensor_noise"`` of ``seed`` (see ``ppr_rs._mc_hardware.noise_seed``): it
+shares no stream with any sampled quantity, so turning the noise on changes no plant draw.
+Sampled-data samples run on the core's scalar path (the SIMD lanes kernel serves the
+continuous loop only); results stay bitwise the same whatever threads, chunks or executor.
+
 ``x0="matched"`` starts every sample at rest on the controller's plan at t = 0 (the exact
 flatness state, ``ppr_rs.flatness.matched_state``).
 
@@ -63,13 +79,22 @@ importable from here.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import os
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from ._mc_hardware import (
+    HARDWARE_LEN,
+    HARDWARE_NAMES,
+    SAMPLED_HARDWARE_NAMES,
+    hardware_table,
+    noise_seed,
+)
 from ._mc_results import VALUE_METRICS, MCResult, Trajectories
 from ._mc_running import (
     MAX_RECORD_VALUES,
@@ -98,17 +123,22 @@ from ._mc_sampling import (
     sample_tables,
     seed_sequence,
 )
+from ._sampled import sampled_config
 from ._validate import PAPER_X0, STATE_BOUND, check_int, horizon
 from .control import FlatnessController, PassivityController
+from .hardware import Actuator, Sensor
 from .metrics import METRIC_NAMES
 from .sim import check_controller
 
 __all__ = [
     "DISTURBANCE_INPUTS",
     "DISTURBANCE_NAMES",
+    "HARDWARE_LEN",
+    "HARDWARE_NAMES",
     "MAX_RECORD_VALUES",
     "MAX_SAMPLES",
     "MAX_THREADS",
+    "SAMPLED_HARDWARE_NAMES",
     "VALUE_METRICS",
     "X0_NAMES",
     "MCJob",
@@ -148,6 +178,11 @@ def monte_carlo(
     progress: bool | None = None,
     state_bound: float = STATE_BOUND,
     record_every: int | None = None,
+    control_rate: float | None = None,
+    control_delay: int = 0,
+    sensor: Sensor | None = None,
+    actuator: Actuator | None = None,
+    hardware: Mapping[str, Any] | None = None,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -196,12 +231,28 @@ def monte_carlo(
         Also keep every ``record_every``-th grid point of every trajectory
         (``MCResult.trajectories``; 11 values per sample and record, capped at
         ``MAX_RECORD_VALUES``). Metrics are computed on every step either way.
+    control_rate : float, optional
+        Sampled-data control at this rate [Hz], as in ``simulate``; None (default) is the
+        continuous loop, bitwise unchanged.
+    control_delay : int
+        Whole periods of delay (needs ``control_rate``).
+    sensor : Sensor, optional
+        Nominal sensor of every sample (needs ``control_rate`` unless exact).
+    actuator : Actuator, optional
+        Nominal actuator of every sample (needs ``control_rate`` unless ideal).
+    hardware : dict, optional
+        Per-sample sensor and actuator quantities, ``{name: spec}`` with names among
+        ``SAMPLED_HARDWARE_NAMES`` (noise levels and resolutions >= 0, limits > 0,
+        ``time_constant`` >= 0; specs as for ``plant``); needs ``control_rate``. Sample ``i``'s
+        noise comes from the stream ``(MCResult.noise_seed, i)``, ``noise_seed`` derived from
+        ``seed`` (module docstring).
 
     Returns
     -------
     MCResult
         ``metrics`` (dict of (n,) arrays), ``plant`` (n, 5), ``x0`` (n, 8), ``disturbance``
-        (n, 18) or None, ``trajectories`` or None, ``summary()``.
+        (n, 18) or None, ``hardware`` (n, 17) or None, ``trajectories`` or None,
+        ``summary()``, ``sample_kwargs(i)``.
 
     Raises
     ------
@@ -243,9 +294,15 @@ def monte_carlo(
             f"record_every: {nn} samples x {n_rec} records would hold more than "
             f"{MAX_RECORD_VALUES:,} values; raise record_every or lower n"
         )
+    n_seed = noise_seed(root)
+    sc = sampled_config(h, control_rate, control_delay, sensor, actuator, n_seed)
+    hw = hardware_table(sc, hardware, nn, root)
+    settings = dataclasses.replace(settings, sampled=sc)
     show = want_progress(progress)
 
-    job = MCJob(controller, sample_tables(controller, nn, root, plant, x0, disturbance), settings)
+    tables = sample_tables(controller, nn, root, plant, x0, disturbance)
+    tables = dataclasses.replace(tables, hardware=hw)
+    job = MCJob(controller, tables, settings)
     t_start = time.perf_counter()
     with progress_bar(show, nn, f"monte_carlo[{controller.kind}]") as bar:
         sink = run(job, executor, bar)
@@ -262,6 +319,10 @@ def monte_carlo(
         plant=job.samples.plant,
         x0=job.samples.x0,
         disturbance=job.samples.disturbance,
+        hardware=hw,
+        control_rate=None if sc is None else sc.control_rate,
+        control_delay=0 if sc is None else sc.delay,
+        noise_seed=None if sc is None else sc.seed,
         seed=seed_used,
         n=nn,
         controller=str(controller.kind),

@@ -109,6 +109,7 @@ def simulate(
     sensor: Sensor | None = None,
     actuator: Actuator | None = None,
     seed: int = 0,
+    noise_sample: int = 0,
 ) -> SimResult:
     """Simulate the closed loop with fixed-step classical RK4 (control law at every stage, or
     once per control period with ``control_rate``).
@@ -155,6 +156,11 @@ def simulate(
         Saturation and first-order lag of the inputs (needs ``control_rate``).
     seed : int
         Seed of the sensor noise (0 .. 2**64 - 1): the same seed gives the same result.
+    noise_sample : int
+        Which noise stream of ``seed`` the sensor draws from (0 .. 2**64 - 1): the stream of
+        Monte-Carlo sample ``noise_sample``, so that ``simulate(**mc.sample_kwargs(i))`` is
+        sample ``i`` of ``monte_carlo`` bit for bit. Default 0; needs ``control_rate`` when
+        not 0.
 
     Returns
     -------
@@ -176,6 +182,9 @@ def simulate(
     dist = check_disturbance(disturbance)
     strict = check_bool("strict", strict)
     sc = sampled_config(cfg.dt, control_rate, control_delay, sensor, actuator, seed)
+    stream = check_noise_sample(noise_sample)
+    if sc is None and stream:
+        raise ValueError("noise_sample needs a control_rate (it selects a sensor noise stream)")
     core = core_controller(controller)
     common = (
         core_array(cfg.plant.as_array()),
@@ -206,7 +215,7 @@ def simulate(
                 sc.delay,
                 hw,
                 sc.seed,
-                0,
+                stream,
                 d_arr,
             )
     except Exception as exc:
@@ -216,6 +225,18 @@ def simulate(
             del exc.partial  # type: ignore[attr-defined]
         raise
     return finish(out, cfg.dt, cfg.record_every, strict, meta)
+
+
+def check_noise_sample(noise_sample: Any) -> int:
+    """``noise_sample`` as a noise stream index in ``0 .. 2**64 - 1``, or raise naming it."""
+    if isinstance(noise_sample, (bool, np.bool_)) or not isinstance(
+        noise_sample, (int, np.integer)
+    ):
+        raise TypeError(f"noise_sample must be an int, got {type(noise_sample).__name__}")
+    v = int(noise_sample)
+    if not 0 <= v < 2**64:
+        raise ValueError(f"noise_sample must be in 0 .. 2**64 - 1, got {v}")
+    return v
 
 
 def _first_non_finite(arrays: list[Any]) -> int | None:

@@ -2,6 +2,10 @@
 //!
 //! Each sample is computed alone and written to its own index, so results are bitwise
 //! identical whatever the thread count or the chunking.
+//!
+//! A sample may carry sampled-data settings ([`with_sampling`]): it then runs the sampled-data
+//! loop ([`run_sampled`]) with the noise stream of its global index, on the scalar path (the
+//! lanes kernel hands a group holding such a sample to the scalar path, one sample at a time).
 
 use std::sync::{Mutex, PoisonError};
 
@@ -11,6 +15,7 @@ use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
+use crate::sampled::{run_sampled, SampledObserver, Sampling, HARDWARE_LEN};
 use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
 use crate::workers;
 
@@ -26,6 +31,10 @@ pub struct Sample {
     pub x0: [f64; 8],
     /// Input disturbance.
     pub dist: Disturbance,
+    /// Sampled-data settings (None: the continuous loop).
+    pub sampled: Option<Sampling>,
+    /// Global sample index: selects the sample's noise stream in sampled mode.
+    pub index: u64,
 }
 
 /// Validate arrays of plants `(n, 5)`, initial states `(n, 8)` and disturbances `(n, 18)` (or none),
@@ -71,16 +80,66 @@ pub fn samples(plants: &[f64], x0: &[f64], dist: Option<&[f64]>) -> Result<Vec<S
                 plant,
                 x0: xi,
                 dist: d,
+                sampled: None,
+                index: i as u64,
             }
         });
     }
     Ok(out)
 }
 
+/// Switch `samples` to the sampled-data loop: sample `i` gets the settings of row `i` of the
+/// hardware array `hw` (row-major `(n, HARDWARE_LEN)`, see [`Sampling::from_slice`]) and the
+/// global index `first + i`, which keys its noise stream with `seed`.
+pub fn with_sampling(
+    samples: &mut [Sample],
+    hw: &[f64],
+    steps_per_period: u64,
+    rate: f64,
+    delay: u64,
+    seed: u64,
+    first: u64,
+) -> Result<()> {
+    let n = samples.len();
+    if hw.len() != HARDWARE_LEN * n {
+        return Err(Error::invalid(
+            "hardware",
+            format!("must have shape ({n}, {HARDWARE_LEN})"),
+        ));
+    }
+    for (i, s) in samples.iter_mut().enumerate() {
+        let index = first
+            .checked_add(i as u64)
+            .ok_or_else(|| Error::invalid("first_sample", "sample index overflows 64 bits"))?;
+        let row = &hw[HARDWARE_LEN * i..HARDWARE_LEN * (i + 1)];
+        let smp = Sampling::from_slice(steps_per_period, rate, delay, row, seed)
+            .map_err(|e| Error::invalid(e.field(), format!("sample {index}: {e}")))?;
+        s.sampled = Some(smp);
+        s.index = index;
+    }
+    Ok(())
+}
+
+/// Run one sample, continuous or sampled, feeding every grid point to `obs`.
+fn run_sample<C: Controller, O: SampledObserver<C::State>>(
+    ctrl: &C,
+    s: &Sample,
+    opts: &Options,
+    obs: &mut O,
+) -> Outcome {
+    match &s.sampled {
+        None => run(ctrl, &s.plant, &s.dist, &s.x0, opts, obs),
+        // The settings were validated and the delay line is small: an allocation failure is
+        // the only error, reported as a divergence at t = 0 rather than aborting the batch.
+        Some(smp) => run_sampled(ctrl, &s.plant, &s.dist, &s.x0, opts, smp, s.index, obs)
+            .unwrap_or(Outcome::Diverged { step: 0, t: 0.0 }),
+    }
+}
+
 /// Metrics of one sample.
 pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Metrics {
     let mut acc = MetricsAcc::new(opts.dt);
-    let out = run(ctrl, &s.plant, &s.dist, &s.x0, opts, &mut acc);
+    let out = run_sample(ctrl, s, opts, &mut acc);
     acc.finish(out)
 }
 
@@ -341,8 +400,11 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
 ) -> Result<Vec<Metrics>> {
     let work = |s: &[Sample]| -> Vec<Metrics> {
         match kernel {
-            // A lone sample gains nothing from lanes (the unused lanes would still be computed).
-            Kernel::Lanes if s.len() > 1 => run_lanes_best(ctrl, s, opts),
+            // A lone sample gains nothing from lanes (the unused lanes would still be computed);
+            // sampled-data samples run on the scalar path.
+            Kernel::Lanes if s.len() > 1 && s.iter().all(|x| x.sampled.is_none()) => {
+                run_lanes_best(ctrl, s, opts)
+            }
             _ => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
         }
     };
@@ -401,6 +463,11 @@ impl<S: LoopState> Observer<S> for SampleRecorder<'_> {
         self.qd[4 * r..4 * r + 4].copy_from_slice(z.qd().as_slice());
         self.u[3 * r..3 * r + 3].copy_from_slice(ev.u.as_slice());
     }
+}
+
+impl<S: LoopState> SampledObserver<S> for SampleRecorder<'_> {
+    #[inline]
+    fn observe_io(&mut self, _u_cmd: &[f64; 3], _q_meas: &[f64; 4], _qd_meas: &[f64; 4]) {}
 }
 
 /// Largest number of recorded values one batch may hold (about 2 GB).
@@ -473,8 +540,7 @@ pub fn run_batch_record_polled<C: Controller, P: FnMut() -> bool>(
                 qd,
                 u,
             };
-            let s = &samples[i];
-            let out = run(ctrl, &s.plant, &s.dist, &s.x0, opts, &mut obs);
+            let out = run_sample(ctrl, &samples[i], opts, &mut obs);
             obs.acc.finish(out)
         };
         workers::map(threads, samples.len(), one, poll)?
@@ -675,6 +741,72 @@ mod tests {
             let u = &rec.u[(i * rec.n_rec + kept) * 3..(i + 1) * rec.n_rec * 3];
             assert!(u.iter().all(|x| x.is_nan()), "sample {i} after divergence");
         }
+    }
+
+    #[test]
+    fn sampled_batch_matches_single_runs_whatever_threads_and_chunks() {
+        use crate::sampled::IoRecorder;
+        use crate::sim::Recorder;
+        use crate::trajectory::rest_to_rest_tour;
+        let p = Params::default();
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]).unwrap();
+        let c = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let n = 6;
+        let plants: Vec<f64> = (0..n).flat_map(|_| p.to_array()).collect();
+        let x0: Vec<f64> = (0..n)
+            .flat_map(|_| [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let mut hw = Vec::new();
+        for i in 0..n {
+            let mut row = [0.0; HARDWARE_LEN];
+            row[..4].copy_from_slice(&[1e-3 * (1 + i) as f64; 4]);
+            row[13..16].copy_from_slice(&[2.0 + i as f64, 2.0, 0.5]);
+            row[16] = 0.01;
+            hw.extend_from_slice(&row);
+        }
+        let opts = Options::new(1e-3, 500, 1e6).unwrap();
+        let mut all = samples(&plants, &x0, None).unwrap();
+        with_sampling(&mut all, &hw, 10, 100.0, 1, 7, 0).unwrap();
+        let bits = |m: &[Metrics]| {
+            m.iter()
+                .map(|x| x.to_array().map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let a = run_batch(&c, &all, &opts, 1, Kernel::Lanes).unwrap();
+        let b = run_batch(&c, &all, &opts, 2, Kernel::Scalar).unwrap();
+        assert_eq!(bits(&a), bits(&b));
+        // Samples 3.. run as a chunk of their own, keyed by their global index.
+        let mut tail = samples(&plants[15..], &x0[24..], None).unwrap();
+        with_sampling(&mut tail, &hw[3 * HARDWARE_LEN..], 10, 100.0, 1, 7, 3).unwrap();
+        let t = run_batch(&c, &tail, &opts, 2, Kernel::Lanes).unwrap();
+        assert_eq!(bits(&a[3..]), bits(&t));
+        // With local indices the noise differs.
+        let mut local = samples(&plants[15..], &x0[24..], None).unwrap();
+        with_sampling(&mut local, &hw[3 * HARDWARE_LEN..], 10, 100.0, 1, 7, 0).unwrap();
+        let l = run_batch(&c, &local, &opts, 1, Kernel::Scalar).unwrap();
+        assert_ne!(bits(&a[3..]), bits(&l));
+        // Each sample is the single sampled run of its own settings and stream.
+        let (m, rec) = run_batch_record(&c, &all, &opts, 2, 5).unwrap();
+        assert_eq!(bits(&m), bits(&a));
+        for (i, s) in all.iter().enumerate() {
+            let mut one = IoRecorder::new(&opts, 5, false).unwrap();
+            let smp = s.sampled.unwrap();
+            run_sampled(&c, &p, &s.dist, &s.x0, &opts, &smp, i as u64, &mut one).unwrap();
+            let r: &Recorder = &one.rec;
+            let w = rec.n_rec;
+            assert_eq!(&rec.q[i * w * 4..(i + 1) * w * 4], &r.q[..]);
+            assert_eq!(&rec.u[i * w * 3..(i + 1) * w * 3], &r.u[..]);
+            let lim = [2.0 + i as f64, 2.0, 0.5];
+            for row in rec.u[i * w * 3..(i + 1) * w * 3].chunks(3) {
+                assert!((0..3).all(|j| row[j].abs() <= lim[j]));
+            }
+        }
+        // A bad row names its field and the global sample.
+        let mut bad = hw.clone();
+        bad[2 * HARDWARE_LEN + 14] = 0.0;
+        let e = with_sampling(&mut all, &bad, 10, 100.0, 1, 7, 40).unwrap_err();
+        assert_eq!(e.field(), "limit");
+        assert!(e.to_string().contains("sample 42"), "{e}");
     }
 
     #[test]

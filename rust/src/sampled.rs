@@ -18,7 +18,7 @@ use crate::sim::{MetricsAcc, Observer, Options, Outcome, Recorder};
 pub const HARDWARE_LEN: usize = 17;
 
 /// Validated sampled-data settings for one run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sampling {
     /// RK4 steps per control period (>= 1).
     pub steps_per_period: u64,

@@ -486,6 +486,25 @@ fn batch_inputs(
     Ok((samples, opts))
 }
 
+/// Switch batch samples to the sampled-data loop with the hardware array `hw` (n, 17) and
+/// `(steps_per_period, rate, delay, seed, first_sample)`.
+fn sampling_inputs(
+    samples: &mut [batch::Sample],
+    hw: &PyReadonlyArray2<'_, f64>,
+    (steps_per_period, rate, delay, seed, first): (u64, f64, u64, u64, u64),
+) -> PyResult<()> {
+    if hw.shape() != [samples.len(), sampled::HARDWARE_LEN] {
+        return Err(PyValueError::new_err(format!(
+            "hardware: expected shape ({}, {}), got {:?}",
+            samples.len(),
+            sampled::HARDWARE_LEN,
+            hw.shape()
+        )));
+    }
+    let v = copied("hardware", hw)?;
+    batch::with_sampling(samples, &v, steps_per_period, rate, delay, seed, first).map_err(ve)
+}
+
 impl CoreController {
     /// Whether the law is written in Python.
     fn is_python(&self) -> bool {
@@ -771,7 +790,11 @@ impl CoreController {
     /// `disturbance` (n, 18) or None.
     /// `kernel` is `"lanes"` (four samples per SIMD group, the default) or `"scalar"`; both give
     /// bitwise-identical results.
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes"))]
+    ///
+    /// Sampled-data mode when `hardware` (n, 17) is given (see `simulate_sampled`): sample `i`
+    /// runs with row `i` of `hardware`, `steps_per_period`, `rate`, `delay` and the noise stream
+    /// of (`seed`, `first_sample + i`); such samples run on the scalar path whatever `kernel`.
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
     #[allow(clippy::too_many_arguments)]
     fn batch<'py>(
         &self,
@@ -784,6 +807,12 @@ impl CoreController {
         threads: usize,
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
         kernel: &str,
+        hardware: Option<PyReadonlyArray2<'py, f64>>,
+        steps_per_period: u64,
+        rate: f64,
+        delay: u64,
+        seed: u64,
+        first_sample: u64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let kernel = match kernel {
             "lanes" => batch::Kernel::Lanes,
@@ -794,7 +823,12 @@ impl CoreController {
                 )))
             }
         };
-        let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        let (mut samples, opts) =
+            batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        if let Some(hw) = hardware {
+            let smp = (steps_per_period, rate, delay, seed, first_sample);
+            sampling_inputs(&mut samples, &hw, smp)?;
+        }
         let metrics = interruptible(py, &opts, |opts, poll| {
             with_law!(
                 &self.law,
@@ -810,7 +844,9 @@ impl CoreController {
     /// Metrics (n, 8) plus every `record_every`-th point of each trajectory:
     /// `(metrics, t (n_rec,), q (n, n_rec, 4), qdot (n, n_rec, 4), u (n, n_rec, 3),
     /// q_ref (n_rec, 4))`; entries after a sample diverged are NaN.
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None))]
+    /// Sampled-data mode with `hardware` as in [`batch`] (`u` is then the input the plant
+    /// receives, after delay, limit and lag).
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None, hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
     #[allow(clippy::too_many_arguments)]
     fn batch_record<'py>(
         &self,
@@ -823,8 +859,19 @@ impl CoreController {
         threads: usize,
         record_every: u64,
         disturbance: Option<PyReadonlyArray2<'py, f64>>,
+        hardware: Option<PyReadonlyArray2<'py, f64>>,
+        steps_per_period: u64,
+        rate: f64,
+        delay: u64,
+        seed: u64,
+        first_sample: u64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (samples, opts) = batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        let (mut samples, opts) =
+            batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        if let Some(hw) = hardware {
+            let smp = (steps_per_period, rate, delay, seed, first_sample);
+            sampling_inputs(&mut samples, &hw, smp)?;
+        }
         let (metrics, rec) = interruptible(py, &opts, |opts, poll| {
             with_law!(
                 &self.law,
