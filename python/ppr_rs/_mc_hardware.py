@@ -9,14 +9,13 @@ stream (``"hardware.<name>"``) of the run's seed.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from ._mc_sampling import draw_named
+from ._mc_sampling import draw_named, stream_seed
 from ._sampled import SampledConfig
 from .hardware import Actuator, Sensor
 
@@ -51,7 +50,6 @@ SAMPLED_HARDWARE_NAMES: tuple[str, ...] = tuple(
 )
 # Key of the stream the noise seed is derived from (the same scheme as every sampled name).
 _NOISE_KEY = "sensor_noise"
-_STREAM_TAG = 0x5050_525F_4D43  # "PPR_MC", as in ppr_rs._mc_sampling
 
 
 def noise_seed(root: np.random.SeedSequence) -> int:
@@ -62,10 +60,7 @@ def noise_seed(root: np.random.SeedSequence) -> int:
     a pure function of the seed that shares no stream with any sampled quantity. Sample ``i``
     then draws its noise from the counter-based stream keyed by ``(noise_seed, i)``.
     """
-    digest = hashlib.blake2b(_NOISE_KEY.encode("utf-8"), digest_size=8).digest()
-    h = int.from_bytes(digest, "little")
-    ss = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, _STREAM_TAG, h))
-    return int(ss.generate_state(1, np.uint64)[0])
+    return int(stream_seed(root, _NOISE_KEY).generate_state(1, np.uint64)[0])
 
 
 def _rule(name: str) -> tuple[float, bool, str]:

@@ -38,6 +38,7 @@ __all__ = [
     "sample_inputs",
     "sample_tables",
     "seed_sequence",
+    "stream_seed",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -206,12 +207,17 @@ def _stream_key(group: str, name: str) -> str:
     return f"{group}.{name}"
 
 
-def _stream(root: np.random.SeedSequence, key: str) -> np.random.Generator:
-    """The generator of quantity ``key`` (``"plant.M"``, ...): a function of seed and name only."""
+def stream_seed(root: np.random.SeedSequence, key: str) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of stream ``key``: ``root``'s entropy with the spawn key extended by
+    a tag and the 64-bit BLAKE2b hash of ``key`` (a function of seed and key only)."""
     digest = hashlib.blake2b(key.encode("utf-8"), digest_size=8).digest()
     h = int.from_bytes(digest, "little")
-    ss = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, _STREAM_TAG, h))
-    return np.random.Generator(np.random.PCG64(ss))
+    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, _STREAM_TAG, h))
+
+
+def _stream(root: np.random.SeedSequence, key: str) -> np.random.Generator:
+    """The generator of quantity ``key`` (``"plant.M"``, ...): a function of seed and name only."""
+    return np.random.Generator(np.random.PCG64(stream_seed(root, key)))
 
 
 def _is_frozen_scipy(spec: Any) -> bool:

@@ -72,7 +72,8 @@ Layout
 ------
 This module is the public face; the work is split by concept: ``ppr_rs._mc_sampling`` (the
 sampled tables), ``ppr_rs._mc_running`` (the job record ``MCJob`` and the local and executor
-runners) and ``ppr_rs._mc_results`` (``MCResult``, ``Trajectories``). Every public name is
+runners), ``ppr_rs._mc_hardware`` (the sampled sensor and actuator table and the noise seed) and
+``ppr_rs._mc_results`` (``MCResult``, ``Trajectories``). Every public name is
 importable from here.
 """
 
