@@ -234,3 +234,29 @@ def test_sampled_names_cover_the_table() -> None:
     assert set(HARDWARE_NAMES) - set(SAMPLED_HARDWARE_NAMES) == {"velocity_difference"}
     arr = np.concatenate([SENSOR.as_array(), ACTUATOR.as_array()])
     assert arr.shape == (17,)
+
+
+def test_core_kernels_agree_in_sampled_mode(flat: Any) -> None:
+    from ppr_rs.sim import core_controller
+
+    core = core_controller(flat)
+    n = 6
+    plants = np.tile(NOMINAL.as_array(), (n, 1))
+    plants[:, 0] *= np.linspace(0.9, 1.1, n)
+    x0 = np.tile(np.array(ppr_rs.PAPER_X0), (n, 1))
+    hw = np.tile(np.concatenate([SENSOR.as_array(), ACTUATOR.as_array()]), (n, 1))
+    hw[::2, 16] = 0.0  # a lag on every other lane only
+    hw[:, 15] = np.linspace(0.2, 1.0, n)
+    args = (plants, x0, DT, 1500, 1e6, 1, None)
+    smp = {"hardware": hw, "steps_per_period": 5, "rate": 200.0, "delay": 1, "seed": 4}
+    out = {k: core.batch(*args, k, **smp, first_sample=10) for k in ("scalar", "lanes")}
+    assert out["scalar"].tobytes() == out["lanes"].tobytes()
+    # The first sample's index keys the noise: another index, other results.
+    other = core.batch(*args, "lanes", **smp, first_sample=11)
+    assert all(a.tobytes() != b.tobytes() for a, b in zip(other, out["lanes"], strict=True))
+    with pytest.raises(ValueError, match="hardware"):
+        core.batch(*args, "lanes", **{**smp, "hardware": hw[:, :16]})
+    bad = hw.copy()
+    bad[3, 14] = -1.0
+    with pytest.raises(ValueError, match=r"limit.*sample 13"):
+        core.batch(*args, "lanes", **{**smp, "hardware": bad}, first_sample=10)

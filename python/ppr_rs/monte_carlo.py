@@ -49,8 +49,8 @@ columns keeping ``sensor``'s and ``actuator``'s values; each name draws from its
 the global sample index, with ``noise_seed`` (``MCResult.noise_seed``) the first 64-bit word
 of the stream ``"sensor_noise"`` of ``seed`` (see ``ppr_rs._mc_hardware.noise_seed``): it
 shares no stream with any sampled quantity, so turning the noise on changes no plant draw.
-Sampled-data samples run on the core's scalar path (the SIMD lanes kernel serves the
-continuous loop only); results stay bitwise the same whatever threads, chunks or executor.
+The core's SIMD lanes kernel runs sampled-data samples four at a time, bitwise each sample's
+own run; results stay bitwise the same whatever threads, chunks or executor.
 
 ``x0="matched"`` starts every sample at rest on the controller's plan at t = 0 (the exact
 flatness state, ``ppr_rs.flatness.matched_state``).

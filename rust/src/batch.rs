@@ -4,8 +4,8 @@
 //! identical whatever the thread count or the chunking.
 //!
 //! A sample may carry sampled-data settings ([`with_sampling`]): it then runs the sampled-data
-//! loop ([`run_sampled`]) with the noise stream of its global index, on the scalar path (the
-//! lanes kernel hands a group holding such a sample to the scalar path, one sample at a time).
+//! loop ([`run_sampled`]) with the noise stream of its global index; the lanes kernel runs four
+//! such samples together ([`crate::sampled::run_sampled_lanes`], bitwise the scalar runs).
 
 use std::sync::{Mutex, PoisonError};
 
@@ -15,7 +15,10 @@ use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
-use crate::sampled::{run_sampled, SampledObserver, Sampling, HARDWARE_LEN};
+use crate::sampled::{
+    compatible, run_sampled, run_sampled_lanes_best, LaneSample, SampledObserver, Sampling,
+    HARDWARE_LEN,
+};
 use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
 use crate::workers;
 
@@ -149,7 +152,8 @@ pub enum Kernel {
     /// One sample at a time.
     Scalar,
     /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
-    /// chosen at run time). Bitwise identical to [`Kernel::Scalar`].
+    /// chosen at run time), in continuous and in sampled-data mode. Bitwise identical to
+    /// [`Kernel::Scalar`].
     Lanes,
 }
 
@@ -399,13 +403,33 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     poll: P,
 ) -> Result<Vec<Metrics>> {
     let work = |s: &[Sample]| -> Vec<Metrics> {
-        match kernel {
-            // A lone sample gains nothing from lanes (the unused lanes would still be computed);
-            // sampled-data samples run on the scalar path.
-            Kernel::Lanes if s.len() > 1 && s.iter().all(|x| x.sampled.is_none()) => {
-                run_lanes_best(ctrl, s, opts)
+        let scalar = || s.iter().map(|x| run_one(ctrl, x, opts)).collect();
+        // A lone sample gains nothing from lanes (the unused lanes would still be computed).
+        if kernel != Kernel::Lanes || s.len() < 2 {
+            return scalar();
+        }
+        if s.iter().all(|x| x.sampled.is_none()) {
+            return run_lanes_best(ctrl, s, opts);
+        }
+        // Sampled-data lanes share the sampling instants and the delay line; a group that
+        // mixes modes or timings, or whose delay lines cannot be allocated, runs alone.
+        let lanes: Option<Vec<LaneSample<'_>>> = s
+            .iter()
+            .map(|x| {
+                x.sampled.as_ref().map(|smp| LaneSample {
+                    plant: &x.plant,
+                    x0: &x.x0,
+                    dist: &x.dist,
+                    smp,
+                    index: x.index,
+                })
+            })
+            .collect();
+        match lanes {
+            Some(l) if compatible(&l) => {
+                run_sampled_lanes_best(ctrl, &l, opts).unwrap_or_else(scalar)
             }
-            _ => s.iter().map(|x| run_one(ctrl, x, opts)).collect(),
+            _ => scalar(),
         }
     };
     let groups = samples.len().div_ceil(LANES);
@@ -807,6 +831,65 @@ mod tests {
         let e = with_sampling(&mut all, &bad, 10, 100.0, 1, 7, 40).unwrap_err();
         assert_eq!(e.field(), "limit");
         assert!(e.to_string().contains("sample 42"), "{e}");
+    }
+
+    #[test]
+    fn sampled_lanes_are_bitwise_the_scalar_runs() {
+        use crate::control::Flatness;
+        use crate::trajectory::rest_to_rest_tour;
+        let p = Params::default();
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]).unwrap();
+        let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let fl =
+            Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.1, 0.0, -0.1, 0.0]).unwrap();
+        let n = 7;
+        let (mut plants, mut x0, mut dist, mut hw) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            let f = 1.0 + 0.07 * i as f64;
+            // Sample 5 has an absurd initial rate and diverges; the others must not notice.
+            let w = if i == 5 { 1e7 } else { 0.1 * i as f64 };
+            plants.extend_from_slice(&[5.0 * f, 0.5, 0.4 / f, 0.2, 2.0 * f]);
+            x0.extend_from_slice(&[0.4, 0.4, 0.6, 0.6 - 0.02 * i as f64, 0.0, 0.0, 0.0, w]);
+            let mut d = [0.0; DIST_LEN];
+            if i % 2 == 0 {
+                d[0] = 0.05 * i as f64;
+                d[2 * PER_INPUT + 3] = 0.01;
+                d[2 * PER_INPUT + 4] = 3.0;
+            }
+            dist.extend_from_slice(&d);
+            // Mixed hardware: noise, quantisation, differencing, limits, a lag on some lanes.
+            let mut row = [0.0; HARDWARE_LEN];
+            row[..4].copy_from_slice(&[2e-4 * i as f64; 4]);
+            row[8..12].copy_from_slice(&[if i % 3 == 0 { 1e-4 } else { 0.0 }; 4]);
+            row[12] = if i % 2 == 1 { 1.0 } else { 0.0 };
+            row[13..16].copy_from_slice(&[3.0, 2.0 + i as f64, 0.4]);
+            row[16] = if i % 3 == 1 { 0.01 } else { 0.0 };
+            hw.extend_from_slice(&row);
+        }
+        let mut s = samples(&plants, &x0, Some(&dist)).unwrap();
+        with_sampling(&mut s, &hw, 5, 200.0, 1, 11, 100).unwrap();
+        let opts = Options::new(1e-3, 1500, 1e6).unwrap();
+        let bits = |m: &[Metrics]| {
+            m.iter()
+                .map(|x| x.to_array().map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let a = run_batch(&pbc, &s, &opts, 1, Kernel::Scalar).unwrap();
+        let b = run_batch(&pbc, &s, &opts, 2, Kernel::Lanes).unwrap();
+        assert_eq!(bits(&a), bits(&b));
+        assert!(a[5].diverged && !a[4].diverged && !a[6].diverged);
+        let a = run_batch(&fl, &s, &opts, 1, Kernel::Scalar).unwrap();
+        for k in 1..=n {
+            let b = run_batch(&fl, &s[..k], &opts, 1, Kernel::Lanes).unwrap();
+            assert_eq!(bits(&a[..k]), bits(&b), "first {k}");
+        }
+        // A group mixing timings runs alone, with the same results.
+        let mut t = s.clone();
+        with_sampling(&mut t[3..], &hw[3 * HARDWARE_LEN..], 10, 100.0, 0, 11, 103).unwrap();
+        let a = run_batch(&fl, &t, &opts, 1, Kernel::Scalar).unwrap();
+        let b = run_batch(&fl, &t, &opts, 1, Kernel::Lanes).unwrap();
+        assert_eq!(bits(&a), bits(&b));
     }
 
     #[test]

@@ -14,6 +14,9 @@ use crate::params::Params;
 use crate::real::sin_cos;
 use crate::sim::{MetricsAcc, Observer, Options, Outcome, Recorder};
 
+mod lanes;
+pub use lanes::{compatible, run_sampled_lanes, run_sampled_lanes_best, LaneSample};
+
 /// Number of values in [`Sampling::from_slice`]'s hardware array.
 pub const HARDWARE_LEN: usize = 17;
 

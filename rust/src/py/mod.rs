@@ -793,7 +793,7 @@ impl CoreController {
     ///
     /// Sampled-data mode when `hardware` (n, 17) is given (see `simulate_sampled`): sample `i`
     /// runs with row `i` of `hardware`, `steps_per_period`, `rate`, `delay` and the noise stream
-    /// of (`seed`, `first_sample + i`); such samples run on the scalar path whatever `kernel`.
+    /// of (`seed`, `first_sample + i`); both kernels run it, with bitwise-identical results.
     #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
     #[allow(clippy::too_many_arguments)]
     fn batch<'py>(

@@ -1,0 +1,367 @@
+//! The sampled-data loop of four Monte-Carlo samples in SIMD lanes: the plant's RK4 stages
+//! and the law at each sampling instant evaluated on all lanes at once, everything else (the
+//! measurement, the delay line, the clip, the metrics) per lane with the scalar loop's
+//! operations in the scalar loop's order, so that each lane is bitwise the scalar run of its
+//! sample ([`super::run_sampled`]).
+
+// Lanes are addressed by their number across several per-lane arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::Vector4;
+
+use super::{clip, Command, DelayLine, Sampling};
+use crate::control::{Controller, LoopState};
+use crate::disturbance::Disturbance;
+use crate::model::Consts;
+use crate::noise;
+use crate::params::Params;
+use crate::real::{Real, F4, LANES};
+use crate::sim::{Metrics, MetricsAcc, Options, Outcome};
+
+/// What one lane of the sampled lanes kernel needs of its sample.
+#[derive(Clone, Copy, Debug)]
+pub struct LaneSample<'a> {
+    /// Plant parameters.
+    pub plant: &'a Params,
+    /// Initial plant state.
+    pub x0: &'a [f64; 8],
+    /// Input disturbance.
+    pub dist: &'a Disturbance,
+    /// Sampled-data settings (steps per period, rate and delay the same in every lane).
+    pub smp: &'a Sampling,
+    /// Noise stream index.
+    pub index: u64,
+}
+
+/// Whether a group of samples may share the lanes kernel: the same steps per period, rate
+/// and delay (the sampling instants and the delay line are common).
+pub fn compatible(group: &[LaneSample<'_>]) -> bool {
+    group.windows(2).all(|w| {
+        let (a, b) = (w[0].smp, w[1].smp);
+        a.steps_per_period == b.steps_per_period
+            && a.rate.to_bits() == b.rate.to_bits()
+            && a.delay == b.delay
+    })
+}
+
+type Z = [F4; 11];
+
+/// What the plant derivative of four lanes needs besides the state: the held (clipped)
+/// commands, the lags and the disturbances.
+struct Held<'a> {
+    /// The commands, lane-wise (constant over a step).
+    target: [F4; 3],
+    lag: [bool; LANES],
+    any_lag: bool,
+    inv_tau: [f64; LANES],
+    dists: [&'a Disturbance; LANES],
+    any_dist: bool,
+}
+
+/// Plant derivative of four lanes with the held commands (the scalar `plant_deriv`, lane by
+/// lane, in the same order of operations).
+#[inline(always)]
+fn deriv(plant: &Consts<F4>, held: &Held<'_>, t: f64, z: &Z) -> Z {
+    let zero = F4::splat(0.0);
+    let mut u = held.target;
+    if held.any_lag {
+        for i in (0..LANES).filter(|&i| held.lag[i]) {
+            for j in 0..3 {
+                u[j].0[i] = z[8 + j].0[i];
+            }
+        }
+    }
+    if held.any_dist {
+        for i in (0..LANES).filter(|&i| held.dists[i].is_active()) {
+            let d = held.dists[i].eval(t);
+            for j in 0..3 {
+                u[j].0[i] += d[j];
+            }
+        }
+    }
+    let (s, c) = z[3].sin_cos();
+    let qdd = plant.accel(
+        &[z[0], z[1], z[2], z[3]],
+        &[z[4], z[5], z[6], z[7]],
+        &u,
+        s,
+        c,
+    );
+    let mut out = [zero; 11];
+    out[..4].copy_from_slice(&z[4..8]);
+    out[4..8].copy_from_slice(&qdd);
+    if held.any_lag {
+        for i in (0..LANES).filter(|&i| held.lag[i]) {
+            for j in 0..3 {
+                out[8 + j].0[i] = (held.target[j].0[i] - z[8 + j].0[i]) * held.inv_tau[i];
+            }
+        }
+    }
+    out
+}
+
+/// Metrics of up to four sampled-data samples advanced together (lane `i` holds `group[i]`;
+/// the last sample fills unused lanes, whose results are dropped). `None` when a delay line
+/// cannot be allocated (the caller then runs the samples alone, which reports it).
+pub fn run_sampled_lanes<C: Controller>(
+    ctrl: &C,
+    group: &[LaneSample<'_>],
+    opts: &Options,
+) -> Option<Vec<Metrics>> {
+    let n = group.len();
+    debug_assert!((1..=LANES).contains(&n) && compatible(group));
+    let lane = |i: usize| &group[i.min(n - 1)];
+    let h = opts.dt;
+    let first = lane(0).smp;
+    let n_per = first.steps_per_period;
+    let period = n_per as f64 * h;
+    let delay = first.delay;
+    let plant = Consts::<F4>::lanes(&std::array::from_fn(|i| Consts::new(lane(i).plant)));
+    let smp: [&Sampling; LANES] = std::array::from_fn(|i| lane(i).smp);
+    let lag: [bool; LANES] = std::array::from_fn(|i| smp[i].tau > 0.0);
+    let mut held = Held {
+        target: [F4::splat(0.0); 3],
+        lag,
+        any_lag: lag.iter().any(|l| *l),
+        inv_tau: std::array::from_fn(|i| if lag[i] { 1.0 / smp[i].tau } else { 0.0 }),
+        dists: std::array::from_fn(|i| lane(i).dist),
+        any_dist: (0..LANES).any(|i| lane(i).dist.is_active()),
+    };
+    let noisy: [bool; LANES] = std::array::from_fn(|i| smp[i].noisy());
+
+    let zero = F4::splat(0.0);
+    let mut z: Z = [zero; 11];
+    let mut ext = [Vector4::<f64>::zeros(); LANES];
+    let mut in_force = Vec::with_capacity(LANES);
+    let mut lines = Vec::with_capacity(LANES);
+    for i in 0..LANES {
+        let x0 = lane(i).x0;
+        for (j, v) in x0.iter().enumerate() {
+            z[j].0[i] = *v;
+        }
+        ext[i] = ctrl.initial(x0).ext();
+        let first_cmd = Command {
+            u: [0.0; 3],
+            q_meas: [x0[0], x0[1], x0[2], x0[3]],
+            qd_meas: [x0[4], x0[5], x0[6], x0[7]],
+            ext: ext[i],
+        };
+        lines.push(DelayLine::new(delay, first_cmd).ok()?);
+        in_force.push(first_cmd);
+    }
+    let mut target = [[0.0; 3]; LANES];
+    let mut q_prev: [Option<[f64; 4]>; LANES] = [None; LANES];
+    let mut acc = [MetricsAcc::new(h); LANES];
+    let mut outcome = [Outcome::Completed; LANES];
+    let mut alive = [true; LANES];
+    let finish = |acc: &[MetricsAcc; LANES], outcome: &[Outcome; LANES]| {
+        (0..n)
+            .map(|i| acc[i].finish(outcome[i]))
+            .collect::<Vec<_>>()
+    };
+
+    for k in 0..=opts.n_steps {
+        if opts.cancelled_at(k) {
+            return Some(finish(&acc, &[Outcome::Cancelled { step: k }; LANES]));
+        }
+        let t = k as f64 * h;
+        let r = ctrl.reference(t);
+        let mut park = [false; LANES];
+        if k % n_per == 0 {
+            let j = k / n_per;
+            let mut zz = [zero; 12];
+            let mut meas = [([0.0; 4], [0.0; 4]); LANES];
+            for i in 0..LANES {
+                let s = smp[i];
+                let mut qm: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
+                let mut qdm: [f64; 4] = std::array::from_fn(|c| z[4 + c].0[i]);
+                if noisy[i] {
+                    let w = noise::normals(s.seed, lane(i).index, j);
+                    for c in 0..4 {
+                        qm[c] += s.noise_q[c] * w[c];
+                        qdm[c] += s.noise_qd[c] * w[4 + c];
+                    }
+                }
+                for (v, &res) in qm.iter_mut().zip(&s.resolution_q) {
+                    if res > 0.0 {
+                        *v = res * (*v / res).round_ties_even();
+                    }
+                }
+                if s.difference {
+                    qdm = match q_prev[i] {
+                        None => [0.0; 4],
+                        Some(p) => std::array::from_fn(|c| (qm[c] - p[c]) * s.rate),
+                    };
+                }
+                q_prev[i] = Some(qm);
+                for c in 0..4 {
+                    zz[c].0[i] = qm[c];
+                    zz[4 + c].0[i] = qdm[c];
+                    zz[8 + c].0[i] = ext[i][c];
+                }
+                meas[i] = (qm, qdm);
+            }
+            let (s, c) = zz[3].sin_cos();
+            let (u, ed) = ctrl.law(&r, &zz, s, c);
+            for i in 0..LANES {
+                let cmd = Command {
+                    u: [u[0].0[i], u[1].0[i], u[2].0[i]],
+                    q_meas: meas[i].0,
+                    qd_meas: meas[i].1,
+                    ext: ext[i],
+                };
+                let e = ext[i];
+                let (f1, f2) = (ed[1].0[i], ed[3].0[i]);
+                ext[i] = Vector4::new(
+                    e[0] + e[1] * period + 0.5 * f1 * period * period,
+                    e[1] + f1 * period,
+                    e[2] + e[3] * period + 0.5 * f2 * period * period,
+                    e[3] + f2 * period,
+                );
+                if let Some(cmd) = lines[i].push(cmd, delay) {
+                    in_force[i] = cmd;
+                    if alive[i] {
+                        target[i] = clip(&cmd.u, &smp[i].limit);
+                    }
+                }
+            }
+        }
+        let q_ref = C::q_ref(&r);
+        if k % n_per == 0 {
+            held.target = lanewise(&target);
+        }
+        for i in 0..n {
+            if !alive[i] {
+                continue;
+            }
+            let applied: [f64; 3] = if lag[i] {
+                std::array::from_fn(|j| z[8 + j].0[i])
+            } else {
+                target[i]
+            };
+            let finite = applied.iter().chain(q_ref.iter()).all(|v| v.is_finite())
+                && in_force[i].u.iter().all(|v| v.is_finite());
+            if !finite {
+                alive[i] = false;
+                outcome[i] = Outcome::Diverged { step: k, t };
+                park[i] = true;
+                continue;
+            }
+            let q: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
+            acc[i].push(
+                [q[0] - q_ref[0], q[1] - q_ref[1], q[3] - q_ref[3]],
+                applied,
+                q[3] - q[2],
+            );
+        }
+        if k == opts.n_steps {
+            break;
+        }
+        if park_lanes(&mut z, &mut target, &mut park, n) {
+            held.target = lanewise(&target);
+        }
+        for i in n..LANES {
+            alive[i] &= !park[i];
+        }
+        if !alive[..n].iter().any(|a| *a) {
+            break;
+        }
+        let half = 0.5 * h;
+        let f = |tt: f64, zz: &Z| deriv(&plant, &held, tt, zz);
+        let axpy = |a: &Z, b: &Z, s: f64| -> Z {
+            let s = F4::splat(s);
+            std::array::from_fn(|j| a[j] + b[j] * s)
+        };
+        let k1 = f(t, &z);
+        let k2 = f(t + half, &axpy(&z, &k1, half));
+        let k3 = f(t + half, &axpy(&z, &k2, half));
+        let k4 = f((k + 1) as f64 * h, &axpy(&z, &k3, h));
+        let (two, h6) = (F4::splat(2.0), F4::splat(h / 6.0));
+        let next: Z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
+        let mut park = [false; LANES];
+        for i in 0..n {
+            let ok = next
+                .iter()
+                .all(|v| v.0[i].is_finite() && v.0[i].abs() <= opts.state_bound);
+            if alive[i] && !ok {
+                alive[i] = false;
+                outcome[i] = Outcome::Diverged {
+                    step: k + 1,
+                    t: (k + 1) as f64 * h,
+                };
+                park[i] = true;
+            }
+        }
+        z = next;
+        if park_lanes(&mut z, &mut target, &mut park, n) {
+            held.target = lanewise(&target);
+        }
+        for i in n..LANES {
+            alive[i] &= !park[i];
+        }
+        if !alive[..n].iter().any(|a| *a) {
+            break;
+        }
+    }
+    Some(finish(&acc, &outcome))
+}
+
+/// The per-lane commands as lanes.
+#[inline(always)]
+fn lanewise(target: &[[f64; 3]; LANES]) -> [F4; 3] {
+    std::array::from_fn(|j| F4(std::array::from_fn(|i| target[i][j])))
+}
+
+/// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
+/// more and cannot overflow; whether any was.
+#[inline(always)]
+fn park_lanes(
+    z: &mut Z,
+    target: &mut [[f64; 3]; LANES],
+    park: &mut [bool; LANES],
+    n: usize,
+) -> bool {
+    // Lanes past `n` mirror the last sample: they follow it.
+    for i in n..LANES {
+        park[i] = park[n - 1];
+    }
+    for i in 0..LANES {
+        if park[i] {
+            for v in z.iter_mut() {
+                v.0[i] = 0.0;
+            }
+            target[i] = [0.0; 3];
+        }
+    }
+    park.iter().any(|p| *p)
+}
+
+/// [`run_sampled_lanes`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_sampled_lanes_avx2<C: Controller>(
+    ctrl: &C,
+    group: &[LaneSample<'_>],
+    opts: &Options,
+) -> Option<Vec<Metrics>> {
+    run_sampled_lanes(ctrl, group, opts)
+}
+
+/// The sampled lanes kernel for the best instruction set this CPU has.
+pub fn run_sampled_lanes_best<C: Controller>(
+    ctrl: &C,
+    group: &[LaneSample<'_>],
+    opts: &Options,
+) -> Option<Vec<Metrics>> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::real::has_avx2_fma() {
+            // SAFETY: both features were just detected on this CPU.
+            return unsafe { run_sampled_lanes_avx2(ctrl, group, opts) };
+        }
+    }
+    run_sampled_lanes(ctrl, group, opts)
+}
