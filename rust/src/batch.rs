@@ -123,27 +123,25 @@ pub fn with_sampling(
     Ok(())
 }
 
-/// Run one sample, continuous or sampled, feeding every grid point to `obs`.
+/// Run one sample, continuous or sampled, feeding every grid point to `obs` (the sampled loop
+/// fails only when its delay line cannot be allocated).
 fn run_sample<C: Controller, O: SampledObserver<C::State>>(
     ctrl: &C,
     s: &Sample,
     opts: &Options,
     obs: &mut O,
-) -> Outcome {
+) -> Result<Outcome> {
     match &s.sampled {
-        None => run(ctrl, &s.plant, &s.dist, &s.x0, opts, obs),
-        // The settings were validated and the delay line is small: an allocation failure is
-        // the only error, reported as a divergence at t = 0 rather than aborting the batch.
-        Some(smp) => run_sampled(ctrl, &s.plant, &s.dist, &s.x0, opts, smp, s.index, obs)
-            .unwrap_or(Outcome::Diverged { step: 0, t: 0.0 }),
+        None => Ok(run(ctrl, &s.plant, &s.dist, &s.x0, opts, obs)),
+        Some(smp) => run_sampled(ctrl, &s.plant, &s.dist, &s.x0, opts, smp, s.index, obs),
     }
 }
 
 /// Metrics of one sample.
-pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Metrics {
+pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Result<Metrics> {
     let mut acc = MetricsAcc::new(opts.dt);
-    let out = run_sample(ctrl, s, opts, &mut acc);
-    acc.finish(out)
+    let out = run_sample(ctrl, s, opts, &mut acc)?;
+    Ok(acc.finish(out))
 }
 
 /// Which integration kernel a batch uses.
@@ -402,14 +400,14 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     kernel: Kernel,
     poll: P,
 ) -> Result<Vec<Metrics>> {
-    let work = |s: &[Sample]| -> Vec<Metrics> {
+    let work = |s: &[Sample]| -> Result<Vec<Metrics>> {
         let scalar = || s.iter().map(|x| run_one(ctrl, x, opts)).collect();
         // A lone sample gains nothing from lanes (the unused lanes would still be computed).
         if kernel != Kernel::Lanes || s.len() < 2 {
             return scalar();
         }
         if s.iter().all(|x| x.sampled.is_none()) {
-            return run_lanes_best(ctrl, s, opts);
+            return Ok(run_lanes_best(ctrl, s, opts));
         }
         // Sampled-data lanes share the sampling instants and the delay line; a group that
         // mixes modes or timings, or whose delay lines cannot be allocated, runs alone.
@@ -425,11 +423,9 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
                 })
             })
             .collect();
-        match lanes {
-            Some(l) if compatible(&l) => {
-                run_sampled_lanes_best(ctrl, &l, opts).unwrap_or_else(scalar)
-            }
-            _ => scalar(),
+        match lanes.filter(|l| compatible(l)) {
+            Some(l) => run_sampled_lanes_best(ctrl, &l, opts).map_or_else(scalar, Ok),
+            None => scalar(),
         }
     };
     let groups = samples.len().div_ceil(LANES);
@@ -441,7 +437,7 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     )?;
     let mut out = try_vec("metrics", samples.len())?;
     for g in per_group {
-        out.extend_from_slice(&g);
+        out.extend_from_slice(&g?);
     }
     Ok(out)
 }
@@ -564,10 +560,11 @@ pub fn run_batch_record_polled<C: Controller, P: FnMut() -> bool>(
                 qd,
                 u,
             };
-            let out = run_sample(ctrl, &samples[i], opts, &mut obs);
-            obs.acc.finish(out)
+            let out = run_sample(ctrl, &samples[i], opts, &mut obs)?;
+            Ok(obs.acc.finish(out))
         };
-        workers::map(threads, samples.len(), one, poll)?
+        let all: Vec<Result<Metrics>> = workers::map(threads, samples.len(), one, poll)?;
+        all.into_iter().collect::<Result<Vec<_>>>()?
     };
     // The reference depends on time only: the same grid times as the runs, k * dt.
     for (r, row) in rec.q_ref.chunks_mut(4).enumerate() {
