@@ -196,6 +196,8 @@ def test_continuous_mode_unchanged(pbc: Any) -> None:
         ({"hardware": {"limit_T": "big"}}, TypeError, "limit_T"),
         ({"hardware": {"noise_qdot_xB": (0, 1e-3)}}, ValueError, "noise_qdot_xB"),
         ({"hardware": [1, 2]}, TypeError, "hardware"),
+        ({"hardware": np.zeros((3, 16))}, ValueError, "hardware"),
+        ({"hardware": np.zeros((3, 17))}, ValueError, "limit_F1"),
         ({"control_rate": None, "control_delay": 0, "actuator": None}, ValueError, "control_rate"),
         ({"control_rate": 300.0}, ValueError, "control_rate"),
         ({"control_delay": -1}, ValueError, "control_delay"),
@@ -260,3 +262,22 @@ def test_core_kernels_agree_in_sampled_mode(flat: Any) -> None:
     bad[3, 14] = -1.0
     with pytest.raises(ValueError, match=r"limit.*sample 13"):
         core.batch(*args, "lanes", **{**smp, "hardware": bad}, first_sample=10)
+
+
+def test_a_hardware_table_reruns_exactly(pbc: Any) -> None:
+    mc = _mc(pbc, n=6, t_final=0.5)
+    assert mc.hardware is not None
+    again = _mc(pbc, n=6, t_final=0.5, sensor=None, actuator=None, hardware=mc.hardware.copy())
+    assert _bits(again) == _bits(mc)
+    np.testing.assert_array_equal(again.hardware, mc.hardware)  # type: ignore[arg-type]
+    bad = mc.hardware.copy()
+    bad[2, 12] = 1.0
+    bad[2, 5] = 1e-3
+    with pytest.raises(ValueError, match=r"noise_qdot.*\[2\]"):
+        _mc(pbc, n=6, t_final=0.5, hardware=bad)
+    bad = mc.hardware.copy()
+    bad[4, 0] = np.nan
+    with pytest.raises(ValueError, match=r"noise_q_xB.*\[4\]"):
+        _mc(pbc, n=6, t_final=0.5, hardware=bad)
+    with pytest.raises(ValueError, match="control_rate"):
+        ppr_rs.monte_carlo(pbc, n=6, t_final=0.5, hardware=mc.hardware)

@@ -83,13 +83,19 @@ def hardware_table(
     """The read-only ``(n, 17)`` hardware table, or None in continuous mode.
 
     Rows start from the nominal ``sc.sensor`` and ``sc.actuator``; ``spec`` (a mapping from
-    ``SAMPLED_HARDWARE_NAMES`` to a spec as for ``plant``) samples some columns. Raises
-    ValueError or TypeError naming ``hardware`` and the quantity.
+    ``SAMPLED_HARDWARE_NAMES`` to a spec as for ``plant``) samples some columns. An
+    ``(n, 17)`` array (``MCResult.hardware`` of an earlier run) is the table itself, the
+    nominal sensor and actuator then unused. Raises ValueError or TypeError naming
+    ``hardware`` and the quantity.
     """
+    if isinstance(spec, np.ndarray):
+        if sc is None:
+            raise ValueError("hardware: a sensor and actuator table needs a control_rate")
+        return _checked_table(spec, n)
     if spec is not None and not isinstance(spec, Mapping):
         raise TypeError(
-            "hardware must be None or a dict from a hardware name to a distribution, "
-            f"got {type(spec).__name__}"
+            "hardware must be None, a dict from a hardware name to a distribution or an "
+            f"array of shape (n, {HARDWARE_LEN}), got {type(spec).__name__}"
         )
     if sc is None:
         if spec:
@@ -129,6 +135,42 @@ def hardware_table(
             )
     out.setflags(write=False)
     return out
+
+
+def _checked_table(spec: npt.NDArray[Any], n: int) -> FloatArray:
+    """A given ``(n, 17)`` table (``MCResult.hardware`` of an earlier run), checked column by
+    column with the rules of ``Sensor`` and ``Actuator``; a read-only copy."""
+    if spec.shape != (n, HARDWARE_LEN):
+        raise ValueError(
+            f"hardware: a table must have shape ({n}, {HARDWARE_LEN}), got {spec.shape}"
+        )
+    try:
+        arr = np.array(spec, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"hardware: a table must hold real numbers ({exc})") from exc
+    for j, name in enumerate(HARDWARE_NAMES):
+        col = arr[:, j]
+        if name == "velocity_difference":
+            bad = (col != 0.0) & (col != 1.0)
+            rule = "must be 0 (measured) or 1 (difference)"
+        elif name.startswith("limit_"):
+            bad = np.isnan(col) | (col <= 0.0)
+            rule = "must be > 0 (inf: no limit)"
+        else:
+            bad = ~np.isfinite(col) | (col < 0.0)
+            rule = "must be finite and >= 0"
+        if np.any(bad):
+            rows = np.flatnonzero(bad)[:5].tolist()
+            raise ValueError(f"hardware[:, {name!r}] {rule}; sample(s) {rows} are not")
+    diff = arr[:, 12] == 1.0
+    rates = np.any(arr[:, 4:8] != 0.0, axis=1) & diff
+    if np.any(rates):
+        rows = np.flatnonzero(rates)[:5].tolist()
+        raise ValueError(
+            f"hardware: noise_qdot_* must be 0 with velocity_difference = 1; sample(s) {rows}"
+        )
+    arr.setflags(write=False)
+    return arr
 
 
 def hardware_row_to_sensor_actuator(row: npt.ArrayLike) -> tuple[Sensor, Actuator]:

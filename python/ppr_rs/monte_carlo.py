@@ -183,7 +183,7 @@ def monte_carlo(
     control_delay: int = 0,
     sensor: Sensor | None = None,
     actuator: Actuator | None = None,
-    hardware: Mapping[str, Any] | None = None,
+    hardware: Mapping[str, Any] | npt.NDArray[np.float64] | None = None,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -241,10 +241,11 @@ def monte_carlo(
         Nominal sensor of every sample (needs ``control_rate`` unless exact).
     actuator : Actuator, optional
         Nominal actuator of every sample (needs ``control_rate`` unless ideal).
-    hardware : dict, optional
+    hardware : dict or ndarray (n, 17), optional
         Per-sample sensor and actuator quantities, ``{name: spec}`` with names among
         ``SAMPLED_HARDWARE_NAMES`` (noise levels and resolutions >= 0, limits > 0,
-        ``time_constant`` >= 0; specs as for ``plant``); needs ``control_rate``. Sample ``i``'s
+        ``time_constant`` >= 0; specs as for ``plant``), or the whole table (an earlier
+        ``MCResult.hardware``, rerun exactly); needs ``control_rate``. Sample ``i``'s
         noise comes from the stream ``(MCResult.noise_seed, i)``, ``noise_seed`` derived from
         ``seed`` (module docstring).
 
