@@ -14,11 +14,14 @@ use crate::params::Params;
 use crate::real::sin_cos;
 use crate::sim::{MetricsAcc, Observer, Options, Outcome, Recorder};
 
+mod lanes;
+pub use lanes::{compatible, run_sampled_lanes, run_sampled_lanes_best, LaneSample};
+
 /// Number of values in [`Sampling::from_slice`]'s hardware array.
 pub const HARDWARE_LEN: usize = 17;
 
 /// Validated sampled-data settings for one run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sampling {
     /// RK4 steps per control period (>= 1).
     pub steps_per_period: u64,
