@@ -21,6 +21,10 @@ Two rest-to-rest steps ``p(g)`` are available (``profile=``):
       p(g) = 126 g^5 - 420 g^6 + 540 g^7 - 315 g^8 + 70 g^9,   p'(g) = 630 g^4 (1 - g)^4.
 
 ``docs/errata.md`` (erratum 10) shows how the printed formula lost its signs.
+
+:func:`through` passes through waypoints without stopping (a degree-9 spline, C4 everywhere, at
+rest only at its ends) and :func:`time_scaled` stretches any plan uniformly to the shortest
+duration whose feedforward respects actuator and deflection limits.
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ __all__ = [
     "Trajectory",
     "feedforward",
     "rest_to_rest",
+    "through",
+    "time_scaled",
     "waypoints",
 ]
 
@@ -489,3 +495,103 @@ def feedforward(
         )
         raise TypeError(f"traj must be a Trajectory, got {what}")
     return traj.feedforward(params, t)
+
+
+def through(
+    points: Sequence[Sequence[float]] | npt.ArrayLike,
+    times: Sequence[float] | npt.ArrayLike,
+    *,
+    velocities: Sequence[Sequence[float]] | npt.ArrayLike | None = None,
+) -> Trajectory:
+    """A smooth plan through every waypoint, at rest only at the first and the last.
+
+    The flat outputs follow scipy's degree-9 interpolating B-spline with derivatives 1..4 zero
+    at both ends; derivatives 0..4 (those the controllers use) are continuous everywhere,
+    including at ``times[0]`` and ``times[-1]``, where the plan joins its resting start and goal.
+    Each segment ``[times[k], times[k+1]]`` becomes one polynomial of degree 9 in the
+    normalised time (10 coefficients).
+
+    Parameters
+    ----------
+    points : array_like, shape (k, 3)
+        Waypoints ``(xB [m], yB [m], theta2 [rad])``, ``k >= 2``.
+    times : array_like, shape (k,)
+        Strictly increasing passing times [s]; the plan rests at ``points[0]`` before
+        ``times[0]`` and at ``points[-1]`` after ``times[-1]``.
+    velocities : array_like, shape (k - 2, 3), optional
+        Rates ``(xB_dot [m/s], yB_dot [m/s], theta2_dot [rad/s])`` at the interior points. By
+        default they are free (the spline's own, C8 at the interior points); when given, each
+        interior knot is doubled and the plan is C7 there.
+
+    Returns
+    -------
+    Trajectory
+        ``breaks = times``, ``coeffs`` of shape ``(k - 1, 3, 10)``.
+
+    Raises
+    ------
+    ImportError
+        scipy is not installed (extras ``mc``, ``interop`` or ``test``).
+    TypeError
+        An argument is not real numbers.
+    ValueError
+        Wrong shapes, fewer than 2 points, non-finite values or times not strictly increasing.
+
+    Examples
+    --------
+    >>> traj = through([(0, 0, 0), (1, 0.5, 0.8), (2, 0, 0)], [0.0, 4.0, 8.0])
+    >>> traj.eval(4.0, order=1)[0].round(12).tolist()
+    [1.0, 0.5, 0.8]
+    """
+    from . import _through
+
+    pts, tms, vel = _through.check_inputs(points, times, velocities)
+    spl = _through.spline(pts, tms, vel)
+    coeffs = _through.normalised_coeffs(spl, tms)
+    return Trajectory(tms, coeffs, start=pts[0], goal=pts[-1])
+
+
+def time_scaled(
+    traj: Trajectory,
+    params: RobotParams,
+    limit: Sequence[float],
+    max_deflection: float | None = None,
+) -> Trajectory:
+    """The same path, slowed (or sped up) uniformly to the shortest admissible duration.
+
+    The plan's breaks ``b`` become ``t0 + s (b - t0)`` with the smallest factor ``s`` for which
+    the feedforward (4.1) along the scaled plan keeps ``|F1| <= F1max``, ``|F2| <= F2max``,
+    ``|T| <= Tmax`` and, if given, ``|theta2 - theta| <= max_deflection``. The inputs do not scale
+    as a single power of ``s`` (``T`` has fourth derivatives, ``F1``, ``F2`` squared rates), so
+    ``s`` is found by bisection (relative width 1e-10) on the exact feedforward, sampled at 2001
+    points per segment; the result's largest peak-to-limit ratio is 1 within that tolerance.
+    Feasibility is assumed to grow with the duration (true when, as here, there is no gravity
+    and every term vanishes as the motion slows).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The plan to rescale (start time ``t0`` kept).
+    params : RobotParams
+        The model whose feedforward must meet the limits.
+    limit : sequence of 3 floats
+        ``(F1max [N], F2max [N], Tmax [N·m])``, each > 0 (``math.inf``: no limit).
+    max_deflection : float, optional
+        Largest arm deflection ``|phi|`` [rad], > 0.
+
+    Returns
+    -------
+    Trajectory
+        The rescaled plan: same start, goal, coefficients and path.
+
+    Raises
+    ------
+    TypeError
+        ``traj`` or ``params`` of the wrong kind, limits not numbers.
+    ValueError
+        A limit is not > 0, all are infinite, ``traj`` does not move, or no duration up to a
+        million times the plan's (or down to a millionth) meets the limits.
+    """
+    from . import _time_scaling
+
+    return _time_scaling.time_scaled(traj, params, limit, max_deflection)

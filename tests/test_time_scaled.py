@@ -1,0 +1,125 @@
+"""``plan.time_scaled``: the same path at the shortest duration that meets the limits."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ppr_rs
+from ppr_rs import plan
+from ppr_rs._time_scaling import scaled
+
+from strategies import finite
+
+P = ppr_rs.RobotParams()
+TURNING = plan.rest_to_rest((0.0, 0.0, 0.0), (1.0, 0.5, 1.5), 2.0, 6.0)
+TOUR = plan.through([(0, 0, 0), (1, 0.5, 1.2), (0.5, 1.0, -0.4)], [1.0, 4.0, 7.0])
+
+
+def _dense_ratios(traj: ppr_rs.Trajectory, limit: Any, max_deflection: float | None) -> np.ndarray:
+    """Peak-to-limit ratios on a grid independent of the one the search uses."""
+    t = np.linspace(traj.t0, traj.t1, 30011)
+    peaks = traj.feedforward(P, t).peaks()
+    lims = [*limit, math.inf if max_deflection is None else max_deflection]
+    return np.array([peaks[n] / lim for n, lim in zip(("F1", "F2", "T", "phi"), lims, strict=True)])
+
+
+CASES = [
+    ("paper-forces", plan.rest_to_rest(), (0.5, 0.5, 0.1), None),
+    ("paper-sped-up", plan.rest_to_rest(), (2.0, 2.0, 1.0), None),
+    ("turning-torque", TURNING, (5.0, 5.0, 0.05), None),
+    ("turning-deflection", TURNING, (5.0, 5.0, 5.0), 0.02),
+    ("tour-forces", TOUR, (0.3, 0.4, math.inf), 0.5),
+]
+
+
+@pytest.mark.parametrize(("label", "traj", "limit", "phimax"), CASES, ids=[c[0] for c in CASES])
+def test_result_touches_a_limit_and_respects_all(
+    label: str, traj: ppr_rs.Trajectory, limit: Any, phimax: float | None
+) -> None:
+    out = plan.time_scaled(traj, P, limit, max_deflection=phimax)
+    # The same path: start time, coefficients and end points kept, every break scaled alike.
+    assert out.t0 == traj.t0
+    np.testing.assert_array_equal(out.coeffs, traj.coeffs)
+    np.testing.assert_array_equal(out.start, traj.start)
+    np.testing.assert_array_equal(out.goal, traj.goal)
+    factor = (out.t1 - out.t0) / (traj.t1 - traj.t0)
+    np.testing.assert_allclose(out.breaks - out.t0, factor * (traj.breaks - traj.t0), rtol=1e-12)
+    ratios = _dense_ratios(out, limit, phimax)
+    assert np.max(ratios) <= 1.0 + 1e-6  # respects all (to the grid's resolution)
+    assert np.max(ratios) >= 1.0 - 1e-4  # touches one
+    # Any shorter duration breaks a limit.
+    faster = scaled(out, 0.999)
+    assert np.max(_dense_ratios(faster, limit, phimax)) > 1.0
+    if label == "paper-sped-up":
+        assert out.t1 - out.t0 < traj.t1 - traj.t0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    start=st.tuples(finite(-2, 2), finite(-2, 2)),
+    delta=st.tuples(finite(-2, 2), finite(-2, 2)).filter(lambda d: math.hypot(*d) > 1e-2),
+    theta2=finite(-3, 3),
+    duration=finite(0.5, 30.0),
+    s=finite(0.1, 10.0),
+    profile=st.sampled_from(["paper", "symmetric"]),
+)
+def test_scaling_a_fixed_heading_plan_by_s_scales_peak_forces_by_inverse_square(
+    start: tuple[float, float],
+    delta: tuple[float, float],
+    theta2: float,
+    duration: float,
+    s: float,
+    profile: Any,
+) -> None:
+    """With theta2 constant, F1 = (M+m) xB'' and F2 = (M+m) yB'' are linear in accelerations."""
+    a = (start[0], start[1], theta2)
+    b = (start[0] + delta[0], start[1] + delta[1], theta2)
+    traj = plan.rest_to_rest(a, b, 1.0, 1.0 + duration, profile=profile)
+    slow = scaled(traj, s)
+    g = np.linspace(0.0, 1.0, 2001)
+    p0 = traj.feedforward(P, traj.t0 + duration * g).peaks()
+    p1 = slow.feedforward(P, slow.t0 + s * duration * g).peaks()
+    for name in ("F1", "F2"):
+        assert p1[name] == pytest.approx(p0[name] / s**2, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("limit", "phimax", "exc", "match"),
+    [
+        ((0.0, 1.0, 1.0), None, ValueError, r"limit\[0\] \(F1max\) must be > 0"),
+        ((1.0, -1.0, 1.0), None, ValueError, r"limit\[1\] \(F2max\)"),
+        ((1.0, 1.0, math.nan), None, ValueError, r"limit\[2\] \(Tmax\)"),
+        ((1.0, 1.0, 1.0), 0.0, ValueError, "max_deflection must be > 0"),
+        ((1.0, 1.0, 1.0), -0.1, ValueError, "max_deflection"),
+        ((math.inf, math.inf, math.inf), None, ValueError, "all infinite"),
+        ((1.0, 1.0), None, ValueError, "limit must be 3"),
+        (5.0, None, TypeError, "limit must be 3"),
+        ("abc", None, TypeError, "limit must be 3"),
+        ((1.0, "x", 1.0), None, TypeError, r"limit\[1\]"),
+        ((1.0, 1.0, 1.0), "big", TypeError, "max_deflection"),
+        # Limits no duration within a million times the plan's meets.
+        ((1e-16, 1.0, 1.0), None, ValueError, "no duration up to"),
+        ((1.0, 1.0, 1.0), 1e-300, ValueError, "no duration up to"),
+    ],
+)
+def test_impossible_or_bad_limits_raise_clearly(
+    limit: Any, phimax: Any, exc: type[Exception], match: str
+) -> None:
+    with pytest.raises(exc, match=match):
+        plan.time_scaled(TURNING, P, limit, max_deflection=phimax)
+
+
+def test_bad_traj_or_params_and_still_plan() -> None:
+    with pytest.raises(TypeError, match="traj"):
+        plan.time_scaled("plan", P, (1, 1, 1))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="params"):
+        plan.time_scaled(TURNING, (5, 0.5, 0.4, 0.2, 2), (1, 1, 1))  # type: ignore[arg-type]
+    still = plan.rest_to_rest((1, 1, 1), (1, 1, 1), 0.0, 2.0)
+    with pytest.raises(ValueError, match="does not move"):
+        plan.time_scaled(still, P, (1, 1, 1))
