@@ -123,3 +123,30 @@ def test_bad_traj_or_params_and_still_plan() -> None:
     still = plan.rest_to_rest((1, 1, 1), (1, 1, 1), 0.0, 2.0)
     with pytest.raises(ValueError, match="does not move"):
         plan.time_scaled(still, P, (1, 1, 1))
+
+
+def test_simulate_report_shows_the_margin_against_the_limits(
+    tmp_path: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``ppr-rs simulate`` prints and writes peak/limit for every limit of ``[limits]``."""
+    import json
+    from pathlib import Path
+
+    from ppr_rs import cli
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "turning_arm.toml"
+    out = tmp_path / "out"
+    assert cli.main(["simulate", str(example), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    # turning_arm.toml: F1 <= 1 N, T <= 0.5 N m, phi <= 0.2 rad; peaks 0.2640 N, 0.02457 N m, ...
+    line = next(ln for ln in text.splitlines() if "peak/limit" in ln)
+    report = json.loads((out / "report.json").read_text())
+    ff = report["feedforward"]
+    assert set(ff["margin"]) == {"F1", "F2", "T", "phi"}
+    for k, lim in ff["limits"].items():
+        ratio = ff["peaks"][k] / lim
+        assert ff["margin"][k] == pytest.approx(ratio, rel=1e-12)
+        assert f"{k} {ratio:.3g}" in line
+    assert 0.2 < ff["margin"]["F1"] < 0.3
+    md = (out / "report.md").read_text()
+    assert f"(peak/limit {ff['margin']['T']:.3g})" in md

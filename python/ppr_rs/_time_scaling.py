@@ -157,9 +157,3 @@ def time_scaled(
         else:
             lo = mid
     return scaled(traj, hi)
-
-
-def margins(peaks: dict[str, float], limit: Any) -> dict[str, float]:
-    """Peak-to-limit ratio of each input: ``{"F1": |F1|max / F1max, ...}`` (``> 1``: over)."""
-    lim = _limits(limit, None)
-    return {name: peaks[name] / float(lim[i]) for i, name in enumerate(LIMIT_NAMES)}

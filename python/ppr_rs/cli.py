@@ -87,6 +87,8 @@ def metrics_table(summaries: dict[str, dict[str, Any]]) -> str:
 
 
 def _feedforward_line(scenario: Scenario) -> tuple[str, Any]:
+    from .report import limit_margins
+
     ff = scenario.feedforward()
     pk = ff.peaks()
     text = (
@@ -96,12 +98,14 @@ def _feedforward_line(scenario: Scenario) -> tuple[str, Any]:
     if scenario.limits is not None:
         over = [k for k, v in scenario.limits.check(pk).items() if v]
         lim = scenario.limits.to_dict()
+        margin = limit_margins(pk, lim)
         text += (
             "\n  WARNING: the plan exceeds the limit(s) "
             + ", ".join(f"{k} ({fmt(pk[k])} > {lim[k]:g})" for k in over)
             if over
             else "\n  within the limits " + ", ".join(f"{k} <= {v:g}" for k, v in lim.items())
         )
+        text += "\n  peak/limit: " + ", ".join(f"{k} {r:.3g}" for k, r in margin.items())
     return text, ff
 
 

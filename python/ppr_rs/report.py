@@ -227,6 +227,7 @@ def build_report(
     if scenario.limits is not None:
         ff_entry["limits"] = scenario.limits.to_dict()
         ff_entry["exceeded"] = scenario.limits.check(peaks)
+        ff_entry["margin"] = limit_margins(peaks, scenario.limits.to_dict())
     report["feedforward"] = ff_entry
 
     comparison: dict[str, Any] = {}
@@ -453,7 +454,10 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     if "limits" in ff:
         for k, lim in ff["limits"].items():
             flag = "EXCEEDS" if ff["exceeded"][k] else "within"
-            lines.append(f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)}.")
+            ratio = limit_margins(pk, {k: lim})[k]
+            lines.append(
+                f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)} (peak/limit {ratio:.3g})."
+            )
     lines.append("")
 
     lines += ["## Results", ""]
@@ -554,3 +558,22 @@ def write_report(report: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> 
     with atomic_file(mpath) as tmp:
         tmp.write_text(md, encoding="utf-8")
     return jpath, mpath
+
+
+def limit_margins(peaks: Mapping[str, float], limits: Mapping[str, float]) -> dict[str, float]:
+    """Peak-to-limit ratio of each limited quantity (``> 1``: the plan asks too much).
+
+    Parameters
+    ----------
+    peaks : mapping
+        Peak magnitudes, e.g. :meth:`ppr_rs.plan.Feedforward.peaks` (``F1``, ``F2`` [N],
+        ``T`` [N·m], ``phi`` [rad]).
+    limits : mapping
+        The limits that are set, same names and units (each > 0).
+
+    Returns
+    -------
+    dict
+        ``{name: peak / limit}`` for every name in ``limits``.
+    """
+    return {k: float(peaks[k]) / float(lim) for k, lim in limits.items()}
