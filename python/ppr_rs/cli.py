@@ -6,6 +6,9 @@
 ``ppr-rs simulate [FILE ...] [--out DIR]``
     Run scenario files (default: the paper scenario), print the feedforward peaks and a
     metrics table; with ``--out``, write the figures and the report as well.
+``ppr-rs animate RESULT.npz [...] --out FILE.gif``
+    Animate saved results (``SimResult.save``), several side by side; ``paper --animate``
+    writes ``paper.gif`` with both controllers.
 ``ppr-rs robustness ...``
     The robustness study (``ppr_rs.robustness``).
 
@@ -47,6 +50,10 @@ _TABLE_METRICS: tuple[str, ...] = (
     "max_deflection",
 )
 _PLOT_EXTRA = "the figures need matplotlib: pip install 'ppr_rs[plot]'"
+#: The animation ``ppr-rs paper --animate`` writes, and its rate and speed (a 40 s run in 10 s).
+PAPER_GIF = "paper.gif"
+PAPER_GIF_FPS = 20.0
+PAPER_GIF_SPEED = 4.0
 
 
 class CliError(Exception):
@@ -274,6 +281,7 @@ def _study(
     labels: Sequence[str] | None,
     claims: bool | None,
     w: TextIO,
+    animate: bool = False,
 ) -> tuple[dict[str, Any], list[tuple[str, str]]]:
     """Run, print and (with ``dest``) write into ``dest``; return the report and the files."""
     from . import report as rpt
@@ -297,6 +305,11 @@ def _study(
             for lab, res in results.items():
                 res.save(dest / f"{lab}.npz")
                 written.append((f"{lab}.npz", f"{lab}: SimResult (SimResult.load)"))
+        if animate:
+            from .animation import animate as write_animation
+
+            write_animation(results, dest / PAPER_GIF, fps=PAPER_GIF_FPS, speed=PAPER_GIF_SPEED)
+            written.append((PAPER_GIF, "animation: " + ", ".join(results) + " side by side"))
     figures = [name for name, _ in written if name.endswith(".png")]
     report = rpt.build_report(scenario, results, feedforward=ff, figures=figures, claims=claims)
     print(metrics_table({lab: report[lab] for lab in results}), file=w)
@@ -404,6 +417,12 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
     p_paper.add_argument(
         "--save-results", action="store_true", help="also write pbc.npz and flatness.npz"
     )
+    p_paper.add_argument(
+        "--animate",
+        action="store_true",
+        help=f"also write {PAPER_GIF}: both controllers side by side "
+        f"({PAPER_GIF_FPS:g} frames/s, {PAPER_GIF_SPEED:g}x speed)",
+    )
 
     p_sim = sub.add_parser(
         "simulate",
@@ -433,12 +452,32 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         "(they are then labelled as checked on a different scenario)",
     )
 
+    p_anim = sub.add_parser(
+        "animate",
+        help="animate saved results (GIF, or MP4 with ffmpeg)",
+        description="Animate results saved with --save-results (SimResult.save): the base to "
+        "scale, the arm, the spring, the desired configuration as a ghost, trails and a clock. "
+        "Several files are drawn side by side with one clock. A .gif needs only Pillow; an "
+        ".mp4 needs ffmpeg on PATH.",
+    )
+    p_anim.add_argument("results", nargs="+", metavar="RESULT", help="a .npz SimResult file")
+    p_anim.add_argument("--out", metavar="FILE", required=True, help="FILE.gif or FILE.mp4")
+    p_anim.add_argument(
+        "--fps", type=float, default=30.0, help="frames per second (default: %(default)g)"
+    )
+    p_anim.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per second of video (default: %(default)g)",
+    )
+
     p_rob = sub.add_parser(
         "robustness",
         help="robustness study (ppr_rs.robustness); arguments are passed on",
         add_help=False,
     )
-    return parser, {"paper": p_paper, "simulate": p_sim, "robustness": p_rob}
+    return parser, {"paper": p_paper, "simulate": p_sim, "animate": p_anim, "robustness": p_rob}
 
 
 def _have_matplotlib() -> bool:
@@ -565,6 +604,7 @@ def _paper(args: argparse.Namespace) -> None:
         "labels": None,
         "claims": True,
         "w": sys.stdout,
+        "animate": args.animate,
     }
     out = Path(args.out)
     try:
@@ -574,6 +614,41 @@ def _paper(args: argparse.Namespace) -> None:
         raise _write_error(out, exc) from None
     _print_written(written, out, sys.stdout)
     print(f"done in {time.perf_counter() - t_start:.2f} s")
+
+
+def _animate(args: argparse.Namespace) -> None:
+    from .result import SimResult
+
+    if not _have_matplotlib():
+        raise CliError("animations need matplotlib and Pillow: pip install 'ppr_rs[plot]'")
+    for opt, value in (("--fps", args.fps), ("--speed", args.speed)):
+        if not (np.isfinite(value) and value > 0):
+            raise CliError(f"{opt} must be a finite number > 0, got {value:g}")
+    results: dict[str, SimResult] = {}
+    for name in args.results:
+        try:
+            res = SimResult.load(name)
+        except OSError as exc:
+            raise CliError(f"{name}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+        label = str(res.meta.get("controller") or res.meta.get("kind") or Path(name).stem)
+        while label in results:
+            label += "'"
+        results[label] = res
+    from .animation import animate
+
+    out = Path(args.out)
+    t_start = time.perf_counter()
+    try:
+        animate(results, out, fps=args.fps, speed=args.speed)
+    except (ValueError, TypeError, RuntimeError, ImportError) as exc:
+        msg = str(exc)
+        raise CliError("--out " + msg[5:] if msg.startswith("path ") else msg) from None
+    except OSError as exc:
+        raise CliError(f"--out {out}: cannot write ({exc.strerror or exc})") from None
+    size = out.stat().st_size / 1e6
+    print(f"wrote {out} ({size:.2f} MB) in {time.perf_counter() - t_start:.2f} s")
 
 
 def _main(args_list: list[str]) -> int:
@@ -590,6 +665,8 @@ def _main(args_list: list[str]) -> int:
         subs[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     if args.command == "paper":
         _paper(args)
+    elif args.command == "animate":
+        _animate(args)
     else:
         _simulate(args)
     return 0

@@ -12,7 +12,8 @@ size, and in the input panels the input at the plant ``u + d`` beside the contro
 The figures of the paper's Section 5 are :func:`plot_states` (Figure 2), :func:`plot_inputs`
 (Figure 3) and :func:`plot_result` (Figure 4, states and inputs together);
 :func:`plot_comparison` sets several controllers side by side and :func:`plot_path` shows the
-base path in the plane.
+base path in the plane. :func:`animate` (from :mod:`ppr_rs.animation`) writes the robot's motion
+as a GIF or MP4.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from ._figure_marks import (
     reaches_floor,
     run_disturbance,
 )
+from .animation import animate
 from .disturbance import Disturbance
 from .result import SimResult
 
@@ -47,6 +49,7 @@ __all__ = [
     "COLORS",
     "ERROR_FLOOR",
     "MAX_POINTS",
+    "animate",
     "mark_error_floor",
     "plot_comparison",
     "plot_inputs",
