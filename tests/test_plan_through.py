@@ -158,3 +158,64 @@ def test_without_scipy_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setitem(sys.modules, "scipy.interpolate", None)
     with pytest.raises(ImportError, match=r"ppr_rs\[mc\]"):
         plan.through(POINTS, TIMES)
+
+
+# ---------------------------------------------------------------------- scenario files
+THROUGH_TOML = """
+x0 = "matched"
+t_final = 12.0
+[plan]
+kind = "through"
+points = [[0.0, 0.0, 0.0], [1.0, 0.5, 1.2], [0.5, 1.0, -0.4], [1.5, 1.5, 0.3]]
+times = [1.0, 4.0, 6.5, 10.0]
+{extra}
+[controllers.flatness]
+"""
+
+
+def _scenario(extra: str = "") -> Any:
+    from ppr_rs.scenario import Scenario, tomllib
+
+    return Scenario.from_dict(tomllib.loads(THROUGH_TOML.format(extra=extra)))
+
+
+@pytest.mark.parametrize(
+    ("extra", "vel"),
+    [("", None), ("velocities = [[0.2, 0.1, -0.3], [0.0, 0.4, 0.5]]", VELOCITIES)],
+    ids=["free", "velocities"],
+)
+def test_scenario_plan_kind_through(extra: str, vel: Any) -> None:
+    from ppr_rs.scenario import Scenario, ThroughPlan
+
+    scen = _scenario(extra)
+    assert isinstance(scen.plan, ThroughPlan)
+    assert scen.trajectory() == plan.through(POINTS, TIMES, velocities=vel)
+    assert Scenario.from_dict(scen.to_dict()) == scen
+    res = scen.run()["flatness"]
+    assert np.max(np.abs(res.flat_error)) <= 1e-8
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ("velocities = [[0.0, 0.0, 0.0]]", "plan.velocities: expected an array of 2 rates"),
+        ("velocities = [[0.0, 0.0], [0.0, 0.0, 0.0]]", r"plan.velocities\[0\]"),
+        ("velocities = 3", "plan.velocities"),
+        ("profile = 'paper'", "profile"),
+        ("t0 = 1.0", "t0"),
+    ],
+)
+def test_scenario_through_bad_keys_are_named(extra: str, match: str) -> None:
+    from ppr_rs.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=match):
+        _scenario(extra)
+
+
+def test_scenario_through_times_must_increase() -> None:
+    from ppr_rs.scenario import Scenario, ScenarioError, tomllib
+
+    data = tomllib.loads(THROUGH_TOML.format(extra=""))
+    data["plan"]["times"] = [1.0, 4.0, 4.0, 10.0]
+    with pytest.raises(ScenarioError, match=r"plan.times\[2\]"):
+        Scenario.from_dict(data)

@@ -150,3 +150,68 @@ def test_simulate_report_shows_the_margin_against_the_limits(
     assert 0.2 < ff["margin"]["F1"] < 0.3
     md = (out / "report.md").read_text()
     assert f"(peak/limit {ff['margin']['T']:.3g})" in md
+
+
+# ---------------------------------------------------------------------- scenario files
+def test_example_scenario_is_timed_to_its_limits() -> None:
+    from pathlib import Path
+
+    from ppr_rs.scenario import Scenario, ThroughPlan, TimeScaledPlan, load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "through_limits.toml"
+    scen = load_scenario(path)
+    assert isinstance(scen.plan, TimeScaledPlan)
+    assert isinstance(scen.plan.base, ThroughPlan)
+    assert scen.plan.kind == "through"
+    lim = scen.limits
+    assert lim is not None
+    traj = scen.trajectory()
+    base = scen.plan.base.build()
+    assert traj == plan.time_scaled(base, scen.params, (lim.F1, lim.F2, lim.T), lim.phi)
+    assert traj.t1 - traj.t0 > base.t1 - base.t0  # the given times ask too much: slowed
+    assert traj.t1 < scen.t_final
+    assert Scenario.from_dict(scen.to_dict()) == scen
+    res = scen.run()
+    for r in res.values():  # matched start: the loop follows the scaled plan exactly
+        assert np.max(np.abs(r.flat_error)) <= 1e-8
+
+
+def _limited(extra: str, limits: str) -> Any:
+    from ppr_rs.scenario import Scenario, tomllib
+
+    text = f"""
+[plan]
+kind = "rest_to_rest"
+start = [0.0, 0.0, 0.0]
+goal = [1.0, 0.5, 1.5]
+t0 = 2.0
+t1 = 6.0
+{extra}
+[controllers.pbc]
+{limits}
+"""
+    return Scenario.from_dict(tomllib.loads(text))
+
+
+def test_time_scale_to_limits_on_any_plan_kind_with_partial_limits() -> None:
+    scen = _limited("time_scale_to_limits = true", "[limits]\nT = 0.05")
+    traj = scen.trajectory()
+    assert traj == plan.time_scaled(TURNING, P, (math.inf, math.inf, 0.05))
+    assert scen.feedforward().peaks()["T"] == pytest.approx(0.05, rel=1e-4)
+    # false, or absent, leaves the plan as written.
+    assert _limited("time_scale_to_limits = false", "[limits]\nT = 0.05").trajectory() == TURNING
+
+
+@pytest.mark.parametrize(
+    ("extra", "limits", "match"),
+    [
+        ("time_scale_to_limits = true", "", "plan.time_scale_to_limits: needs a \\[limits\\]"),
+        ("time_scale_to_limits = 1", "[limits]\nT = 0.05", "expected true or false"),
+        ("time_scale_to_limits = true", "[limits]\nphi = 1e-300", "plan: no duration up to"),
+    ],
+)
+def test_time_scale_to_limits_errors_name_the_key(extra: str, limits: str, match: str) -> None:
+    from ppr_rs.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=match):
+        _limited(extra, limits)

@@ -116,6 +116,13 @@ def _feedforward_line(scenario: Scenario) -> tuple[str, Any]:
     return text, ff
 
 
+def _scaled_text(scenario: Scenario) -> str:
+    if not scenario.plan.to_dict().get("time_scale_to_limits"):
+        return ""
+    traj = scenario.trajectory()
+    return f" time-scaled to the limits ({traj.t0:g} to {traj.t1:.4g} s)"
+
+
 def _setup_line(scenario: Scenario) -> str:
     p = scenario.params
     plant = "" if scenario.plant is None else f"; plant {scenario.plant}"
@@ -127,7 +134,7 @@ def _setup_line(scenario: Scenario) -> str:
     return (
         f"scenario {scenario.name!r}: params M={p.M:g} "
         f"m={p.m:g} l={p.l:g} I={p.I:g} K={p.K:g}{plant}; "
-        f"plan {scenario.plan.kind}; x0 {x0}; t_final "
+        f"plan {scenario.plan.kind}{_scaled_text(scenario)}; x0 {x0}; t_final "
         f"{scenario.t_final:g} s, dt {scenario.dt:g} s; "
         f"controllers {', '.join(scenario.labels)}{_digital_text(scenario)}"
     )

@@ -224,6 +224,8 @@ def build_report(
         "effort_l2": float(np.sqrt(_trapezoid(np.sum(u_ff**2, axis=1), ff.t))),
         "t": [float(ff.t[0]), float(ff.t[-1])],
     }
+    if scenario.plan.to_dict().get("time_scale_to_limits"):
+        ff_entry["plan_breaks"] = scenario.trajectory().breaks.tolist()
     if scenario.limits is not None:
         ff_entry["limits"] = scenario.limits.to_dict()
         ff_entry["exceeded"] = scenario.limits.check(peaks)
@@ -391,9 +393,23 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             f"{_vec(p)} at {_given(t)} s"
             for p, t in zip(plan["points"], plan["times"], strict=True)
         )
+        if plan["kind"] == "through":
+            vel = plan.get("velocities")
+            lines.append(
+                "- Plan: C4 spline (degree 9) through (xB [m], yB [m], theta2 [rad]), at rest "
+                f"only at its ends: {pts}"
+                + ("; interior rates " + ", ".join(_vec(v) for v in vel) + "." if vel else ".")
+            )
+        else:
+            lines.append(
+                "- Plan: waypoint tour of (xB [m], yB [m], "
+                f"theta2 [rad]), at rest at each point: {pts}."
+            )
+    if plan.get("time_scale_to_limits") and "plan_breaks" in report["feedforward"]:
+        breaks = ", ".join(_given(b) for b in report["feedforward"]["plan_breaks"])
         lines.append(
-            "- Plan: waypoint tour of (xB [m], yB [m], "
-            f"theta2 [rad]), at rest at each point: {pts}."
+            "- Time-scaled to the limits (`time_scale_to_limits`): uniformly to the shortest "
+            f"duration whose feedforward meets them; the plan's times become {breaks} s."
         )
     x0 = scen["x0"]
     x0_text = (

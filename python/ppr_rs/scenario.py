@@ -30,7 +30,16 @@ from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .flatness import matched_state
 from .params import PARAM_NAMES, RobotParams
-from .plan import PROFILES, Feedforward, Profile, Trajectory, rest_to_rest, waypoints
+from .plan import (
+    PROFILES,
+    Feedforward,
+    Profile,
+    Trajectory,
+    rest_to_rest,
+    through,
+    time_scaled,
+    waypoints,
+)
 from .result import SimResult
 from .scenario_digital import DigitalSpec, parse_digital
 
@@ -48,6 +57,8 @@ __all__ = [
     "RestToRestPlan",
     "Scenario",
     "ScenarioError",
+    "ThroughPlan",
+    "TimeScaledPlan",
     "WaypointsPlan",
     "load_scenario",
     "matched_state",
@@ -144,7 +155,70 @@ class WaypointsPlan:
         }
 
 
-PlanSpec = RestToRestPlan | WaypointsPlan
+@dataclasses.dataclass(frozen=True)
+class ThroughPlan:
+    """``plan.kind = "through"``: ``ppr_rs.plan.through(points, times, velocities=...)``.
+
+    A C4 spline through every point, at rest only at the first and the last. ``points``:
+    ``k >= 2`` rows ``(xB [m], yB [m], theta2 [rad])``; ``times``: ``k`` increasing [s];
+    ``velocities``: ``k - 2`` rows of rates at the interior points, or None (free).
+    """
+
+    points: tuple[tuple[float, float, float], ...]
+    times: tuple[float, ...]
+    velocities: tuple[tuple[float, float, float], ...] | None = None
+    kind: Literal["through"] = "through"
+
+    def build(self) -> Trajectory:
+        """The plan as a :class:`ppr_rs.Trajectory`."""
+        return through(self.points, self.times, velocities=self.velocities)
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML-ready description."""
+        out: dict[str, Any] = {
+            "kind": self.kind,
+            "points": [list(p) for p in self.points],
+            "times": list(self.times),
+        }
+        if self.velocities is not None:
+            out["velocities"] = [list(v) for v in self.velocities]
+        return out
+
+
+BasePlanSpec = RestToRestPlan | WaypointsPlan | ThroughPlan
+
+
+@dataclasses.dataclass(frozen=True)
+class TimeScaledPlan:
+    """``plan.time_scale_to_limits = true``: ``ppr_rs.plan.time_scaled`` of another plan.
+
+    The plan of ``base`` slowed (or sped up) uniformly to the shortest duration whose
+    feedforward with the model ``params`` meets ``limits`` (the scenario's ``[limits]``; ``F1``,
+    ``F2``, ``T`` not given are unlimited, ``phi`` is the deflection limit).
+    """
+
+    base: BasePlanSpec
+    params: RobotParams
+    limits: Limits
+
+    @property
+    def kind(self) -> str:
+        """The kind of the plan that is scaled."""
+        return self.base.kind
+
+    def build(self) -> Trajectory:
+        """The time-scaled plan as a :class:`ppr_rs.Trajectory`."""
+        lim = tuple(
+            math.inf if v is None else v for v in (self.limits.F1, self.limits.F2, self.limits.T)
+        )
+        return time_scaled(self.base.build(), self.params, lim, max_deflection=self.limits.phi)
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML-ready description (the base plan's, with ``time_scale_to_limits = true``)."""
+        return {**self.base.to_dict(), "time_scale_to_limits": True}
+
+
+PlanSpec = RestToRestPlan | WaypointsPlan | ThroughPlan | TimeScaledPlan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -247,7 +321,7 @@ class Scenario:
 
     Attributes
     ----------
-    plan : RestToRestPlan or WaypointsPlan
+    plan : RestToRestPlan, WaypointsPlan, ThroughPlan or TimeScaledPlan
         The flat-output plan.
     controllers : tuple of PassivitySpec / FlatnessSpec
         One or more controllers, each with a unique label (file names, report keys).
@@ -525,8 +599,9 @@ _TOP_KEYS = (
     "actuator",
 )
 _PLAN_KEYS = {
-    "rest_to_rest": ("kind", "start", "goal", "t0", "t1", "profile"),
-    "waypoints": ("kind", "points", "times", "profile"),
+    "rest_to_rest": ("kind", "start", "goal", "t0", "t1", "profile", "time_scale_to_limits"),
+    "waypoints": ("kind", "points", "times", "profile", "time_scale_to_limits"),
+    "through": ("kind", "points", "times", "velocities", "time_scale_to_limits"),
 }
 _CONTROLLER_KEYS = {
     "pbc": ("kind", "lam", "kv"),
@@ -561,11 +636,22 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
     plant = None if plant_tab is None else _params(plant_tab, params, "plant")
 
     x0 = _x0(top)
-    plan = _plan(top)
+    lim_tab = top.table("limits")
+    limits = None
+    if lim_tab is not None:
+        lim_tab.allow(*_LIMIT_KEYS)
+        vals = {
+            k: lim_tab.number(k, positive=True) for k in ("F1", "F2", "T", "phi") if lim_tab.has(k)
+        }
+        lim_tab.finish()
+        limits = Limits(**vals)
+    plan = _plan(top, params, limits)
     try:
         traj = plan.build()
     except (TypeError, ValueError) as exc:
         raise ScenarioError("plan", str(exc)) from None
+    except ImportError as exc:
+        raise ScenarioError("plan.kind", str(exc)) from None
 
     ctrl_tab = top.table("controllers")
     if ctrl_tab is None:
@@ -591,15 +677,6 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
         dist_tab.finish()
         disturbance = Disturbance(**fields)
 
-    lim_tab = top.table("limits")
-    limits = None
-    if lim_tab is not None:
-        lim_tab.allow(*_LIMIT_KEYS)
-        vals = {
-            k: lim_tab.number(k, positive=True) for k in ("F1", "F2", "T", "phi") if lim_tab.has(k)
-        }
-        lim_tab.finish()
-        limits = Limits(**vals)
     digital = parse_digital(top)
     if digital is not None:
         try:
@@ -658,14 +735,14 @@ def _x0(top: Table) -> tuple[float, ...] | Literal["matched"]:
     return vector("x0", value, 8)
 
 
-def _plan(top: Table) -> PlanSpec:
+def _plan(top: Table, params: RobotParams, limits: Limits | None) -> PlanSpec:
     tab = top.table("plan")
     if tab is None:
         top.fail("plan", "required table is missing")
     kind = tab.string("kind")
     if kind in _PLAN_KEYS:
         tab.allow(*_PLAN_KEYS[kind])
-    plan: PlanSpec
+    plan: BasePlanSpec
     if kind == "rest_to_rest":
         start = tab.vector("start", 3)
         goal = tab.vector("goal", 3)
@@ -677,30 +754,59 @@ def _plan(top: Table) -> PlanSpec:
             start=_xyz(start), goal=_xyz(goal), t0=t0, t1=t1, profile=_profile(tab)
         )
     elif kind == "waypoints":
-        pts_raw = tab.get("points")
-        if not isinstance(pts_raw, list) or len(pts_raw) < 2:
-            tab.fail(
-                "points",
-                "expected an array of at least 2 points [xB, "
-                f"yB, theta2], got {type_name(pts_raw)}"
-                + (f" of length {len(pts_raw)}" if isinstance(pts_raw, list) else ""),
-            )
-        points = tuple(
-            _xyz(vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw)
-        )
-        times_raw = tab.get("times")
-        times = vector(tab.key("times"), times_raw, len(points))
-        for i in range(1, len(times)):
-            if not times[i] > times[i - 1]:
-                raise ScenarioError(
-                    f"{tab.key('times')}[{i}]",
-                    f"times must increase, got {times[i]:g} after {times[i - 1]:g}",
-                )
+        points, times = _points_times(tab)
         plan = WaypointsPlan(points=points, times=times, profile=_profile(tab))
+    elif kind == "through":
+        points, times = _points_times(tab)
+        velocities = None
+        if tab.has("velocities"):
+            raw = tab.get("velocities")
+            n_int = len(points) - 2
+            if not isinstance(raw, list) or len(raw) != n_int:
+                tab.fail(
+                    "velocities",
+                    f"expected an array of {n_int} rates [xB_dot, yB_dot, theta2_dot], one per "
+                    f"interior point, got {type_name(raw)}"
+                    + (f" of length {len(raw)}" if isinstance(raw, list) else ""),
+                )
+            velocities = tuple(
+                _xyz(vector(f"{tab.key('velocities')}[{i}]", v, 3)) for i, v in enumerate(raw)
+            )
+        plan = ThroughPlan(points=points, times=times, velocities=velocities)
     else:
-        tab.fail("kind", f'expected "rest_to_rest" or "waypoints", got {kind!r}')
+        tab.fail("kind", f'expected "rest_to_rest", "waypoints" or "through", got {kind!r}')
+    scale = False
+    if tab.has("time_scale_to_limits"):
+        scale = tab.get("time_scale_to_limits")
+        if not isinstance(scale, bool):
+            tab.fail("time_scale_to_limits", f"expected true or false, got {type_name(scale)}")
     tab.finish()
-    return plan
+    if not scale:
+        return plan
+    if limits is None or all(getattr(limits, k) is None for k in _LIMIT_KEYS):
+        tab.fail("time_scale_to_limits", "needs a [limits] table with F1, F2, T and/or phi")
+    return TimeScaledPlan(base=plan, params=params, limits=limits)
+
+
+def _points_times(tab: Table) -> tuple[tuple[tuple[float, float, float], ...], tuple[float, ...]]:
+    pts_raw = tab.get("points")
+    if not isinstance(pts_raw, list) or len(pts_raw) < 2:
+        tab.fail(
+            "points",
+            "expected an array of at least 2 points [xB, "
+            f"yB, theta2], got {type_name(pts_raw)}"
+            + (f" of length {len(pts_raw)}" if isinstance(pts_raw, list) else ""),
+        )
+    points = tuple(_xyz(vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw))
+    times_raw = tab.get("times")
+    times = vector(tab.key("times"), times_raw, len(points))
+    for i in range(1, len(times)):
+        if not times[i] > times[i - 1]:
+            raise ScenarioError(
+                f"{tab.key('times')}[{i}]",
+                f"times must increase, got {times[i]:g} after {times[i - 1]:g}",
+            )
+    return points, times
 
 
 def _profile(tab: Table) -> Profile:
