@@ -457,8 +457,9 @@ def animate(
 
     Notes
     -----
-    Size: the GIF uses one 64-colour palette; the paper's two-controller 40 s run at
-    ``fps=15, speed=4`` (``ppr-rs paper --animate``) is well under 3 MB.
+    Size: the GIF uses one 64-colour palette, 259 x 259 pixels per panel by default; the
+    paper's two-controller 40 s run at ``fps=20, speed=4`` (``ppr-rs paper --animate``, 201
+    frames) is about 0.8 MB, at the default ``fps=30`` about 1.1 MB.
     """
     target = Path(check_instance("path", path, (str, os.PathLike), "a file name"))
     suffix = target.suffix.lower()
