@@ -220,3 +220,33 @@ def test_paper_animate_writes_paper_gif_with_both_controllers(
     assert "paper.gif" in capsys.readouterr().out
     n, (w, h) = _frames(out / "paper.gif")
     assert n == 3 and w == 2 * h
+
+
+FAKE_FFMPEG = """#!{python}
+import sys
+data = sys.stdin.buffer.read()
+with open(sys.argv[-1], "w") as fh:
+    fh.write(" ".join(sys.argv[1:-1]) + "\\n" + str(len(data)))
+"""
+
+
+def test_mp4_goes_through_ffmpeg_when_present(
+    tmp_path: Path, runs: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A stand-in ``ffmpeg`` records its arguments and the raw frames it was piped."""
+    import sys
+
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    fake = bindir / "ffmpeg"
+    fake.write_text(FAKE_FFMPEG.format(python=sys.executable))
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bindir}{os.pathsep}{os.environ['PATH']}")
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    out = plotting.animate(runs["pbc"], outdir / "run.mp4", fps=5, speed=1.0, **OPTS)
+    args, nbytes = out.read_text().splitlines()
+    assert "-f mp4" in args and "yuv420p" in args
+    # 11 frames of 100 x 100 RGBA pixels.
+    assert int(nbytes) == 11 * 100 * 100 * 4
+    assert [p.name for p in outdir.iterdir()] == ["run.mp4"]

@@ -404,7 +404,7 @@ def _write_mp4(anim: RobotAnimation, tmp: Path) -> None:
 
     writer = FFMpegWriter(
         fps=anim.fps,  # type: ignore[arg-type]
-        extra_args=["-f", "mp4", "-pix_fmt", "yuv420p"],
+        extra_args=["-f", "mp4"],
     )
     with writer.saving(anim.fig, str(tmp), dpi=anim.fig.dpi):
         for i in range(anim.n_frames):
