@@ -100,6 +100,7 @@ def test_exact_tracking_from_matched_initial_conditions(idx: int, ctrl_kind: str
 
 def test_two_points_is_a_rest_to_rest_step() -> None:
     traj = plan.through([(0, 0, 0), (1, 2, 3)], [0.0, 2.0])
+    assert plan.through([(0, 0, 0), (1, 2, 3)], [0.0, 2.0], velocities=[]) == traj
     assert traj.coeffs.shape == (1, 3, 10)
     np.testing.assert_allclose(traj(1.0), [0.5, 1.0, 1.5], atol=1e-12)  # symmetric step
     # The unique degree-9 rest-to-rest step is the symmetric profile.

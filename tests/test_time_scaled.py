@@ -215,3 +215,24 @@ def test_time_scale_to_limits_errors_name_the_key(extra: str, limits: str, match
 
     with pytest.raises(ScenarioError, match=match):
         _limited(extra, limits)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    goal=st.tuples(finite(-2, 2), finite(-2, 2), finite(-3, 3)),
+    duration=finite(0.5, 20.0),
+    limit=st.tuples(finite(0.01, 10), finite(0.01, 10), finite(0.001, 1)),
+    phimax=st.one_of(st.none(), finite(0.001, 0.5)),
+)
+def test_any_moving_plan_is_timed_to_touch_its_tightest_limit(
+    goal: tuple[float, float, float],
+    duration: float,
+    limit: tuple[float, float, float],
+    phimax: float | None,
+) -> None:
+    traj = plan.rest_to_rest((0.0, 0.0, 0.0), goal, 1.0, 1.0 + duration)
+    if max(traj.feedforward(P).peaks().values()) < 1e-9:
+        return  # hypothesis may draw a goal at the start
+    out = plan.time_scaled(traj, P, limit, max_deflection=phimax)
+    ratios = _dense_ratios(out, limit, phimax)
+    assert 1.0 - 1e-4 <= np.max(ratios) <= 1.0 + 1e-6

@@ -68,6 +68,8 @@ def check_inputs(
         vel = real_array(
             "velocities", velocities, finite=False, what="interior velocities (k - 2, 3)"
         )
+        if n_int == 0 and vel.size == 0:
+            return pts, tms, None  # two points: no interior rates to give
         if vel.shape != (n_int, 3):
             raise ValueError(
                 f"velocities must have shape ({n_int}, 3), one row (xB_dot [m/s], yB_dot [m/s], "
