@@ -224,9 +224,12 @@ def build_report(
         "effort_l2": float(np.sqrt(_trapezoid(np.sum(u_ff**2, axis=1), ff.t))),
         "t": [float(ff.t[0]), float(ff.t[-1])],
     }
+    if scenario.plan.to_dict().get("time_scale_to_limits"):
+        ff_entry["plan_breaks"] = scenario.trajectory().breaks.tolist()
     if scenario.limits is not None:
         ff_entry["limits"] = scenario.limits.to_dict()
         ff_entry["exceeded"] = scenario.limits.check(peaks)
+        ff_entry["margin"] = limit_margins(peaks, scenario.limits.to_dict())
     report["feedforward"] = ff_entry
 
     comparison: dict[str, Any] = {}
@@ -390,9 +393,23 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             f"{_vec(p)} at {_given(t)} s"
             for p, t in zip(plan["points"], plan["times"], strict=True)
         )
+        if plan["kind"] == "through":
+            vel = plan.get("velocities")
+            lines.append(
+                "- Plan: C4 spline (degree 9) through (xB [m], yB [m], theta2 [rad]), at rest "
+                f"only at its ends: {pts}"
+                + ("; interior rates " + ", ".join(_vec(v) for v in vel) + "." if vel else ".")
+            )
+        else:
+            lines.append(
+                "- Plan: waypoint tour of (xB [m], yB [m], "
+                f"theta2 [rad]), at rest at each point: {pts}."
+            )
+    if plan.get("time_scale_to_limits") and "plan_breaks" in report["feedforward"]:
+        breaks = ", ".join(_given(b) for b in report["feedforward"]["plan_breaks"])
         lines.append(
-            "- Plan: waypoint tour of (xB [m], yB [m], "
-            f"theta2 [rad]), at rest at each point: {pts}."
+            "- Time-scaled to the limits (`time_scale_to_limits`): uniformly to the shortest "
+            f"duration whose feedforward meets them; the plan's times become {breaks} s."
         )
     x0 = scen["x0"]
     x0_text = (
@@ -453,7 +470,10 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     if "limits" in ff:
         for k, lim in ff["limits"].items():
             flag = "EXCEEDS" if ff["exceeded"][k] else "within"
-            lines.append(f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)}.")
+            ratio = limit_margins(pk, {k: lim})[k]
+            lines.append(
+                f"- {k}: peak {fmt(pk[k])} {flag} the limit {_given(lim)} (peak/limit {ratio:.3g})."
+            )
     lines.append("")
 
     lines += ["## Results", ""]
@@ -554,3 +574,22 @@ def write_report(report: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> 
     with atomic_file(mpath) as tmp:
         tmp.write_text(md, encoding="utf-8")
     return jpath, mpath
+
+
+def limit_margins(peaks: Mapping[str, float], limits: Mapping[str, float]) -> dict[str, float]:
+    """Peak-to-limit ratio of each limited quantity (``> 1``: the plan asks too much).
+
+    Parameters
+    ----------
+    peaks : mapping
+        Peak magnitudes, e.g. :meth:`ppr_rs.plan.Feedforward.peaks` (``F1``, ``F2`` [N],
+        ``T`` [N·m], ``phi`` [rad]).
+    limits : mapping
+        The limits that are set, same names and units (each > 0).
+
+    Returns
+    -------
+    dict
+        ``{name: peak / limit}`` for every name in ``limits``.
+    """
+    return {k: float(peaks[k]) / float(lim) for k, lim in limits.items()}
