@@ -17,12 +17,20 @@ Study design (the defaults; see ``StudyConfig``):
 * initial state around the scenario's ``x0`` (the paper's ``(0.4, 0.4, 0.6, 0.6, 0, 0, 0, 0)``):
   xB, yB uniform in ± 0.1 m and theta, theta2 uniform in ± 0.1 rad, rates as given, in every
   condition;
-* uncertainty level L: each of M, m, l, I, K independently uniform in nominal × [1 - L, 1 + L];
+* uncertainty level L: each of M, m, l, I, K independently uniform in nominal × [1 - L,
+  1 + L];
 * disturbance level A (nominal plant): constant biases on F1, F2 uniform in ±A N and on T in
   ±A/2 N·m, steps on F1, F2 of amplitude uniform in ±A N at a time uniform over the planned motion
   ([10, 30] s for the paper), and a sinusoidal torque of amplitude uniform in [0, A/2] N·m,
   frequency uniform in [0.5, 5] rad/s and phase uniform in [0, 2 pi) rad;
+* the digital-hardware sweeps (:mod:`ppr_rs.robustness_hardware`), on the same ``hw_n``
+  samples (±10 % parametric uncertainty) in every cell: control rate 1000 .. 20 Hz with one
+  period of delay; encoder noise up to 3 mrad (and mm) with differenced velocities at 500 Hz;
+  input limits from 2x down to 0.25x each controller's unconstrained peaks at 500 Hz; per
+  controller the lowest rate, highest noise and tightest limit at which success stays >= 95 %;
 * success: the sample did not diverge and ``final_error <= 0.01``.
+
+``--sweeps`` selects sweeps (``uncertainty,disturbance,rate,noise,limits``).
 
 The pieces shared with other studies (configuration base, paired statistics, atomic outputs, the
 CLI skeleton) live in :mod:`ppr_rs.study`; the report in :mod:`ppr_rs.robustness_report`, the
@@ -46,7 +54,16 @@ import numpy.typing as npt
 from .control import FlatnessController, PassivityController
 from .monte_carlo import VALUE_METRICS, X0_NAMES, MCResult, monte_carlo, relative_ranges
 from .params import PARAM_NAMES, RobotParams
-from .robustness_figures import write_figures
+from .robustness_figures import write_figures, write_hardware_figures
+from .robustness_hardware import (
+    HW_SWEEPS,
+    SWEEP_INFO,
+    HardwareCell,
+    hardware_data,
+    run_hardware,
+    usable_rates,
+    validate_hardware,
+)
 from .robustness_report import report_data, write_report
 from .scenario import Scenario, load_scenario, paper_scenario
 from .study import (
@@ -71,15 +88,19 @@ from .study import (
 )
 
 __all__ = [
+    "CLASSIC_FIGURES",
     "OUTPUT_FILES",
     "QUICK",
+    "SWEEPS",
     "CellResult",
     "Condition",
+    "HardwareCell",
     "StudyConfig",
     "build_parser",
     "conditions",
     "config_from_args",
     "main",
+    "output_files",
     "paired_stats",
     "run_study",
     "study_controllers",
@@ -95,7 +116,20 @@ Controller = PassivityController | FlatnessController
 #: The two-sided sign test (kept under its historical private name too).
 _sign_test = sign_test
 
-#: Files the study writes.
+#: Every sweep of the study, in report order.
+SWEEPS: tuple[str, ...] = ("uncertainty", "disturbance", *HW_SWEEPS)
+
+#: The figures of the uncertainty and disturbance sweeps (written when either runs).
+CLASSIC_FIGURES: tuple[str, ...] = (
+    "uncertainty_distributions.png",
+    "disturbance_distributions.png",
+    "success_rate.png",
+    "error_bands_uncertainty.png",
+    "error_bands_disturbance.png",
+    "paired_ratio.png",
+)
+
+#: Files the study writes with every sweep (see :func:`output_files`).
 OUTPUT_FILES: tuple[str, ...] = (
     "report.md",
     "report.json",
@@ -105,6 +139,7 @@ OUTPUT_FILES: tuple[str, ...] = (
     "error_bands_uncertainty.png",
     "error_bands_disturbance.png",
     "paired_ratio.png",
+    *(SWEEP_INFO[s]["figure"] for s in HW_SWEEPS),
 )
 
 
@@ -141,6 +176,31 @@ class StudyConfig(StudyConfigBase):
         Section 5, ``ppr_rs.scenario.paper_scenario()``). Its first PBC and first flatness
         controller are compared (a kind it lacks takes the default gains); its ``[disturbance]``
         and ``[limits]`` are not used (the study draws its own disturbances).
+    sweeps : tuple of str
+        The sweeps to run, among ``SWEEPS`` (``"uncertainty"``, ``"disturbance"``, ``"rate"``,
+        ``"noise"``, ``"limits"``); the first two also need their levels.
+    hw_n : int
+        Samples per cell and controller of the hardware sweeps (rate, noise, limits).
+    hw_uncertainty : float
+        Parametric uncertainty half-width of the hardware sweeps, a fraction in [0, 1).
+    rates : tuple of float
+        Control rates of the rate sweep [Hz]; each period a whole number of RK4 steps.
+    rate_delay : int
+        Delay of the rate sweep [control periods].
+    noise_levels : tuple of float
+        Position noise standard deviations of the noise sweep [rad on theta, theta2; the same
+        number in m on xB, yB], rates from differenced positions.
+    noise_rate : float
+        Control rate of the noise sweep [Hz].
+    limit_factors : tuple of float
+        Input limits of the limits sweep as factors of the unconstrained peaks [–].
+    limit_rate : float
+        Control rate of the limits sweep [Hz].
+    limit_reference : {"own", "common"}
+        Peaks the limit factors multiply: each controller's own nominal closed-loop peaks, or
+        the larger of the two controllers' for both.
+    hw_delay : int
+        Delay of the noise and limits sweeps [control periods].
     """
 
     n: int = 500
@@ -150,14 +210,41 @@ class StudyConfig(StudyConfigBase):
     band_every: int = 50
     x0_spread: tuple[float, float] = (0.1, 0.1)
     scenario: Scenario = dataclasses.field(default_factory=paper_scenario)
+    sweeps: tuple[str, ...] = SWEEPS
+    hw_n: int = 200
+    hw_uncertainty: float = 0.10
+    rates: tuple[float, ...] = (1000.0, 500.0, 200.0, 100.0, 50.0, 20.0)
+    rate_delay: int = 1
+    noise_levels: tuple[float, ...] = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
+    noise_rate: float = 500.0
+    limit_factors: tuple[float, ...] = (2.0, 1.5, 1.0, 0.75, 0.5, 0.35, 0.25)
+    limit_rate: float = 500.0
+    limit_reference: str = "own"
+    hw_delay: int = 1
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first invalid field."""
         super().validate()
         _fractions("levels", self.levels, below_one=True)
         _fractions("disturbance_levels", self.disturbance_levels, below_one=False)
-        if not self.levels and not self.disturbance_levels:
-            raise ValueError("levels and disturbance_levels are both empty: nothing to study")
+        if not isinstance(self.sweeps, tuple):
+            raise TypeError(f"sweeps must be a tuple of names, got {type(self.sweeps).__name__}")
+        bad = [s for s in self.sweeps if s not in SWEEPS]
+        if bad:
+            raise ValueError(f"sweeps: unknown sweep {bad[0]!r}; choose from {', '.join(SWEEPS)}")
+        if {"uncertainty", "disturbance"} <= set(self.sweeps) and not (
+            self.levels or self.disturbance_levels
+        ):
+            raise ValueError(
+                "levels and disturbance_levels are both empty: nothing to study in the "
+                "uncertainty and disturbance sweeps (leave them out of sweeps to run only the "
+                "hardware sweeps)"
+            )
+        if not self.active_sweeps:
+            raise ValueError(
+                "nothing to study: no sweep selected (sweeps), or levels and disturbance_levels "
+                "both empty for the only sweeps selected"
+            )
         check_count("band_samples", self.band_samples, 0)
         check_count("band_every", self.band_every)
         spread = _fractions("x0_spread", self.x0_spread, below_one=False)
@@ -167,6 +254,23 @@ class StudyConfig(StudyConfigBase):
             raise TypeError(
                 f"scenario must be a ppr_rs.scenario.Scenario, got {type(self.scenario).__name__}"
             )
+        validate_hardware(self)
+
+    @property
+    def active_sweeps(self) -> tuple[str, ...]:
+        """The sweeps that will run: selected, and with levels to run."""
+        levels = {"uncertainty": self.levels, "disturbance": self.disturbance_levels}
+        return tuple(s for s in SWEEPS if s in self.sweeps and levels.get(s, (1,)))
+
+    @property
+    def n_hardware_cells(self) -> int:
+        """Cells of the hardware sweeps that will run."""
+        counts = {
+            "rate": len(usable_rates(self)),
+            "noise": len(self.noise_levels),
+            "limits": len(self.limit_factors),
+        }
+        return sum(counts[s] for s in HW_SWEEPS if s in self.active_sweeps)
 
     @property
     def t_final(self) -> float:
@@ -190,8 +294,25 @@ class StudyConfig(StudyConfigBase):
 
 
 QUICK = StudyConfig(
-    n=12, levels=(0.1, 0.5), disturbance_levels=(0.2,), band_samples=3, bootstrap=200
+    n=12,
+    levels=(0.1, 0.5),
+    disturbance_levels=(0.2,),
+    band_samples=3,
+    bootstrap=200,
+    hw_n=8,
+    rates=(500.0, 100.0, 20.0),
+    noise_levels=(1e-4, 3e-3),
+    limit_factors=(2.0, 0.25),
 )
+
+
+def output_files(cfg: StudyConfig) -> tuple[str, ...]:
+    """The files a study with ``cfg`` writes (the classic figures always, a hardware sweep's
+    figure when it runs)."""
+    skip = {SWEEP_INFO[s]["figure"] for s in HW_SWEEPS if s not in cfg.active_sweeps}
+    if not {"uncertainty", "disturbance"} & set(cfg.active_sweeps):
+        skip |= set(CLASSIC_FIGURES)
+    return tuple(f for f in OUTPUT_FILES if f not in skip)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,9 +349,9 @@ def conditions(cfg: StudyConfig, nominal: RobotParams | None = None) -> list[Con
             relative_ranges(centre, lev) if lev > 0 else dict(fixed),
             None,
         )
-        for lev in cfg.levels
+        for lev in (cfg.levels if "uncertainty" in cfg.active_sweeps else ())
     ]
-    for a in cfg.disturbance_levels:
+    for a in cfg.disturbance_levels if "disturbance" in cfg.active_sweeps else ():
         d = {
             "constant_F1": (-a, a),
             "constant_F2": (-a, a),
@@ -320,7 +441,8 @@ def run_study(cfg: StudyConfig, log: Callable[[str], None] = print) -> dict[str,
     Returns
     -------
     dict
-        ``cells`` (list of ``CellResult``), ``data`` (the JSON-ready report data), ``controllers``.
+        ``cells`` (list of ``CellResult``), ``hardware_cells`` (list of ``HardwareCell``),
+        ``data`` (the JSON-ready report data), ``controllers``.
     """
     t_start = time.perf_counter()
     ctrls, origin = study_controllers(cfg.scenario)
@@ -362,10 +484,13 @@ def run_study(cfg: StudyConfig, log: Callable[[str], None] = print) -> dict[str,
             )
         paired = {m: paired_stats(a, b, m, rng, cfg.bootstrap) for m in VALUE_METRICS}
         cells.append(CellResult(cond, runs, band_t, bands, paired))
+    hw_cells, peaks = run_hardware(cfg, ctrls, x0, threads, log, t_start)
+    hw_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x4857]))
+    hw = hardware_data(cfg, hw_cells, peaks, hw_rng)
     wall = time.perf_counter() - t_start
     log(f"[{wall:6.1f} s] simulations done")
-    data = report_data(cfg, cells, ctrls, origin, wall, threads, x0)
-    return {"cells": cells, "data": data, "controllers": ctrls}
+    data = report_data(cfg, cells, ctrls, origin, wall, threads, x0, hw)
+    return {"cells": cells, "hardware_cells": hw_cells, "data": data, "controllers": ctrls}
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -402,7 +527,10 @@ def build_parser(prog: str = "ppr-rs robustness") -> argparse.ArgumentParser:
         type=arg_positive_int,
         default=None,
         metavar="N",
-        help="samples per condition and controller (500)",
+        help=(
+            "samples per condition and controller (500), and per cell of the rate, noise and "
+            "limits sweeps unless --sweep-samples is given"
+        ),
     )
     p.add_argument("--seed", type=arg_seed, default=None, metavar="S", help="root seed (0)")
     p.add_argument(
@@ -422,8 +550,77 @@ def build_parser(prog: str = "ppr-rs robustness") -> argparse.ArgumentParser:
         metavar="AMPS",
         help="disturbance amplitudes A in N, comma-separated (0.05,0.2,0.5); '' for none",
     )
+    p.add_argument(
+        "--sweeps",
+        type=_arg_sweeps,
+        default=None,
+        metavar="LIST",
+        help=f"sweeps to run, comma-separated, among {','.join(SWEEPS)} (all)",
+    )
+    p.add_argument(
+        "--sweep-samples",
+        type=arg_positive_int,
+        default=None,
+        metavar="N",
+        help="samples per cell and controller of the rate, noise and limits sweeps (200)",
+    )
+    p.add_argument(
+        "--rates",
+        type=_arg_positive_list,
+        default=None,
+        metavar="HZ",
+        help="control rates of the rate sweep in Hz, comma-separated (1000,500,200,100,50,20)",
+    )
+    p.add_argument(
+        "--noise-levels",
+        type=_arg_noise_list,
+        default=None,
+        metavar="SIGMAS",
+        help="position noise levels in rad (and m), comma-separated (1e-5,3e-5,...,3e-3)",
+    )
+    p.add_argument(
+        "--limit-factors",
+        type=_arg_positive_list,
+        default=None,
+        metavar="FACTORS",
+        help="input limits as factors of the unconstrained peaks, comma-separated (2,...,0.25)",
+    )
+    p.add_argument(
+        "--limit-reference",
+        choices=("own", "common"),
+        default=None,
+        help="peaks the limit factors multiply: each controller's own (default) or the larger",
+    )
     p.add_argument("--quick", action="store_true", help="a tiny study (for tests)")
     return p
+
+
+def _arg_sweeps(text: str) -> tuple[str, ...]:
+    names = tuple(v for v in text.replace(" ", "").split(",") if v)
+    bad = [v for v in names if v not in SWEEPS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"expected sweeps among {','.join(SWEEPS)}, got {text!r}")
+    return tuple(s for s in SWEEPS if s in names)
+
+
+def _numbers(text: str, allow_zero: bool) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.replace(" ", "").split(",") if v)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
+    ok = all(math.isfinite(v) and (v > 0 or (allow_zero and v == 0)) for v in vals)
+    if not vals or not ok:
+        what = ">= 0" if allow_zero else "> 0"
+        raise argparse.ArgumentTypeError(f"expected finite numbers {what}, got {text!r}")
+    return vals
+
+
+def _arg_positive_list(text: str) -> tuple[float, ...]:
+    return _numbers(text, allow_zero=False)
+
+
+def _arg_noise_list(text: str) -> tuple[float, ...]:
+    return _numbers(text, allow_zero=True)
 
 
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
@@ -440,6 +637,7 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     changes: dict[str, Any] = {}
     if args.n is not None:
         changes["n"] = args.n
+        changes["hw_n"] = args.n  # unless --sweep-samples says otherwise, below
     if args.seed is not None:
         changes["seed"] = args.seed
     if args.threads is not None:
@@ -448,6 +646,16 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
         changes["levels"] = args.levels
     if args.disturbance_levels is not None:
         changes["disturbance_levels"] = args.disturbance_levels
+    for opt, field in (
+        ("sweeps", "sweeps"),
+        ("sweep_samples", "hw_n"),
+        ("rates", "rates"),
+        ("noise_levels", "noise_levels"),
+        ("limit_factors", "limit_factors"),
+        ("limit_reference", "limit_reference"),
+    ):
+        if getattr(args, opt, None) is not None:
+            changes[field] = getattr(args, opt)
     if getattr(args, "scenario", None) is not None:
         changes["scenario"] = load_scenario(args.scenario)
     try:
@@ -458,25 +666,30 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
 
 def _job(args: argparse.Namespace, command: str) -> StudyJob:
     cfg = config_from_args(args)
-    n_cond = len(cfg.levels) + len(cfg.disturbance_levels)
+    n_cond = len(conditions(cfg))
+    n_hw = cfg.n_hardware_cells
     scen = cfg.scenario
     where = f"scenario {scen.name!r} ({scen.source})" if scen.source else "the paper's scenario"
     announce = (
-        f"robustness study on {where}: {n_cond} conditions x 2 controllers x {cfg.n} samples "
-        f"({cfg.t_final:g} s, dt {cfg.dt:g} s), seed {cfg.seed}"
+        f"robustness study on {where}: {n_cond} conditions x 2 controllers x {cfg.n} samples"
+        + (f", {n_hw} hardware cells x 2 controllers x {cfg.hw_n} samples" if n_hw else "")
+        + f" ({cfg.t_final:g} s, dt {cfg.dt:g} s), seed {cfg.seed}"
     )
+    outputs = output_files(cfg)
 
     def produce(outdir: Path, log: Callable[[str], None]) -> list[str]:
         study = run_study(cfg, log=log)
-        write_figures(study["cells"], cfg, outdir)
+        if n_cond:
+            write_figures(study["cells"], cfg, outdir)
+        write_hardware_figures(study["hardware_cells"], cfg, outdir)
         write_report(study["data"], outdir, command)
         lines = ["  " + note for note in study["data"]["notes"]]
         for f in study["data"]["findings"]:
-            if f["aspect"] in ("divergence", "success", "rms_error", "sensitivity"):
+            if f["aspect"] in ("divergence", "success", "rms_error", "sensitivity", "threshold"):
                 lines.append("  " + f["text"])
         return lines
 
-    return StudyJob(announce=announce, produce=produce, outputs=OUTPUT_FILES)
+    return StudyJob(announce=announce, produce=produce, outputs=outputs)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,8 +25,17 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .robustness import CellResult, StudyConfig
+    from .robustness_hardware import HardwareCell
 
-__all__ = ["BOX_CONVENTION", "DIST_XLABEL", "ERROR_METRICS", "figures", "write_figures"]
+__all__ = [
+    "BOX_CONVENTION",
+    "DIST_XLABEL",
+    "ERROR_METRICS",
+    "figures",
+    "hardware_figures",
+    "write_figures",
+    "write_hardware_figures",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -236,3 +245,73 @@ def _nanq(e: FloatArray, q: float) -> FloatArray:
     if np.any(cols):
         out[cols] = np.nanquantile(e[:, cols], q, axis=0)
     return out
+
+
+def hardware_figures(cells: list[HardwareCell], cfg: StudyConfig) -> dict[str, Figure]:
+    """One figure per hardware sweep that ran (``sweep_rate.png``, ``sweep_noise.png``,
+    ``sweep_limits.png``): success rate (left) and rms_error median (solid) and 95th percentile
+    (dashed) over the non-diverged samples (right) against the swept quantity, both controllers;
+    log x axes (a noise level of 0 is drawn at the left edge, marked), log error axis."""
+    from matplotlib.figure import Figure
+
+    from .robustness_hardware import HW_SWEEPS, SWEEP_INFO, THRESHOLD_RATE
+
+    out: dict[str, Figure] = {}
+    for sweep in HW_SWEEPS:
+        sel = sorted((c for c in cells if c.sweep == sweep), key=lambda c: c.level)
+        if not sel:
+            continue
+        info = SWEEP_INFO[sweep]
+        x = np.array([c.level for c in sel], dtype=np.float64)
+        pos = x[x > 0]
+        zero_at = float(pos.min()) / 3.0 if pos.size else 1.0
+        xs = np.where(x > 0, x, zero_at)
+        fig = Figure(figsize=(11, 4.2), layout="constrained")
+        ax_s, ax_e = fig.subplots(1, 2)
+        floored = False
+        for k in CONTROLLERS:
+            succ = [100 * success_rate(c.runs[k], cfg.success_tol) for c in sel]
+            ax_s.plot(xs, succ, "o-", color=COLORS[k], label=LABELS[k], gid=f"success_{k}")
+            med, p95 = [], []
+            for c in sel:
+                v = c.runs[k].metrics["rms_error"]
+                v = v[~c.runs[k].diverged & np.isfinite(v)]
+                floored = floored or reaches_floor(v)
+                med.append(max(float(np.quantile(v, 0.5)), ERROR_FLOOR) if v.size else np.nan)
+                p95.append(max(float(np.quantile(v, 0.95)), ERROR_FLOOR) if v.size else np.nan)
+            ax_e.plot(xs, med, "o-", color=COLORS[k], label=f"{LABELS[k]} median", gid=f"p50_{k}")
+            ax_e.plot(
+                xs, p95, "s--", color=COLORS[k], alpha=0.7, label=f"{LABELS[k]} p95", gid=f"p95_{k}"
+            )
+        ax_s.axhline(100 * THRESHOLD_RATE, color="0.4", lw=0.8, ls=":")
+        ax_s.set_ylim(-3, 103)
+        ax_s.set_ylabel("success rate [%]")
+        ax_e.set_ylabel(METRIC_LABELS["rms_error"])
+        ax_e.set_yscale("log")
+        if floored:
+            mark_error_floor(ax_e)
+        for ax in (ax_s, ax_e):
+            ax.set_xscale("log")
+            ax.set_xticks(xs)
+            ax.set_xticklabels(["0" if v == 0 else f"{v:g}" for v in x])
+            ax.minorticks_off()
+            ax.set_xlabel(info["axis"])
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+            if info["larger_is_easier"]:
+                ax.invert_xaxis()  # easiest on the left, as for noise
+        fig.suptitle(
+            f"{info['title']}: success (final_error ≤ {cfg.success_tol:g}, not diverged; dotted: "
+            f"{100 * THRESHOLD_RATE:g} %) and rms_error, n = {cfg.hw_n} per point"
+        )
+        out[info["figure"]] = fig
+    return out
+
+
+def write_hardware_figures(cells: list[HardwareCell], cfg: StudyConfig, outdir: Path) -> None:
+    """Write the hardware sweeps' figures into ``outdir`` (PNG, 110 dpi)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    for name, fig in hardware_figures(cells, cfg).items():
+        FigureCanvasAgg(fig)
+        fig.savefig(outdir / name, dpi=110)

@@ -10,7 +10,8 @@ study:
   :func:`check_seed`, :func:`check_threads`, :func:`check_positive`) and ``argparse`` types
   (:func:`arg_positive_int`, :func:`arg_seed`, :func:`arg_percentages`, :func:`arg_amplitudes`);
 * paired statistics: :func:`paired_stats` (median ratio with a bootstrap interval, win fractions,
-  :func:`sign_test`), :func:`success_rate`, :func:`same_samples` (the common-random-numbers
+  :func:`sign_test`), :func:`paired_success` (the paired difference of success rates with a
+  bootstrap interval), :func:`success_rate`, :func:`same_samples` (the common-random-numbers
   check) and :func:`error_bands` (full trajectories of a few samples for time-resolved figures);
 * outputs: :func:`jsonable`, :func:`write_json`, :func:`write_text` (atomic single files),
   :func:`fmt` and :func:`pct` (report numbers), and :func:`run_cli`, the command-line skeleton:
@@ -62,6 +63,7 @@ __all__ = [
     "fmt",
     "jsonable",
     "paired_stats",
+    "paired_success",
     "pct",
     "resolve_threads",
     "run_cli",
@@ -296,6 +298,50 @@ def paired_stats(
     return out
 
 
+def paired_success(
+    a: MCResult, b: MCResult, tol: float, rng: np.random.Generator, n_boot: int = 1000
+) -> dict[str, Any]:
+    """Paired difference of the success rates of two runs on the same samples.
+
+    Parameters
+    ----------
+    a, b : MCResult
+        Runs of two controllers with identical samples (``a`` the reference, PBC in the study).
+    tol : float
+        Success tolerance on ``final_error`` (as :func:`success_rate`).
+    rng : numpy.random.Generator
+        For the bootstrap.
+    n_boot : int
+        Bootstrap resamples.
+
+    Returns
+    -------
+    dict
+        ``diff`` (success rate of ``b`` minus that of ``a``, a fraction in [-1, 1]), ``ci`` its
+        95 % bootstrap interval over the samples (resampling the pairs), ``only_a`` and
+        ``only_b`` (samples where only that run succeeded) and ``sign_test_p`` on those.
+    """
+    sa, sb = _successes(a, tol), _successes(b, tol)
+    d = sb.astype(np.float64) - sa.astype(np.float64)
+    idx = rng.integers(0, d.size, size=(n_boot, d.size))
+    lo, hi = np.quantile(np.mean(d[idx], axis=1), [0.025, 0.975])
+    only_a, only_b = int(np.sum(sa & ~sb)), int(np.sum(sb & ~sa))
+    return {
+        "diff": float(np.mean(d)),
+        "ci": [float(lo), float(hi)],
+        "only_a": only_a,
+        "only_b": only_b,
+        "sign_test_p": sign_test(only_b, only_a),
+    }
+
+
+def _successes(mc: MCResult, tol: float) -> npt.NDArray[np.bool_]:
+    ok: npt.NDArray[np.bool_] = ~mc.diverged & (
+        np.nan_to_num(mc.metrics["final_error"], nan=np.inf) <= tol
+    )
+    return ok
+
+
 def sign_test(wins: int, losses: int) -> float:
     """Two-sided exact binomial sign test p-value (ties dropped); NaN without any pair."""
     m = wins + losses
@@ -314,8 +360,7 @@ def sign_test(wins: int, losses: int) -> float:
 
 def success_rate(mc: MCResult, tol: float) -> float:
     """Fraction of samples that did not diverge and ended within ``tol`` of the goal."""
-    ok = ~mc.diverged & (np.nan_to_num(mc.metrics["final_error"], nan=np.inf) <= tol)
-    return float(np.mean(ok))
+    return float(np.mean(_successes(mc, tol)))
 
 
 def same_samples(a: MCResult, b: MCResult) -> bool:
