@@ -670,10 +670,12 @@ def _job(args: argparse.Namespace, command: str) -> StudyJob:
     n_hw = cfg.n_hardware_cells
     scen = cfg.scenario
     where = f"scenario {scen.name!r} ({scen.source})" if scen.source else "the paper's scenario"
+    parts = [f"{n_cond} conditions x 2 controllers x {cfg.n} samples"] if n_cond else []
+    if n_hw:
+        parts.append(f"{n_hw} hardware cells x 2 controllers x {cfg.hw_n} samples")
     announce = (
-        f"robustness study on {where}: {n_cond} conditions x 2 controllers x {cfg.n} samples"
-        + (f", {n_hw} hardware cells x 2 controllers x {cfg.hw_n} samples" if n_hw else "")
-        + f" ({cfg.t_final:g} s, dt {cfg.dt:g} s), seed {cfg.seed}"
+        f"robustness study on {where}: {', '.join(parts)} "
+        f"({cfg.t_final:g} s, dt {cfg.dt:g} s), seed {cfg.seed}"
     )
     outputs = output_files(cfg)
 
