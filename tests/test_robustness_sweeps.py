@@ -60,7 +60,7 @@ def test_quick_run_writes_three_figures_and_sections(quick: Path) -> None:
         assert f"]({robustness_hardware.SWEEP_INFO[sweep]['figure']})" in md
     data = _report(quick)
     assert data["conditions"] == []
-    assert set(data["hardware_sweeps"]) == {*HW, "limit_peaks", "limit_base"}
+    assert set(data["hardware_sweeps"]) == {*HW, "baseline", "limit_peaks", "limit_base"}
     thresholds = [f for f in data["findings"] if f["aspect"] == "threshold"]
     assert [f["sweep"] for f in thresholds] == list(HW)
     for f in thresholds:
@@ -106,6 +106,14 @@ def test_thresholds_match_the_success_tables(quick: Path) -> None:
                 idx = i
             t = d["thresholds"][k]
             assert t["index"] == idx
+            base = data["hardware_sweeps"]["baseline"][k]["success_rate"]
+            rel = -1
+            for i, s in enumerate(succ):
+                if s < 0.95 * base:
+                    break
+                rel = i
+            assert t["relative"]["index"] == rel
+            assert t["relative"]["baseline_success_rate"] == base
             assert t["level"] == (rows[idx]["level"] if idx >= 0 else None)
             if idx >= 0:
                 assert t["paired_rms_error"] == rows[idx]["paired_rms_error"]
@@ -126,7 +134,8 @@ def test_threshold_stops_at_the_first_shortfall() -> None:
 def test_common_random_numbers(study: dict[str, Any]) -> None:
     cfg = study["cfg"]
     cells = study["hardware_cells"]
-    assert [c.sweep for c in cells] == ["rate"] * 3 + ["noise"] * 2 + ["limits"] * 2
+    sweeps = ["baseline"] + ["rate"] * 3 + ["noise"] * 2 + ["limits"] * 2
+    assert [c.sweep for c in cells] == sweeps
     ctrls = study["controllers"]
     plants, x0s, _ = sample_inputs(
         ctrls["pbc"],

@@ -250,8 +250,10 @@ def _nanq(e: FloatArray, q: float) -> FloatArray:
 def hardware_figures(cells: list[HardwareCell], cfg: StudyConfig) -> dict[str, Figure]:
     """One figure per hardware sweep that ran (``sweep_rate.png``, ``sweep_noise.png``,
     ``sweep_limits.png``): success rate (left) and rms_error median (solid) and 95th percentile
-    (dashed) over the non-diverged samples (right) against the swept quantity, both controllers;
-    log x axes (a noise level of 0 is drawn at the left edge, marked), log error axis."""
+    (dashed) over the non-diverged samples (right) against the swept quantity, both controllers,
+    with the continuous law on the same samples (the ``"baseline"`` cell, dash-dotted) for
+    reference; log x axes (a noise level of 0 is drawn at the left edge, marked), log error
+    axis."""
     from matplotlib.figure import Figure
 
     from .robustness_hardware import HW_SWEEPS, SWEEP_INFO, THRESHOLD_RATE
@@ -283,6 +285,30 @@ def hardware_figures(cells: list[HardwareCell], cfg: StudyConfig) -> dict[str, F
             ax_e.plot(
                 xs, p95, "s--", color=COLORS[k], alpha=0.7, label=f"{LABELS[k]} p95", gid=f"p95_{k}"
             )
+        base = next((c for c in cells if c.sweep == "baseline"), None)
+        for k in CONTROLLERS if base is not None else ():
+            assert base is not None
+            mc = base.runs[k]
+            v = mc.metrics["rms_error"][~mc.diverged]
+            ax_s.axhline(
+                100 * success_rate(mc, cfg.success_tol),
+                color=COLORS[k],
+                lw=1.0,
+                ls="-.",
+                alpha=0.6,
+                label=f"{LABELS[k]}, continuous law",
+                gid=f"baseline_{k}",
+            )
+            if v.size:
+                ax_e.axhline(
+                    max(float(np.median(v)), ERROR_FLOOR),
+                    color=COLORS[k],
+                    lw=1.0,
+                    ls="-.",
+                    alpha=0.6,
+                    label=f"{LABELS[k]} median, continuous law",
+                    gid=f"baseline_{k}",
+                )
         ax_s.axhline(100 * THRESHOLD_RATE, color="0.4", lw=0.8, ls=":")
         ax_s.set_ylim(-3, 103)
         ax_s.set_ylabel("success rate [%]")

@@ -260,7 +260,7 @@ def _run_cell(
     the same samples (``sample_inputs``) one by one with ``simulate``, the noise of sample ``i``
     from its own seed, and the same metrics (``ppr_rs.metrics.compute`` on every RK4 step).
     """
-    if _monte_carlo_has_hardware():
+    if not settings or _monte_carlo_has_hardware():
         run: Callable[..., MCResult] = monte_carlo
         return run(
             ctrl,
@@ -324,7 +324,9 @@ def run_hardware(
     Returns
     -------
     cells : list of HardwareCell
-        In sweep order, each sweep from its easiest level to its hardest.
+        First the ``"baseline"`` cell (the continuous law on the same samples, exact states,
+        no limits; level NaN), then in sweep order each sweep from its easiest level to its
+        hardest (none when no hardware sweep runs).
     peaks : dict
         :func:`reference_peaks` (empty when the limits sweep is not run).
     """
@@ -335,6 +337,18 @@ def run_hardware(
     plant = relative_ranges(centre, cfg.hw_uncertainty) if cfg.hw_uncertainty > 0 else centre
     plan = [(s, lev) for s in sweeps for lev in _levels(cfg, s)]
     cells: list[HardwareCell] = []
+    if plan:  # the baseline: the continuous law on exact states, unlimited, same samples
+        runs0 = {name: _run_cell(ctrl, cfg, plant, x0, {}, threads) for name, ctrl in ctrls.items()}
+        log(
+            f"[{time.perf_counter() - t_start:6.1f} s] baseline (continuous law): "
+            + ", ".join(
+                f"{LABELS[k]} success {pct(success_rate(mc, cfg.success_tol))}"
+                for k, mc in runs0.items()
+            )
+        )
+        cells.append(
+            HardwareCell("baseline", math.nan, "continuous", {k: {} for k in ctrls}, runs0)
+        )
     batch = "batch engine" if _monte_carlo_has_hardware() else "one simulate per sample"
     for ci, (sweep, level) in enumerate(plan):
         settings = _settings(cfg, sweep, level, base)
@@ -391,6 +405,18 @@ def hardware_data(
 ) -> dict[str, Any]:
     """JSON-ready results of the hardware sweeps: per sweep its rows and thresholds."""
     out: dict[str, Any] = {}
+    base_cell = next((c for c in cells if c.sweep == "baseline"), None)
+    baseline: dict[str, Any] = {}
+    if base_cell is not None:
+        for k, mc in base_cell.runs.items():
+            rms = mc.summary()["metrics"]["rms_error"]
+            baseline[k] = {
+                "success_rate": success_rate(mc, cfg.success_tol),
+                "divergence_rate": mc.divergence_rate,
+                "rms_error_p50": rms["p50"],
+                "rms_error_p95": rms["p95"],
+            }
+        out["baseline"] = baseline
     for sweep in HW_SWEEPS:
         sel = [c for c in cells if c.sweep == sweep]
         if not sel:
@@ -418,7 +444,16 @@ def hardware_data(
         for k in CONTROLLERS:
             succ = [r["controllers"][k]["success_rate"] for r in rows]
             i = threshold(succ)
+            rel_rate = THRESHOLD_RATE * baseline[k]["success_rate"] if baseline else math.nan
+            j = threshold(succ, rel_rate) if baseline else -1
             thr[k] = {
+                "relative": {
+                    "baseline_success_rate": baseline[k]["success_rate"] if baseline else None,
+                    "success_rate": rel_rate,
+                    "index": j,
+                    "level": levels[j] if j >= 0 else None,
+                    "label": rows[j]["label"] if j >= 0 else None,
+                },
                 "index": i,
                 "level": levels[i] if i >= 0 else None,
                 "label": rows[i]["label"] if i >= 0 else None,
@@ -464,10 +499,20 @@ def threshold_text(sweep: str, d: dict[str, Any]) -> str:
     n_levels = len(d["rows"])
     for k in CONTROLLERS:
         t = d["thresholds"][k]
+        rel = t["relative"]
+        if rel["baseline_success_rate"] is None:
+            rel_text = ""
+        else:
+            rel_text = (
+                f" [relative to its continuous-time success on the same samples, "
+                f"{pct(rel['baseline_success_rate'])}: ≥ {pct(THRESHOLD_RATE)} of it "
+                + (f"down to {rel['label']}" if rel["index"] >= 0 else "nowhere")
+                + "]"
+            )
         if t["index"] < 0:
             parts.append(
                 f"{LABELS[k]}: none (success below {pct(THRESHOLD_RATE)} already at "
-                f"{d['rows'][0]['label']})"
+                f"{d['rows'][0]['label']}){rel_text}"
             )
             continue
         tail = " (every level tested)" if t["holds_at_every_level"] and n_levels > 1 else ""
@@ -476,7 +521,7 @@ def threshold_text(sweep: str, d: dict[str, Any]) -> str:
             f"{LABELS[k]}: {t['label']}{tail}; there, success flatness − PBC "
             f"{_ci(ps, 'diff', 'ci', signed=True)} points and median rms_error ratio flatness/PBC "
             f"{_ci(pr, 'median_ratio', 'ratio_ci')} (median paired difference "
-            f"{fmt(pr['median_diff'])})"
+            f"{fmt(pr['median_diff'])}){rel_text}"
         )
     return (
         f"{d['title']}: {d['threshold_name']} at which success stays ≥ {pct(THRESHOLD_RATE)} — "
@@ -512,7 +557,10 @@ def hardware_markdown(hw: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
         "state). A threshold is the last level, walking from the easiest, up to which the "
         f"success rate stays ≥ {pct(THRESHOLD_RATE)}; the paired comparison there is over the "
         "same samples (success difference with a 95 % bootstrap interval; rms_error median ratio "
-        "over the pairs where neither diverged, 95 % bootstrap interval).",
+        "over the pairs where neither diverged, 95 % bootstrap interval). In brackets, the same "
+        f"walk with the bar at {pct(THRESHOLD_RATE)} of the controller's own success with the "
+        "continuous law on the same samples (what the hardware costs, apart from the model "
+        "mismatch).",
         "",
     ]
     if "limit_peaks" in hw:
@@ -524,6 +572,18 @@ def hardware_markdown(hw: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
                 f"|T| {fmt(p[2])} N·m; limits at factor 1: {fmt(b[0])} N, {fmt(b[1])} N, "
                 f"{fmt(b[2])} N·m."
             )
+        lines.append("")
+    if "baseline" in hw:
+        lines.append(
+            "- Baseline, the continuous law of the paper on the same samples (exact states, no "
+            "limits): "
+            + "; ".join(
+                f"{LABELS[k]} success {pct(b['success_rate'])}, rms_error p50 / p95 "
+                f"{fmt(b['rms_error_p50'])} / {fmt(b['rms_error_p95'])}"
+                for k, b in hw["baseline"].items()
+            )
+            + "."
+        )
         lines.append("")
     lines += ["### Thresholds", ""]
     for s in sweeps:
