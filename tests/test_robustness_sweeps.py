@@ -158,6 +158,30 @@ def test_common_random_numbers(study: dict[str, Any]) -> None:
             assert c.settings["pbc"] == c.settings["flatness"]
 
 
+def test_both_controllers_read_the_same_noise(study: dict[str, Any]) -> None:
+    """In the noise sweep both controllers draw each sample's noise from the same stream; a
+    re-run of a sample on its own, from that stream, gives the reported metrics."""
+    cfg = study["cfg"]
+    noise = [c for c in study["hardware_cells"] if c.sweep == "noise"]
+    seeds = {c.runs[k].noise_seed for c in noise for k in ("pbc", "flatness")}
+    assert len(seeds) == 1
+    for c in noise:
+        for k, ctrl in study["controllers"].items():
+            mc = c.runs[k]
+            for i in (0, cfg.hw_n - 1):
+                kw = mc.sample_kwargs(i)
+                assert kw["noise_sample"] == i and kw["sensor"].noise_q == (c.level,) * 4
+                assert kw["sensor"].velocity == "difference"
+                res = ppr_rs.simulate(ctrl, t_final=mc.t_final, dt=mc.dt, **kw)
+                got = ppr_rs.metrics.compute(res)["rms_error"]
+                assert got == pytest.approx(mc.metrics["rms_error"][i], rel=1e-12, abs=0)
+                # another sample's stream gives another result: the check can tell them apart
+                kw["noise_sample"] = i + 1
+                res = ppr_rs.simulate(ctrl, t_final=mc.t_final, dt=mc.dt, **kw)
+                other = ppr_rs.metrics.compute(res)["rms_error"]
+                assert abs(other - got) > 1e-9 * got
+
+
 def test_limits_are_factors_of_each_controllers_peaks(study: dict[str, Any]) -> None:
     cfg = study["cfg"]
     peaks = study["data"]["hardware_sweeps"]["limit_peaks"]

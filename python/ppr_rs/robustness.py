@@ -211,7 +211,7 @@ class StudyConfig(StudyConfigBase):
     x0_spread: tuple[float, float] = (0.1, 0.1)
     scenario: Scenario = dataclasses.field(default_factory=paper_scenario)
     sweeps: tuple[str, ...] = SWEEPS
-    hw_n: int = 200
+    hw_n: int = 100
     hw_uncertainty: float = 0.10
     rates: tuple[float, ...] = (1000.0, 500.0, 200.0, 100.0, 50.0, 20.0)
     rate_delay: int = 1
@@ -562,7 +562,7 @@ def build_parser(prog: str = "ppr-rs robustness") -> argparse.ArgumentParser:
         type=arg_positive_int,
         default=None,
         metavar="N",
-        help="samples per cell and controller of the rate, noise and limits sweeps (200)",
+        help="samples per cell and controller of the rate, noise and limits sweeps (100)",
     )
     p.add_argument(
         "--rates",

@@ -26,22 +26,17 @@ PBC on the same samples at that level (:func:`ppr_rs.study.paired_stats` on ``rm
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from ._validate import STATE_BOUND, steps_for
 from .control import FlatnessController, PassivityController
 from .hardware import Actuator, Sensor
-from .metrics import METRIC_NAMES, compute
-from .monte_carlo import MCResult, monte_carlo, relative_ranges, sample_inputs
-from .params import RobotParams
+from .monte_carlo import MCResult, monte_carlo, relative_ranges
 from .sim import simulate
 from .study import (
     CONTROLLERS,
@@ -237,15 +232,6 @@ def _label(sweep: str, level: float) -> str:
     return f"{level:g} × peak"
 
 
-def _monte_carlo_has_hardware() -> bool:
-    return "control_rate" in inspect.signature(monte_carlo).parameters
-
-
-def _sample_seed(seed: int, i: int) -> int:
-    """The noise seed of sample ``i`` when samples are run one by one with ``simulate``."""
-    return int(np.random.SeedSequence([seed, i, 0x4857]).generate_state(1, np.uint64)[0])
-
-
 def _run_cell(
     ctrl: Controller,
     cfg: StudyConfig,
@@ -254,60 +240,20 @@ def _run_cell(
     settings: dict[str, Any],
     threads: int,
 ) -> MCResult:
-    """``cfg.hw_n`` samples of ``ctrl`` with the sampled-data ``settings``.
-
-    With a ``monte_carlo`` that takes the sampled-data keywords, the batch engine; otherwise
-    the same samples (``sample_inputs``) one by one with ``simulate``, the noise of sample ``i``
-    from its own seed, and the same metrics (``ppr_rs.metrics.compute`` on every RK4 step).
-    """
-    if not settings or _monte_carlo_has_hardware():
-        run: Callable[..., MCResult] = monte_carlo
-        return run(
-            ctrl,
-            n=cfg.hw_n,
-            seed=cfg.seed,
-            plant=plant,
-            x0=x0,
-            t_final=cfg.t_final,
-            dt=cfg.dt,
-            threads=threads,
-            progress=False,
-            **settings,
-        )
-    t0 = time.perf_counter()
-    plants, x0s, _ = sample_inputs(ctrl, cfg.hw_n, cfg.seed, plant, x0)
-
-    def one(i: int) -> dict[str, float | bool]:
-        res = simulate(
-            ctrl,
-            x0=x0s[i],
-            plant=RobotParams.from_array(plants[i]),
-            t_final=cfg.t_final,
-            dt=cfg.dt,
-            seed=_sample_seed(cfg.seed, i),
-            **settings,
-        )
-        return compute(res)
-
-    with ThreadPoolExecutor(max_workers=threads) as pool:  # simulate releases the GIL
-        rows = list(pool.map(one, range(cfg.hw_n)))
-    metrics: dict[str, npt.NDArray[Any]] = {
-        m: np.array([r[m] for r in rows], dtype=bool if m == "diverged" else np.float64)
-        for m in METRIC_NAMES
-    }
-    return MCResult(
-        metrics=metrics,
-        plant=plants,
-        x0=x0s,
-        disturbance=None,
-        seed=cfg.seed,
+    """``cfg.hw_n`` samples of ``ctrl`` with the sampled-data ``settings`` (none: the
+    continuous law), on the batch engine; the same samples and noise streams whatever the
+    controller (``seed=cfg.seed``)."""
+    return monte_carlo(
+        ctrl,
         n=cfg.hw_n,
-        controller="pbc" if isinstance(ctrl, PassivityController) else "flatness",
+        seed=cfg.seed,
+        plant=plant,
+        x0=x0,
         t_final=cfg.t_final,
         dt=cfg.dt,
-        n_steps=steps_for(cfg.t_final, cfg.dt),
-        state_bound=STATE_BOUND,
-        wall_time=time.perf_counter() - t0,
+        threads=threads,
+        progress=False,
+        **settings,
     )
 
 
@@ -349,7 +295,6 @@ def run_hardware(
         cells.append(
             HardwareCell("baseline", math.nan, "continuous", {k: {} for k in ctrls}, runs0)
         )
-    batch = "batch engine" if _monte_carlo_has_hardware() else "one simulate per sample"
     for ci, (sweep, level) in enumerate(plan):
         settings = _settings(cfg, sweep, level, base)
         runs: dict[str, MCResult] = {}
@@ -359,7 +304,7 @@ def run_hardware(
             log(
                 f"[{time.perf_counter() - t_start:6.1f} s] {ci + 1}/{len(plan)} {sweep} "
                 f"{_label(sweep, level)}: {LABELS[name]:8s} {cfg.hw_n} samples in "
-                f"{mc.wall_time:.1f} s ({batch}), {int(np.sum(mc.diverged))} diverged, success "
+                f"{mc.wall_time:.1f} s, {int(np.sum(mc.diverged))} diverged, success "
                 f"{pct(success_rate(mc, cfg.success_tol))}"
             )
         if not same_samples(runs["pbc"], runs["flatness"]):  # pragma: no cover - by design
