@@ -228,7 +228,7 @@ def _label(sweep: str, level: float) -> str:
     if sweep == "rate":
         return f"{level:g} Hz"
     if sweep == "noise":
-        return f"σ = {level:g}"
+        return f"σ = {level:g} rad"
     return f"{level:g} × peak"
 
 
@@ -451,7 +451,7 @@ def threshold_text(sweep: str, d: dict[str, Any]) -> str:
             rel_text = (
                 f" [relative to its continuous-time success on the same samples, "
                 f"{pct(rel['baseline_success_rate'])}: ≥ {pct(THRESHOLD_RATE)} of it "
-                + (f"down to {rel['label']}" if rel["index"] >= 0 else "nowhere")
+                + (f"as far as {rel['label']}" if rel["index"] >= 0 else "nowhere")
                 + "]"
             )
         if t["index"] < 0:
