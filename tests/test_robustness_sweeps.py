@@ -369,3 +369,12 @@ def test_samples_option_sets_the_sweep_samples_unless_given() -> None:
     cfg = rb.config_from_args(parser.parse_args(["--out", "x", "--sweeps", "limits,rate"]))
     assert cfg.sweeps == ("rate", "limits") and cfg.active_sweeps == ("rate", "limits")
     assert rb.config_from_args(parser.parse_args(["--out", "x"])).hw_n == rb.StudyConfig().hw_n
+
+
+def test_output_files_follow_the_sweeps() -> None:
+    every = rb.output_files(rb.StudyConfig())
+    assert every == rb.OUTPUT_FILES and set(FIGURES) <= set(every)
+    classic = rb.output_files(rb.StudyConfig(sweeps=("uncertainty",)))
+    assert not set(FIGURES) & set(classic) and set(rb.CLASSIC_FIGURES) <= set(classic)
+    one = rb.output_files(rb.StudyConfig(sweeps=("noise",)))
+    assert one == ("report.md", "report.json", "sweep_noise.png")
