@@ -12,7 +12,7 @@ use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
 use crate::real::sin_cos;
-use crate::sim::{MetricsAcc, Observer, Options, Outcome, Recorder};
+use crate::sim::{point_ok, MetricsAcc, Observer, Options, Outcome, Recorder};
 
 mod lanes;
 pub use lanes::{compatible, run_sampled_lanes, run_sampled_lanes_best, LaneSample};
@@ -437,8 +437,10 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
             ext_dot: Vector4::zeros(),
             q_ref: C::q_ref(&ctrl.reference(t)),
         };
-        let finite = ev.u.iter().chain(ev.q_ref.iter()).all(|v| v.is_finite())
-            && in_force.u.iter().all(|v| v.is_finite());
+        // The continuous loop's rule for a kept point, plus a finite command in force.
+        let q = [z[0], z[1], z[2], z[3]];
+        let finite =
+            point_ok(&q, &applied, &ev.q_ref.into()) && in_force.u.iter().all(|v| v.is_finite());
         if !finite {
             return Ok(Outcome::Diverged { step: k, t });
         }

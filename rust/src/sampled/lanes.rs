@@ -16,7 +16,7 @@ use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
 use crate::real::{Real, F4, LANES};
-use crate::sim::{Metrics, MetricsAcc, Options, Outcome};
+use crate::sim::{point_ok, Metrics, MetricsAcc, Options, Outcome};
 
 /// What one lane of the sampled lanes kernel needs of its sample.
 #[derive(Clone, Copy, Debug)]
@@ -239,7 +239,9 @@ pub fn run_sampled_lanes<C: Controller>(
             } else {
                 target[i]
             };
-            let finite = applied.iter().chain(q_ref.iter()).all(|v| v.is_finite())
+            let q: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
+            // The continuous loop's rule for a kept point, plus a finite command in force.
+            let finite = point_ok(&q, &applied, &q_ref.into())
                 && in_force[i].u.iter().all(|v| v.is_finite());
             if !finite {
                 alive[i] = false;
@@ -247,7 +249,6 @@ pub fn run_sampled_lanes<C: Controller>(
                 park[i] = true;
                 continue;
             }
-            let q: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
             acc[i].push(
                 [q[0] - q_ref[0], q[1] - q_ref[1], q[3] - q_ref[3]],
                 applied,
