@@ -37,6 +37,8 @@ from typing import Any, TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from ._format import EFFORT_L2_UNIT
+from ._format import fmt as format_number
 from ._io import atomic_file, check_out_dir, output_dir
 from ._validate import steps_for
 from .control import FlatnessController, PassivityController
@@ -88,7 +90,7 @@ METRIC_LABELS: dict[str, str] = {
     "rms_error": "RMS flat-output error [m, rad]",
     "max_error": "max flat-output error [m, rad]",
     "final_error": "final flat-output error [m, rad]",
-    "effort_l2": "effort sqrt(∫|u|² dt) [N·s^½]",
+    "effort_l2": f"effort sqrt(∫|u|² dt) [{EFFORT_L2_UNIT}]",
     "effort_peak": "peak input max|F1|,|F2|,|T| [N, N·m]",
     "max_deflection": "max arm deflection |θ2 − θ| [rad]",
 }
@@ -429,8 +431,9 @@ def error_bands(
 
 
 def fmt(v: float) -> str:
-    """A report number: three significant digits, ``n/a`` when not finite."""
-    return "n/a" if not math.isfinite(v) else f"{v:.3g}"
+    """A report number in the package's one format (:func:`ppr_rs._format.fmt`), ``n/a`` when
+    not finite."""
+    return "n/a" if not math.isfinite(v) else format_number(v)
 
 
 def pct(v: float) -> str:
