@@ -244,6 +244,10 @@ def _first_non_finite(arrays: list[Any]) -> int | None:
     n = len(arrays[0])
     if n == 0:
         return None
+    # The core keeps finite points only, so the whole-array check (one fast reduction per
+    # array) nearly always settles it; the row-by-row search runs only when it fails.
+    if all(bool(np.isfinite(a).all()) for a in arrays):
+        return None
     bad = np.zeros(n, dtype=bool)
     for a in arrays:
         bad |= ~np.isfinite(np.asarray(a, dtype=np.float64).reshape(n, -1)).all(axis=1)
