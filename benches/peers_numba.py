@@ -340,7 +340,7 @@ if HAVE_NUMBA:
                 final: Any,
                 metrics: Any,
             ) -> None:
-                """Final state and metrics (definitions of API.md) for every sample."""
+                """Final state and metrics (definitions in ppr_rs.metrics) for every sample."""
                 pc = to_fixed_tuple(pc_a, 5)
                 plan = to_fixed_tuple(plan_a, 8)
                 gains = to_fixed_tuple(gains_a, ngains)

@@ -16,8 +16,6 @@ TITLE = (
 # A path that leaves the repository: a parent-directory hop into a sibling tree, or an absolute
 # path of a particular machine.
 OUTSIDE = re.compile(r"\.\./shared|\bshared/paper\b|(?<![\w.])/(?:work|tmp|home|root|mnt)/")
-# docs/errata.md still names the paper's source file by path; it joins the scan once it cites
-# the paper by title only.
 SCANNED = sorted(
     {
         ROOT / "README.md",
@@ -27,7 +25,7 @@ SCANNED = sorted(
         *(ROOT / "tests").glob("*.py"),
         *(ROOT / "examples").glob("*.toml"),
     }
-    - {ROOT / "docs" / "errata.md", Path(__file__).resolve()}
+    - {Path(__file__).resolve()}
 )
 
 

@@ -333,7 +333,7 @@ impl<S: LoopState> Observer<S> for Recorder {
     }
 }
 
-/// Tracking and effort metrics accumulated on the fly (definitions in API.md), on every grid
+/// Tracking and effort metrics accumulated on the fly (definitions in `ppr_rs.metrics`), on every grid
 /// point, in constant memory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MetricsAcc {
