@@ -6,8 +6,8 @@ evaluated at every stage; ``vmap`` maps it over samples (plant parameters and in
 time (``lower(...).compile()``) so that it can be reported apart from the run time.
 
 Each sample returns its final closed-loop state and the metrics the Rust core's batch reports
-(definitions in ppr_rs.metrics), accumulated on the fly. Only the single-segment rest-to-rest plan is
-supported (see ``peers_numba.pack_plan``).
+(definitions in ppr_rs.metrics), accumulated on the fly. Only the single-segment rest-to-rest
+plan is supported (see ``peers_numba.pack_plan``).
 """
 
 from __future__ import annotations
