@@ -139,7 +139,7 @@ def _independent(
 
 @pytest.mark.parametrize("ctrl", [PBC, FLAT], ids=["pbc", "flatness"])
 @pytest.mark.parametrize(
-    ("t_final", "delay", "limit"), [(40.0, 0, math.inf), (10.0, 1, 0.4)], ids=["40s", "delay+limit"]
+    ("t_final", "delay", "limit"), [(40.0, 0, math.inf), (40.0, 1, 0.4)], ids=["40s", "delay+limit"]
 )
 def test_core_against_solve_ivp_between_samples(
     ctrl: Any, t_final: float, delay: int, limit: float
