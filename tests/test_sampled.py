@@ -15,9 +15,8 @@ from hypothesis import strategies as st
 import ppr_rs
 from ppr_rs import reference as ref
 
+from sampled_check import held_command_solution
 from strategies import finite, robot_params
-
-integrate = pytest.importorskip("scipy.integrate")
 
 PARAMS = ppr_rs.RobotParams()
 TRAJ = ppr_rs.plan.rest_to_rest(start=(0.5, 0.5, math.pi / 4), goal=(0.8, 0.7, 1.0), t0=0.2, t1=1.5)
@@ -102,41 +101,6 @@ def test_continuous_mode_is_unchanged() -> None:
 # ------------------------------------------------------------------ independent check
 
 
-def _independent(
-    ctrl: Any, rate: float, t_final: float, delay: int, limit: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The law (the reference's) at the sampling instants, the command held, delayed and
-    clipped, the plant integrated between samples by solve_ivp (DOP853, 1e-12)."""
-    period = 1.0 / rate
-    flat = isinstance(ctrl, ppr_rs.FlatnessController)
-    x = np.array(X0)
-    ext = np.array(ctrl.extension0, dtype=float) if flat else np.zeros(4)
-    commands: list[np.ndarray] = []
-    states = [x.copy()]
-    p = PARAMS.as_array()
-    for j in range(round(t_final * rate)):
-        t_j = j * period
-        if flat:
-            u, ext_dot, _ = ref.flatness_control(ctrl, t_j, x, ext)
-            dd = (ext_dot[1], ext_dot[3])
-        else:
-            u, _ = ref.pbc_control(ctrl, t_j, x)
-            dd = (0.0, 0.0)
-        commands.append(u)
-        target = np.clip(commands[j - delay] if j >= delay else np.zeros(3), -limit, limit)
-
-        def rhs(t: float, z: np.ndarray, target: np.ndarray = target, dd: Any = dd) -> np.ndarray:
-            qdd = ppr_rs._core.forward_dynamics(p, z[:4], z[4:8], target)
-            return np.concatenate([z[4:8], qdd, [z[9], dd[0], z[11], dd[1]]])
-
-        sol = integrate.solve_ivp(
-            rhs, (t_j, t_j + period), np.concatenate([x, ext]), "DOP853", rtol=1e-12, atol=1e-12
-        )
-        x, ext = sol.y[:8, -1], sol.y[8:, -1]
-        states.append(x.copy())
-    return np.array(states), np.array(commands)
-
-
 @pytest.mark.parametrize("ctrl", [PBC, FLAT], ids=["pbc", "flatness"])
 @pytest.mark.parametrize(
     ("t_final", "delay", "limit"), [(40.0, 0, math.inf), (40.0, 1, 0.4)], ids=["40s", "delay+limit"]
@@ -154,7 +118,7 @@ def test_core_against_solve_ivp_between_samples(
         actuator=ppr_rs.Actuator(limit=limit),
         record_every=10,
     )
-    states, _ = _independent(ctrl, 100.0, t_final, delay, limit)
+    states, _ = held_command_solution(ctrl, X0, 100.0, t_final, delay, limit)
     assert res.status == "ok"
     np.testing.assert_allclose(np.hstack([res.q, res.qdot]), states, rtol=0, atol=1e-7)
     if limit < math.inf:

@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 
 import ppr_rs
-from ppr_rs import reference as ref
 from ppr_rs._sampled import run_reference, sampled_config
 from ppr_rs.hardware import Actuator, Sensor
 
-integrate = pytest.importorskip("scipy.integrate")
+from sampled_check import held_command_solution
 
 PARAMS = ppr_rs.RobotParams()
 TRAJ = ppr_rs.plan.rest_to_rest(start=(0.5, 0.5, math.pi / 4), goal=(0.8, 0.7, 1.0), t0=0.2, t1=1.5)
@@ -24,54 +23,6 @@ CTRLS = {
     "pbc": ppr_rs.PassivityController(PARAMS, TRAJ),
     "flatness": ppr_rs.FlatnessController(PARAMS, TRAJ, poles=(-2, -2.5, -3, -3.5)),
 }
-
-
-def independent(
-    ctrl: Any,
-    rate: float,
-    t_final: float,
-    delay: int = 0,
-    limit: float = math.inf,
-    tau: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """States at the sampling instants and the command in force on each period."""
-    period = 1.0 / rate
-    n_per = round(t_final * rate)
-    flat = isinstance(ctrl, ppr_rs.FlatnessController)
-    x = X0.copy()
-    ua = np.zeros(3)
-    ext = np.array(ctrl.extension0, dtype=float) if flat else np.zeros(4)
-    commands: list[np.ndarray] = []
-    states = [x.copy()]
-    forced = []
-    for j in range(n_per):
-        t_j = j * period
-        if flat:
-            u, ext_dot, _ = ref.flatness_control(ctrl, t_j, x, ext)
-            dd = (ext_dot[1], ext_dot[3])
-        else:
-            u, _ = ref.pbc_control(ctrl, t_j, x)
-            dd = (0.0, 0.0)
-        commands.append(u)
-        cmd = commands[j - delay] if j >= delay else np.zeros(3)
-        forced.append(cmd)
-        target = np.clip(cmd, -limit, limit)
-
-        def rhs(t: float, z: np.ndarray, target: np.ndarray = target, dd: Any = dd) -> np.ndarray:
-            u_plant = z[8:11] if tau > 0 else target
-            out = [ref.plant_rhs(PARAMS, z[:8], u_plant)]
-            out.append((target - z[8:11]) / tau if tau > 0 else np.zeros(3))
-            out.append(np.array([z[12], dd[0], z[14], dd[1]]))
-            return np.concatenate(out)
-
-        z0 = np.concatenate([x, ua, ext])
-        sol = integrate.solve_ivp(
-            rhs, (t_j, t_j + period), z0, method="DOP853", rtol=1e-12, atol=1e-12
-        )
-        z = sol.y[:, -1]
-        x, ua, ext = z[:8], z[8:11], z[11:15]
-        states.append(x.copy())
-    return np.array(states), np.array(forced)
 
 
 @pytest.mark.parametrize("kind", ["pbc", "flatness"])
@@ -87,7 +38,7 @@ def test_reference_matches_held_command_integrated_by_solve_ivp(
     sc = sampled_config(dt, rate, delay, actuator=Actuator(limit=limit, time_constant=tau))
     assert sc is not None
     run = run_reference(ctrl, PARAMS, X0, round(t_final / dt), dt, 10, 1e6, None, sc)
-    states, forced = independent(ctrl, rate, t_final, delay, limit, tau)
+    states, forced = held_command_solution(ctrl, X0, rate, t_final, delay, limit, tau)
     assert run.status == "ok"
     got = np.hstack([run.q, run.qdot])  # one record per period (record_every = 10 = n_per)
     assert got.shape == states.shape
