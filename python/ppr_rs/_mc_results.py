@@ -99,6 +99,10 @@ class MCResult:
     noise_seed : int or None
         Seed of the sensor noise streams (derived from ``seed``); sample ``i`` uses the stream
         ``(noise_seed, i)``. None in continuous mode.
+    gains : dict of str to ndarray, or None
+        The per-sample gains given to ``monte_carlo`` (read-only, one row per sample: ``lam``
+        (n, 4), ``kv`` (n, 3), ``beta`` (n, 3, 4), ``poles`` (n, 3, 4) complex [1/s]), None
+        when every sample ran the controller's own gains.
     """
 
     metrics: dict[str, npt.NDArray[Any]]
@@ -118,6 +122,7 @@ class MCResult:
     control_rate: float | None = None
     control_delay: int = 0
     noise_seed: int | None = None
+    gains: dict[str, npt.NDArray[Any]] | None = None
 
     def __len__(self) -> int:
         return self.n
@@ -222,7 +227,8 @@ class MCResult:
         when it is not the default). In sampled-data mode it also gives ``control_rate``,
         ``control_delay``, the sample's ``sensor`` and ``actuator``, ``seed`` (the noise seed)
         and ``noise_sample`` (the sample's global index, selecting its noise stream), so the
-        run is sample ``i`` bit for bit.
+        run is sample ``i`` bit for bit. With per-sample ``gains``, run the controller
+        ``controller.replace(**mc.sample_gains(i))``.
         """
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
             raise TypeError(f"i must be an int, got {type(i).__name__}")
@@ -245,6 +251,20 @@ class MCResult:
                 noise_sample=int(i) % self.n,
             )
         return out
+
+    def sample_gains(self, i: int) -> dict[str, npt.NDArray[Any]]:
+        """Sample ``i``'s per-sample gains, ``{name: row}`` (empty without ``gains``).
+
+        ``simulate(controller.replace(**mc.sample_gains(i)), **mc.sample_kwargs(i),
+        t_final=mc.t_final, dt=mc.dt)`` reproduces sample ``i`` bit for bit.
+        """
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"i must be an int, got {type(i).__name__}")
+        if not -self.n <= int(i) < self.n:
+            raise IndexError(f"sample index {i} out of range for n={self.n}")
+        if self.gains is None:
+            return {}
+        return {name: arr[i].copy() for name, arr in self.gains.items()}
 
     def to_dataframe(self) -> Any:
         """A ``pandas.DataFrame`` with one row per sample: metrics, ``plant_*``, ``x0_*`` (and

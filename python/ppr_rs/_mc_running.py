@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import itertools
 import math
 import sys
 import time
@@ -20,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from ._mc_gains import controller_with_gains
 from ._mc_results import Trajectories
 from ._mc_sampling import SampleTables
 from ._sampled import SampledConfig
@@ -140,25 +142,68 @@ def run_job(job: MCJob) -> Any:
     ndarray, shape (k, 8), or dict
         As ``run_chunk``.
     """
-    s, cfg = job.samples, job.settings
+    s = job.samples
+    if s.gains is None:
+        return _run_rows(job, job.controller, 0, len(s), job.settings.threads)
+    # Per-sample gains: each run of consecutive samples with equal gains is one batch call with
+    # that controller (every sample is integrated alone, so the split changes no bit); the
+    # calls release the GIL and run side by side on the job's threads.
+    g = s.gains
+    cut = [0, *(np.flatnonzero(np.any(g[1:] != g[:-1], axis=1)) + 1).tolist(), len(s)]
+    runs = list(itertools.pairwise(cut))
+    threads = job.settings.threads
+    if len(runs) == 1 or threads == 1:
+        parts = [
+            _run_rows(job, controller_with_gains(job.controller, g[a]), a, b, threads)
+            for a, b in runs
+        ]
+    else:
+        with cf.ThreadPoolExecutor(max_workers=min(threads, len(runs))) as pool:
+            parts = list(
+                pool.map(
+                    lambda ab: _run_rows(
+                        job, controller_with_gains(job.controller, g[ab[0]]), ab[0], ab[1], 1
+                    ),
+                    runs,
+                )
+            )
+    return _concat(parts)
+
+
+def _run_rows(job: MCJob, controller: Controller, a: int, b: int, threads: int) -> Any:
+    """``run_chunk`` on the job's samples ``a`` to ``b - 1`` with ``controller``."""
+    s, cfg = job.samples.rows(a, b), job.settings
     rec = cfg.record_every
     if rec is not None:
         # Every grid point past the horizon is the same record: keeps the value in the core's range.
         rec = min(rec, cfg.n_steps + 1)
     return run_chunk(
-        job.controller,
+        controller,
         s.plant,
         s.x0,
         s.disturbance,
         cfg.dt,
         cfg.n_steps,
         cfg.state_bound,
-        cfg.threads,
+        threads,
         rec,
         hardware=s.hardware,
         sampled=cfg.sampled,
         first_sample=s.first,
     )
+
+
+def _concat(parts: list[Any]) -> Any:
+    """The results of consecutive ``run_chunk`` calls as one (metrics and per-sample records
+    stacked; the time grid and the reference are the same in every part)."""
+    if len(parts) == 1:
+        return parts[0]
+    if isinstance(parts[0], dict):
+        out = dict(parts[0])
+        for name in ("metrics", "q", "qdot", "u"):
+            out[name] = np.concatenate([np.asarray(p[name]) for p in parts], axis=0)
+        return out
+    return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=0)
 
 
 def run_chunk(

@@ -102,6 +102,9 @@ class SampleTables:
         ``ppr_rs.monte_carlo.HARDWARE_NAMES``), None in continuous mode.
     first : int
         Global index of the first row (keys the rows' sensor noise streams).
+    gains : ndarray, shape (n, 7) or (n, 12), or None
+        Each sample's controller gains packed as ``controller.gains()`` (``lam`` then ``kv``, or
+        ``beta`` row-major), None when every sample runs the controller's own gains.
     """
 
     plant: FloatArray
@@ -109,6 +112,7 @@ class SampleTables:
     disturbance: FloatArray | None
     hardware: FloatArray | None = None
     first: int = 0
+    gains: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.plant.shape[0])
@@ -117,11 +121,12 @@ class SampleTables:
         """Samples ``a`` to ``b - 1`` (views, no copy); ``first`` becomes their global index."""
         d = None if self.disturbance is None else self.disturbance[a:b]
         hw = None if self.hardware is None else self.hardware[a:b]
-        return SampleTables(self.plant[a:b], self.x0[a:b], d, hw, self.first + a)
+        g = None if self.gains is None else self.gains[a:b]
+        return SampleTables(self.plant[a:b], self.x0[a:b], d, hw, self.first + a, g)
 
     def freeze(self) -> SampleTables:
         """The same tables, made read-only."""
-        extra = tuple(a for a in (self.disturbance, self.hardware) if a is not None)
+        extra = tuple(a for a in (self.disturbance, self.hardware, self.gains) if a is not None)
         for arr in (self.plant, self.x0, *extra):
             arr.setflags(write=False)
         return self

@@ -55,6 +55,23 @@ own run; results stay bitwise the same whatever threads, chunks or executor.
 ``x0="matched"`` starts every sample at rest on the controller's plan at t = 0 (the exact
 flatness state, ``ppr_rs.flatness.matched_state``).
 
+Per-sample gains
+----------------
+``gains={name: array}`` gives each sample its own controller gains, the other gains staying
+the controller's: ``lam`` (n, 4) and ``kv`` (n, 3) for a ``PassivityController``; ``beta`` or
+``poles`` (n, 4) or (n, 3, 4) for a ``FlatnessController`` (poles are turned into ``beta`` by
+the constructor's rule, ``beta_from_poles`` per flat output). Every distinct row is checked by
+the controller's constructor (``ctrl.replace(name=row)``); a refused row raises a ValueError
+naming the field and the sample index (``gains['kv'][7]: ...``), as do an unknown name (the
+message lists the valid ones, ``GAIN_NAMES``), a wrong shape or a row count other than ``n``.
+The table is ``MCResult.gains`` (the arrays as given, read-only; ``beta`` and ``poles`` as
+(n, 3, 4)), and ``MCResult.sample_gains(i)`` is sample ``i``'s row of each, so that
+``simulate(ctrl.replace(**mc.sample_gains(i)), **mc.sample_kwargs(i), ...)`` is sample ``i``
+bit for bit. Consecutive samples with equal gains are integrated in one batch call with that
+controller (SIMD lanes included), samples with distinct gains one call each, the calls of a
+chunk side by side on the threads; every sample is integrated alone either way, so the
+results stay bitwise the same whatever threads, chunks or executor.
+
 Divergence
 ----------
 A sample diverges when a state entry leaves ``state_bound`` or when anything it would record
@@ -89,6 +106,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ._mc_gains import GAIN_NAMES, check_gains
 from ._mc_hardware import (
     HARDWARE_LEN,
     HARDWARE_NAMES,
@@ -134,6 +152,7 @@ from .sim import check_controller
 __all__ = [
     "DISTURBANCE_INPUTS",
     "DISTURBANCE_NAMES",
+    "GAIN_NAMES",
     "HARDWARE_LEN",
     "HARDWARE_NAMES",
     "MAX_RECORD_VALUES",
@@ -184,6 +203,7 @@ def monte_carlo(
     sensor: Sensor | None = None,
     actuator: Actuator | None = None,
     hardware: Mapping[str, Any] | npt.NDArray[np.float64] | None = None,
+    gains: Mapping[str, Any] | None = None,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -248,13 +268,20 @@ def monte_carlo(
         ``MCResult.hardware``, rerun exactly); needs ``control_rate``. Sample ``i``'s
         noise comes from the stream ``(MCResult.noise_seed, i)``, ``noise_seed`` derived from
         ``seed`` (module docstring).
+    gains : dict, optional
+        Per-sample controller gains, a dict from a gain name of the controller to an array
+        with one row per sample; the other gains stay the controller's. Names: ``lam`` (n, 4)
+        and ``kv`` (n, 3) for a ``PassivityController``; ``beta`` or ``poles`` [1/s], (n, 4)
+        (one row for the three flat outputs) or (n, 3, 4), for a ``FlatnessController``. Each
+        row is checked as the controller's constructor checks it (module docstring,
+        "Per-sample gains").
 
     Returns
     -------
     MCResult
         ``metrics`` (dict of (n,) arrays), ``plant`` (n, 5), ``x0`` (n, 8), ``disturbance``
-        (n, 18) or None, ``hardware`` (n, 17) or None, ``trajectories`` or None,
-        ``summary()``, ``sample_kwargs(i)``.
+        (n, 18) or None, ``hardware`` (n, 17) or None, ``gains`` (dict) or None,
+        ``trajectories`` or None, ``summary()``, ``sample_kwargs(i)``, ``sample_gains(i)``.
 
     Raises
     ------
@@ -300,10 +327,11 @@ def monte_carlo(
     sc = sampled_config(h, control_rate, control_delay, sensor, actuator, n_seed)
     hw = hardware_table(sc, hardware, nn, root)
     settings = dataclasses.replace(settings, sampled=sc)
+    gtab = check_gains(controller, gains, nn)
     show = want_progress(progress)
 
     tables = sample_tables(controller, nn, root, plant, x0, disturbance)
-    tables = dataclasses.replace(tables, hardware=hw)
+    tables = dataclasses.replace(tables, hardware=hw, gains=None if gtab is None else gtab.packed)
     job = MCJob(controller, tables, settings)
     t_start = time.perf_counter()
     with progress_bar(show, nn, f"monte_carlo[{controller.kind}]") as bar:
@@ -322,6 +350,7 @@ def monte_carlo(
         x0=job.samples.x0,
         disturbance=job.samples.disturbance,
         hardware=hw,
+        gains=None if gtab is None else gtab.given,
         control_rate=None if sc is None else sc.control_rate,
         control_delay=0 if sc is None else sc.delay,
         noise_seed=None if sc is None else sc.seed,
