@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._checks import check_real, real_array
-from ._validate import PAPER_X0, check_int
+from ._validate import PAPER_X0, STATE_NAMES, check_int
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .params import PARAM_NAMES, RobotParams
@@ -52,16 +52,7 @@ DisturbanceArg = Disturbance | Mapping[str, Any] | npt.ArrayLike | None
 
 #: Names of the initial-state entries, in ``x0`` column order (the rates spelled as everywhere
 #: else in ppr_rs).
-X0_NAMES: tuple[str, ...] = (
-    "xB",
-    "yB",
-    "theta",
-    "theta2",
-    "xB_dot",
-    "yB_dot",
-    "theta_dot",
-    "theta2_dot",
-)
+X0_NAMES: tuple[str, ...] = STATE_NAMES
 #: Former spellings of the rates, refused with a message naming the current one.
 _OLD_X0_NAMES: dict[str, str] = {
     "xBdot": "xB_dot",
