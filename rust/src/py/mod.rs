@@ -359,6 +359,25 @@ fn record_dict<'py>(
     Ok(d)
 }
 
+/// The plant, initial state, disturbance and options of one run, validated.
+fn run_inputs(
+    plant: &PyReadonlyArray1<'_, f64>,
+    x0: &PyReadonlyArray1<'_, f64>,
+    dt: f64,
+    n_steps: u64,
+    state_bound: f64,
+    disturbance: Option<PyReadonlyArray1<'_, f64>>,
+) -> PyResult<(Params, [f64; 8], Disturbance, Options)> {
+    let plant = params(plant)?;
+    let x0 = fixed::<8>("x0", x0)?;
+    if x0.iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err("x0: must be finite"));
+    }
+    let dist = self::disturbance(disturbance)?;
+    let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+    Ok((plant, x0, dist, opts))
+}
+
 /// One RK4 step of the closed loop from the flat state `zs`.
 fn step_once<C: Controller>(
     c: &C,
@@ -710,13 +729,8 @@ impl CoreController {
         state_bound: f64,
         disturbance: Option<PyReadonlyArray1<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let plant = params(&plant)?;
-        let x0 = fixed::<8>("x0", &x0)?;
-        if x0.iter().any(|v| !v.is_finite()) {
-            return Err(PyValueError::new_err("x0: must be finite"));
-        }
-        let dist = self::disturbance(disturbance)?;
-        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let (plant, x0, dist, opts) =
+            run_inputs(&plant, &x0, dt, n_steps, state_bound, disturbance)?;
         let ext = self.state_dim() == 12;
         let (rec, out) = with_law!(
             &self.law,
@@ -750,13 +764,8 @@ impl CoreController {
         sample: u64,
         disturbance: Option<PyReadonlyArray1<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let plant = params(&plant)?;
-        let x0 = fixed::<8>("x0", &x0)?;
-        if x0.iter().any(|v| !v.is_finite()) {
-            return Err(PyValueError::new_err("x0: must be finite"));
-        }
-        let dist = self::disturbance(disturbance)?;
-        let opts = Options::new(dt, n_steps, state_bound).map_err(ve)?;
+        let (plant, x0, dist, opts) =
+            run_inputs(&plant, &x0, dt, n_steps, state_bound, disturbance)?;
         let hw = fixed::<{ sampled::HARDWARE_LEN }>("hardware", &hardware)?;
         let smp =
             sampled::Sampling::from_slice(steps_per_period, rate, delay, &hw, seed).map_err(ve)?;
