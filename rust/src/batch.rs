@@ -581,6 +581,11 @@ mod tests {
     use crate::disturbance::PER_INPUT;
     use crate::trajectory::Trajectory;
 
+    /// The metrics' exact bits, for bitwise comparisons.
+    fn bits(m: &[Metrics]) -> Vec<[u64; Metrics::COUNT]> {
+        m.iter().map(|x| x.to_array().map(f64::to_bits)).collect()
+    }
+
     #[test]
     fn threads_do_not_change_results() {
         let p = Params::default();
@@ -639,11 +644,6 @@ mod tests {
         }
         let s = samples(&plants, &x0, Some(&dist)).unwrap();
         let opts = Options::new(2e-3, 1000, 1e6).unwrap();
-        let bits = |m: &[Metrics]| {
-            m.iter()
-                .map(|x| x.to_array().map(f64::to_bits))
-                .collect::<Vec<_>>()
-        };
         let a = run_batch(&pbc, &s, &opts, 1, Kernel::Scalar).unwrap();
         let b = run_batch(&pbc, &s, &opts, 2, Kernel::Lanes).unwrap();
         assert_eq!(bits(&a), bits(&b));
@@ -730,11 +730,6 @@ mod tests {
         let opts = Options::new(1e-3, 2000, f64::INFINITY).unwrap();
         let a = run_batch(&c, &s, &opts, 1, Kernel::Scalar).unwrap();
         let b = run_batch(&c, &s, &opts, 2, Kernel::Lanes).unwrap();
-        let bits = |m: &[Metrics]| {
-            m.iter()
-                .map(|x| x.to_array().map(f64::to_bits))
-                .collect::<Vec<_>>()
-        };
         assert_eq!(bits(&a), bits(&b));
         assert!(!a[0].diverged && a[0].effort_l2 == 0.0);
         for m in &a[1..] {
@@ -788,11 +783,6 @@ mod tests {
         let opts = Options::new(1e-3, 500, 1e6).unwrap();
         let mut all = samples(&plants, &x0, None).unwrap();
         with_sampling(&mut all, &hw, 10, 100.0, 1, 7, 0).unwrap();
-        let bits = |m: &[Metrics]| {
-            m.iter()
-                .map(|x| x.to_array().map(f64::to_bits))
-                .collect::<Vec<_>>()
-        };
         let a = run_batch(&c, &all, &opts, 1, Kernel::Lanes).unwrap();
         let b = run_batch(&c, &all, &opts, 2, Kernel::Scalar).unwrap();
         assert_eq!(bits(&a), bits(&b));
@@ -867,11 +857,6 @@ mod tests {
         let mut s = samples(&plants, &x0, Some(&dist)).unwrap();
         with_sampling(&mut s, &hw, 5, 200.0, 1, 11, 100).unwrap();
         let opts = Options::new(1e-3, 1500, 1e6).unwrap();
-        let bits = |m: &[Metrics]| {
-            m.iter()
-                .map(|x| x.to_array().map(f64::to_bits))
-                .collect::<Vec<_>>()
-        };
         let a = run_batch(&pbc, &s, &opts, 1, Kernel::Scalar).unwrap();
         let b = run_batch(&pbc, &s, &opts, 2, Kernel::Lanes).unwrap();
         assert_eq!(bits(&a), bits(&b));
