@@ -200,26 +200,24 @@ def arg_amplitudes(text: str) -> tuple[float, ...]:
     return vals
 
 
-def arg_positive_int(text: str) -> int:
-    """``argparse`` type: an int >= 1."""
+def _arg_int(text: str, minimum: int) -> int:
     try:
         v = int(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from exc
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {v}")
     return v
+
+
+def arg_positive_int(text: str) -> int:
+    """``argparse`` type: an int >= 1."""
+    return _arg_int(text, 1)
 
 
 def arg_seed(text: str) -> int:
     """``argparse`` type: an int >= 0."""
-    try:
-        v = int(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from exc
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
+    return _arg_int(text, 0)
 
 
 # ----------------------------------------------------------------------------- statistics
