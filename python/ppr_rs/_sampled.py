@@ -31,7 +31,7 @@ from .noise import normals
 from .params import RobotParams
 from .result import SimResult
 
-__all__ = ["SampledConfig", "SampledRun", "run_reference", "sampled_config"]
+__all__ = ["SampledConfig", "run_reference", "sampled_config"]
 
 FloatArray = npt.NDArray[np.float64]
 Controller = PassivityController | FlatnessController | PythonController
@@ -101,44 +101,6 @@ def sampled_config(
         actuator=Actuator() if actuator is None else actuator,
         seed=seed_i,
     )
-
-
-@dataclasses.dataclass
-class SampledRun:
-    """Arrays and status of one sampled-data run (``n`` records)."""
-
-    t: FloatArray
-    q: FloatArray
-    qdot: FloatArray
-    u: FloatArray
-    u_cmd: FloatArray
-    q_meas: FloatArray
-    qdot_meas: FloatArray
-    q_ref: FloatArray
-    extension: FloatArray | None
-    status: str
-    t_diverged: float | None
-    message: str
-
-    def to_result(self, dt: float, record_every: int, meta: dict[str, Any]) -> SimResult:
-        """The run as a :class:`~ppr_rs.SimResult`."""
-        return SimResult(
-            t=self.t,
-            q=self.q,
-            qdot=self.qdot,
-            u=self.u,
-            q_ref=self.q_ref,
-            status=self.status,
-            t_diverged=self.t_diverged,
-            extension=self.extension,
-            message=self.message,
-            dt=dt,
-            record_every=record_every,
-            meta=meta,
-            u_cmd=self.u_cmd,
-            q_meas=self.q_meas,
-            qdot_meas=self.qdot_meas,
-        )
 
 
 class _Sample(NamedTuple):
@@ -222,10 +184,12 @@ def run_reference(
     disturbance: Disturbance | None,
     sc: SampledConfig,
     sample: int = 0,
-) -> SampledRun:
+    meta: dict[str, Any] | None = None,
+) -> SimResult:
     """The sampled-data closed loop in plain Python/NumPy (the reference for the core).
 
-    ``sample`` selects the noise stream (the Monte-Carlo sample index; 0 for one run).
+    ``sample`` selects the noise stream (the Monte-Carlo sample index; 0 for one run); ``meta``
+    goes into the result.
     """
     from . import reference as ref  # the continuous reference's model and laws
 
@@ -324,17 +288,20 @@ def run_reference(
             break
         z = z_new
     t_grid: FloatArray = np.arange(kept, dtype=np.float64) * dt * record_every
-    return SampledRun(
+    return SimResult(
         t=t_grid,
         q=rec["q"][:kept],
         qdot=rec["qdot"][:kept],
         u=rec["u"][:kept],
+        q_ref=rec["q_ref"][:kept],
+        status=status,
+        t_diverged=t_div,
+        extension=None if ext_rec is None else ext_rec[:kept],
+        message=message,
+        dt=dt,
+        record_every=record_every,
+        meta={} if meta is None else meta,
         u_cmd=rec["u_cmd"][:kept],
         q_meas=rec["qm"][:kept],
         qdot_meas=rec["qdm"][:kept],
-        q_ref=rec["q_ref"][:kept],
-        extension=None if ext_rec is None else ext_rec[:kept],
-        status=status,
-        t_diverged=t_div,
-        message=message,
     )

@@ -890,7 +890,7 @@ def simulate(
     strict = check_bool("strict", strict)
     sc = sampled_config(cfg.dt, control_rate, control_delay, sensor, actuator, seed)
     if sc is not None:
-        run = run_reference(
+        result = run_reference(
             controller,
             cfg.plant,
             cfg.x0,
@@ -900,11 +900,11 @@ def simulate(
             cfg.state_bound,
             disturbance,
             sc,
-        )
-        result = run.to_result(
-            cfg.dt,
-            cfg.record_every,
-            {"implementation": "reference", "controller": controller.kind, "n_steps": cfg.n_steps},
+            meta={
+                "implementation": "reference",
+                "controller": controller.kind,
+                "n_steps": cfg.n_steps,
+            },
         )
         if strict and result.status != "ok":
             raise SimulationDiverged(result.message, result)
