@@ -1,0 +1,642 @@
+"""The report of the fair comparison: the effort claim at matched performance, dominance, gains.
+
+:func:`report_data` turns a :class:`ppr_rs.compare.CompareResult` into the JSON-ready data of
+``report.json``; :func:`write_report` writes it and ``report.md``; :func:`summary_lines` gives
+the lines ``ppr-rs compare`` prints at the end. The computations on fronts are
+:mod:`ppr_rs.compare_fronts`; :func:`matched` and :func:`compare_fronts` apply them to the two
+controllers' fronts of one objective pair and condition.
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ._format import EFFORT_L2_UNIT
+from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE
+from .compare_fronts import dominance_counts, envelope_intervals, front_summary, least_effort_at
+from .control import FlatnessController, PassivityController
+from .scenario import FlatnessSpec, PassivitySpec
+from .study import LABELS, fmt, pct, write_json, write_text
+
+if TYPE_CHECKING:
+    from .compare import CompareResult, FrontResult
+
+__all__ = [
+    "CLAIM_QUOTE",
+    "UNITS",
+    "compare_fronts",
+    "controller_toml",
+    "effort_claim",
+    "matched",
+    "report_data",
+    "summary_lines",
+    "write_report",
+]
+
+Controller = PassivityController | FlatnessController
+Points = tuple[Sequence[float], Sequence[float]]
+
+CLAIM_QUOTE = (
+    '"The control effort required under the flatness approach is almost twice of the required '
+    'under the passivity approach" (Section 5).'
+)
+#: Units of the objectives, as printed.
+UNITS: dict[str, str] = {
+    "effort_l2": EFFORT_L2_UNIT,
+    "effort_peak": "N, N·m",
+    "rms_error": "m, rad",
+    "max_error": "m, rad",
+    "final_error": "m, rad",
+    "max_deflection": "rad",
+    "t_settle_theta2": "s",
+}
+_KINDS = ("pbc", "flatness")
+
+
+def _unit(metric: str) -> str:
+    return UNITS.get(metric, "")
+
+
+# ----------------------------------------------------------------------------- gains as TOML
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def controller_spec(ctrl: Controller, label: str) -> PassivitySpec | FlatnessSpec:
+    """The scenario table (``[controllers.<label>]``) of a controller's gains."""
+    if isinstance(ctrl, PassivityController):
+        lam, kv = (float(v) for v in ctrl.lam), (float(v) for v in ctrl.kv)
+        la, kb = tuple(lam), tuple(kv)
+        return PassivitySpec(
+            label=label, lam=(la[0], la[1], la[2], la[3]), kv=(kb[0], kb[1], kb[2])
+        )
+    ext = tuple(float(v) for v in ctrl.extension0)
+    ext4 = (ext[0], ext[1], ext[2], ext[3])
+    if ctrl.poles is not None:
+        poles = tuple(
+            tuple(complex(z) if z.imag else float(z.real) for z in row) for row in ctrl.poles
+        )
+        if all(row == poles[0] for row in poles):
+            poles = (poles[0],)
+        return FlatnessSpec(label=label, poles=poles, extension0=ext4)
+    beta = tuple(tuple(float(v) for v in row) for row in ctrl.beta)
+    if all(row == beta[0] for row in beta):
+        beta = (beta[0],)
+    return FlatnessSpec(label=label, poles=None, beta=beta, extension0=ext4)
+
+
+def controller_toml(ctrl: Controller, label: str) -> str:
+    """One line for a scenario's ``[controllers]`` table: ``label = { kind = ..., ... }``.
+
+    The numbers are written exactly (``repr``), complex poles as strings (``"-1.0+0.5j"``), so
+    that the scenario builds the same controller.
+    """
+    spec = controller_spec(ctrl, label)
+    body = {"kind": spec.kind, **spec.gains()}
+    return f"{label} = {{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in body.items()) + " }"
+
+
+def _short_gains(ctrl: Controller) -> str:
+    def vec(a: Any) -> str:
+        return "[" + ", ".join(fmt(float(v)) for v in a) + "]"
+
+    if isinstance(ctrl, PassivityController):
+        return f"lam {vec(ctrl.lam)}, kv {vec(ctrl.kv)}"
+    if ctrl.poles is not None:
+        rows = []
+        for out, row in zip(("xB", "yB", "theta2"), ctrl.poles, strict=True):
+            uniq = sorted({complex(z) for z in row}, key=lambda z: (z.real, z.imag))
+            txt = ", ".join(
+                fmt(z.real)
+                if z.imag == 0
+                else f"{fmt(z.real)}{'+' if z.imag > 0 else '-'}{fmt(abs(z.imag))}j"
+                for z in uniq
+            )
+            rows.append(f"{out} {txt}")
+        return "poles " + "; ".join(rows)
+    return "beta " + "; ".join(vec(r) for r in ctrl.beta)
+
+
+# ----------------------------------------------------------------------------- matched performance
+
+
+def _at(front: Points, target: float) -> dict[str, Any] | None:
+    hit = least_effort_at(front[0], front[1], target)
+    if hit is None:
+        return None
+    effort, j = hit
+    return {"effort": effort, "perf": float(front[1][j]), "index": j}
+
+
+def matched(
+    fronts: Mapping[str, Points],
+    defaults: Mapping[str, tuple[float, float] | None] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Each controller's least effort at the performance of a reference point of one of them.
+
+    The fronts are read as step functions (:func:`ppr_rs.compare_fronts.least_effort_at`: the
+    least effort among the points whose performance is at most the target).
+
+    Parameters
+    ----------
+    fronts : mapping
+        ``{"pbc": (effort, perf), "flatness": (effort, perf)}``.
+    defaults : mapping, optional
+        ``{kind: (effort, perf)}`` of each controller's default gains (or None), for the
+        targets ``default_<kind>``.
+
+    Returns
+    -------
+    dict
+        By target, ``best_pbc`` and ``best_flatness`` (the least performance value on that
+        front) then ``default_pbc`` and ``default_flatness``: ``target`` (None when the
+        reference point does not exist), ``pbc`` and ``flatness`` (``effort``, ``perf`` and
+        ``index`` of the point giving the least effort, or None when that front does not reach
+        the target), ``ratio`` = flatness / PBC effort (None when either is missing or PBC's
+        effort is 0) and ``reason`` (why there is no ratio; ``""`` otherwise).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    refs: list[tuple[str, str, float | None]] = []
+    for kind in _KINDS:
+        p = np.asarray(fronts[kind][1], dtype=np.float64)
+        e = np.asarray(fronts[kind][0], dtype=np.float64)
+        fin = np.isfinite(p) & np.isfinite(e)
+        refs.append((f"best_{kind}", kind, float(np.min(p[fin])) if np.any(fin) else None))
+    for kind in _KINDS:
+        d = None if defaults is None else defaults.get(kind)
+        ok = d is not None and math.isfinite(d[0]) and math.isfinite(d[1])
+        refs.append((f"default_{kind}", kind, float(d[1]) if ok and d is not None else None))
+    for name, ref_kind, target in refs:
+        entry: dict[str, Any] = {"target": target, "reference": ref_kind}
+        if target is None:
+            what = "front is empty" if name.startswith("best") else "default gains have no value"
+            entry.update(pbc=None, flatness=None, ratio=None)
+            entry["reason"] = f"the {LABELS[ref_kind]} {what}"
+            out[name] = entry
+            continue
+        got = {k: _at(fronts[k], target) for k in _KINDS}
+        entry.update(got)
+        entry["ratio"] = None
+        entry["reason"] = ""
+        missing = [k for k in _KINDS if got[k] is None]
+        if missing:
+            k = missing[0]
+            reach = [float(v) for v in fronts[k][1] if math.isfinite(float(v))]
+            entry["reason"] = (
+                f"the {LABELS[k]} front is empty"
+                if not reach
+                else f"the {LABELS[k]} front does not reach {fmt(target)} (its best is "
+                f"{fmt(min(reach))}): the target is out of its range"
+            )
+        else:
+            gp, gf = got["pbc"], got["flatness"]
+            assert gp is not None and gf is not None
+            if gp["effort"] > 0:
+                entry["ratio"] = gf["effort"] / gp["effort"]
+            else:
+                entry["reason"] = "the PBC's effort there is 0: no ratio"
+        out[name] = entry
+    return out
+
+
+def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
+    """Where each front needs less effort, and point-by-point dominance.
+
+    Returns
+    -------
+    dict
+        ``envelope`` (:func:`ppr_rs.compare_fronts.envelope_intervals`), ``dominance``
+        (:func:`ppr_rs.compare_fronts.dominance_counts`) and ``answer``: ``"pbc"`` or
+        ``"flatness"`` (that front needs less effort at every performance both reach and reaches
+        at least as far), ``"mixed"``, ``"tie"`` or ``"inconclusive"`` (a front is empty).
+    """
+    fr = {k: fronts[k] for k in _KINDS}
+    env = envelope_intervals(fr)
+    dom = dominance_counts(fr)
+    low = env["lower_everywhere"]
+    if env["common_from"] is None:
+        answer = "inconclusive"
+    elif low in _KINDS and (env["only"] is None or env["only"]["name"] == low):
+        answer = low
+    elif low == "tie" and env["only"] is None:
+        answer = "tie"
+    else:
+        answer = "mixed"
+    return {"envelope": env, "dominance": dom, "answer": answer}
+
+
+def effort_claim(matches: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The paper's claim checked on the two matched-performance ratios of the tracking fronts.
+
+    ``holds`` when both ratios (at the best PBC error and at the best flatness error) lie in
+    the claims' band (``ppr_rs.claims.Thresholds.effort_ratio_band``), ``does not hold`` when
+    none of those available does, ``inconclusive`` when neither ratio exists or they disagree.
+    """
+    lo, hi = DEFAULT_THRESHOLDS.effort_ratio_band
+    ratios = {t: matches[t]["ratio"] for t in ("best_pbc", "best_flatness")}
+    have = {t: r for t, r in ratios.items() if r is not None}
+    inside = {t: lo <= r <= hi for t, r in have.items()}
+    crit = (
+        f"effort_l2(flatness) / effort_l2(PBC) at matched rms_error lies in [{lo:g}, {hi:g}] "
+        "(at the best PBC error and at the best flatness error)"
+    )
+    reasons = [f"{t}: {matches[t]['reason']}" for t in ratios if ratios[t] is None]
+    if not have:
+        verdict, why = INCONCLUSIVE, "; ".join(reasons)
+    elif all(inside.values()) and len(have) == 2:
+        verdict, why = HOLDS, ""
+    elif not any(inside.values()):
+        verdict, why = FAILS, "; ".join(reasons)
+    else:
+        verdict = INCONCLUSIVE
+        why = "the ratio is in the band at one matched error and not at the other" + (
+            "; " + "; ".join(reasons) if reasons else ""
+        )
+    return {
+        "criterion": crit,
+        "band": [lo, hi],
+        "verdict": verdict,
+        "ratios": ratios,
+        "reason": why,
+    }
+
+
+# ----------------------------------------------------------------------------- report data
+
+
+def _point_data(p: dict[str, Any], kind: str, label: str) -> dict[str, Any]:
+    ctrl = p["controller"]
+    return {
+        "trial": p["trial"],
+        "effort": p["effort"],
+        "perf": p["perf"],
+        "gains": ctrl.describe(),
+        "short": _short_gains(ctrl),
+        "toml": controller_toml(ctrl, label),
+    }
+
+
+def _label(kind: str, f: FrontResult, trial: int) -> str:
+    return f"{kind}_{f.pair[1]}_{f.condition}_t{trial}"
+
+
+def _front_data(f: FrontResult) -> dict[str, Any]:
+    d = f.default
+    return {
+        "kind": f.kind,
+        "pair": list(f.pair),
+        "condition": f.condition,
+        "objectives": list(f.objectives),
+        "study_name": f.study_name,
+        "status": f.status,
+        "message": f.message,
+        "n_trials": f.n_trials,
+        "interrupted": f.interrupted,
+        "wall_time_s": f.wall_time,
+        "default": None
+        if d is None
+        else {"effort": d["effort"], "perf": d["perf"], "feasible": d["feasible"]},
+        "summary": front_summary(list(f.effort), list(f.perf)),
+        "points": [_point_data(p, f.kind, _label(f.kind, f, p["trial"])) for p in f.points],
+    }
+
+
+def _defaults(result: CompareResult, pair: tuple[str, str], cond: str) -> dict[str, Any]:
+    out: dict[str, tuple[float, float] | None] = {}
+    for kind in _KINDS:
+        d = result.fronts[(kind, pair, cond)].default
+        out[kind] = None if d is None or not d["feasible"] else (d["effort"], d["perf"])
+    return out
+
+
+def report_data(result: CompareResult, command: str) -> dict[str, Any]:
+    """The JSON-ready data of ``report.json`` (see ``docs/compare.md``)."""
+    from . import __version__
+
+    try:
+        import optuna
+
+        optuna_version: str | None = optuna.__version__
+    except ImportError:  # pragma: no cover - the study needs it
+        optuna_version = None
+    cfg = result.cfg
+    comparisons = []
+    for cond in ("nominal", "uncertain"):
+        for pair in cfg.pairs:
+            fr = {k: result.fronts[(k, pair, cond)] for k in _KINDS}
+            pts: dict[str, Points] = {k: (list(fr[k].effort), list(fr[k].perf)) for k in _KINDS}
+            m = matched(pts, _defaults(result, pair, cond))
+            for entry in m.values():
+                for k in _KINDS:
+                    if entry.get(k) is not None:
+                        entry[k]["trial"] = fr[k].points[entry[k].pop("index")]["trial"]
+            comparisons.append(
+                {
+                    "pair": list(pair),
+                    "condition": cond,
+                    "objectives": list(fr["pbc"].objectives),
+                    "matched": m,
+                    **compare_fronts(pts),
+                }
+            )
+    claim: dict[str, Any] = {"quote": CLAIM_QUOTE}
+    for c in comparisons:
+        if c["pair"] == ["effort_l2", "rms_error"]:
+            claim[c["condition"]] = effort_claim(c["matched"])
+    changes = []
+    for pair in cfg.pairs:
+        ans = {c["condition"]: c["answer"] for c in comparisons if c["pair"] == list(pair)}
+        known = "inconclusive" not in ans.values()
+        changes.append(
+            {
+                "pair": list(pair),
+                "nominal": ans["nominal"],
+                "uncertain": ans["uncertain"],
+                "changes": (ans["nominal"] != ans["uncertain"]) if known else None,
+            }
+        )
+    default_gains = {
+        kind: {
+            "label": result.origin[kind],
+            "gains": ctrl.describe(),
+            "toml": controller_toml(ctrl, result.origin[kind] or kind),
+        }
+        for kind, ctrl in result.controllers.items()
+    }
+    data: dict[str, Any] = {
+        "generated": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "command": command,
+        "ppr_rs_version": __version__,
+        "optuna_version": optuna_version,
+        "numpy_version": np.__version__,
+        "settings": cfg.to_dict() | {"threads": result.threads},
+        "interrupted": result.interrupted,
+        "wall_time_s": result.wall_time,
+        "default_gains": default_gains,
+        "fronts": [_front_data(f) for f in result.fronts.values()],
+        "comparisons": comparisons,
+        "effort_claim": claim,
+        "uncertainty_changes": changes,
+    }
+    data["findings"] = _findings(data)
+    return data
+
+
+# ----------------------------------------------------------------------------- text
+
+
+def _cond_text(cond: str, data: dict[str, Any]) -> str:
+    if cond == "nominal":
+        return "nominal plant"
+    s = data["settings"]
+    return f"±{100 * s['uncertainty']:g} % uncertainty, p95 over {s['samples']} samples"
+
+
+def _matched_text(c: dict[str, Any], target: str) -> str:
+    m = c["matched"][target]
+    perf = c["pair"][1]
+    ref = LABELS[m["reference"]]
+    where = "best" if target.startswith("best") else "default-gain"
+    if m["target"] is None:
+        return f"at the {where} {ref} {perf}: no ratio ({m['reason']})"
+    head = f"at the {where} {ref} {perf} ({fmt(m['target'])} {_unit(perf)})"
+    if m["ratio"] is None:
+        return f"{head}: no ratio ({m['reason']})"
+    p, f = m["pbc"], m["flatness"]
+    return (
+        f"{head}: PBC needs {fmt(p['effort'])}, flatness {fmt(f['effort'])} "
+        f"{_unit(c['pair'][0])}, ratio flatness/PBC {fmt(m['ratio'])}"
+    )
+
+
+def _where_text(c: dict[str, Any]) -> str:
+    env, dom, perf = c["envelope"], c["dominance"], c["pair"][1]
+    if env["common_from"] is None:
+        return "no comparison: a front is empty"
+    parts = []
+    iv = env["intervals"]
+    if env["lower_everywhere"] in _KINDS:
+        parts.append(
+            f"{LABELS[env['lower_everywhere']]} needs less effort at every {perf} both reach "
+            f"(>= {fmt(env['common_from'])} {_unit(perf)})"
+        )
+    elif env["lower_everywhere"] == "tie":
+        parts.append(f"equal efforts at every {perf} both reach")
+    else:
+        spans = ", ".join(
+            f"{'tie' if v['lower'] == 'tie' else LABELS[v['lower']]} on [{fmt(v['from'])}, "
+            f"{'inf' if v['to'] is None else fmt(v['to'])})"
+            for v in iv
+        )
+        sh = env["shares"]
+        share = (
+            ""
+            if sh is None
+            else " ("
+            + ", ".join(
+                f"{'tie' if k == 'tie' else LABELS[k]} lower on {pct(v)}"
+                for k, v in sh.items()
+                if v > 0
+            )
+            + " of the common range up to the last point)"
+        )
+        parts.append(f"less effort by {perf} range{share}: {spans}")
+    if env["only"] is not None:
+        o = env["only"]
+        parts.append(
+            f"only {LABELS[o['name']]} reaches {perf} in [{fmt(o['from'])}, {fmt(o['to'])})"
+        )
+    parts.append(
+        f"{dom['pbc']['dominated']} of {dom['pbc']['points']} PBC points are dominated by a "
+        f"flatness point, {dom['flatness']['dominated']} of {dom['flatness']['points']} "
+        "flatness points by a PBC point"
+    )
+    return "; ".join(parts)
+
+
+def _answer_text(a: str) -> str:
+    return {
+        "pbc": "PBC",
+        "flatness": "flatness",
+        "mixed": "mixed",
+        "tie": "tie",
+        "inconclusive": "inconclusive",
+    }[a]
+
+
+def _findings(data: dict[str, Any]) -> list[str]:
+    out = []
+    for cond in ("nominal", "uncertain"):
+        cl = data["effort_claim"].get(cond)
+        if cl is not None:
+            r = cl["ratios"]
+            txt = ", ".join(
+                f"{fmt(v)} at the best {LABELS[t.split('_', 1)[1]]} error"
+                for t, v in r.items()
+                if v is not None
+            )
+            out.append(
+                f"Effort claim, {_cond_text(cond, data)}: {cl['verdict']}"
+                + (f" (flatness/PBC effort ratio {txt})" if txt else "")
+                + (f"; {cl['reason']}" if cl["reason"] else "")
+            )
+    for ch in data["uncertainty_changes"]:
+        pair = f"{ch['pair'][0]} vs {ch['pair'][1]}"
+        if ch["changes"] is None:
+            out.append(
+                f"{pair}: inconclusive whether uncertainty changes the answer (a front is "
+                f"empty): nominal {ch['nominal']}, uncertain {ch['uncertain']}"
+            )
+        else:
+            verb = "changes" if ch["changes"] else "does not change"
+            out.append(
+                f"{pair}: the front needing less effort is {_answer_text(ch['nominal'])} "
+                f"nominally and {_answer_text(ch['uncertain'])} under uncertainty (uncertainty "
+                f"{verb} the answer)"
+            )
+    return out
+
+
+def _md_front(f: dict[str, Any], data: dict[str, Any]) -> list[str]:
+    e, p = f["pair"]
+    head = (
+        f"#### {LABELS[f['kind']]}, {e} vs {p}, {_cond_text(f['condition'], data)} "
+        f"({f['n_trials']} trials, {len(f['points'])} Pareto points, study `{f['study_name']}`)"
+    )
+    lines = [head, ""]
+    if f["status"] != "done":
+        lines += [f"Status: {f['status']}" + (f" — {f['message']}" if f["message"] else ""), ""]
+    if not f["points"]:
+        return [*lines, "No Pareto point.", ""]
+    lines += [
+        f"| trial | {f['objectives'][0]} [{_unit(e)}] | {f['objectives'][1]} [{_unit(p)}] "
+        "| gains |",
+        "|---:|---:|---:|---|",
+    ]
+    for pt in f["points"]:
+        lines.append(f"| {pt['trial']} | {fmt(pt['effort'])} | {fmt(pt['perf'])} | {pt['short']} |")
+    lines += ["", "```toml", "[controllers]", *(pt["toml"] for pt in f["points"]), "```"]
+    return [*lines, ""]
+
+
+def markdown(data: dict[str, Any]) -> str:
+    """The text of ``report.md``."""
+    s = data["settings"]
+    lines = [
+        "# The fair comparison: Pareto fronts of PBC and flatness control",
+        "",
+        f"Generated by `{data['command']}` ({data['generated']}; ppr_rs "
+        f"{data['ppr_rs_version']}, optuna {data['optuna_version']}, numpy "
+        f"{data['numpy_version']}; {s['threads']} thread(s); {data['wall_time_s']:.1f} s).",
+        "",
+    ]
+    if data["interrupted"]:
+        lines += [
+            "**Interrupted**: a study was stopped by Ctrl-C; its trials done are reported, the "
+            "studies after it were not run (their fronts are empty). Run again with the same "
+            "`--storage` to continue.",
+            "",
+        ]
+    src = s["scenario_source"] or "the paper's Section 5 (`ppr_rs.scenario.paper_scenario()`)"
+    lines += [
+        "## Settings",
+        "",
+        f"- scenario: {s['scenario']['name']!s} from {src}; horizon {s['t_final']:g} s, "
+        f"step {s['dt']:g} s",
+        f"- trials per study: {s['trials']} nominal, {s['trials_uncertain']} under uncertainty "
+        f"(NSGA-II; trial 0 is the scenario's gains); seed {s['seed']}; population "
+        f"{s['population'] if s['population'] is not None else 'default'}",
+        f"- uncertainty: every plant parameter (M, m, l, I, K) uniform in nominal × "
+        f"[{1 - s['uncertainty']:g}, {1 + s['uncertainty']:g}], {s['samples']} samples drawn "
+        "once (the same for every trial and both controllers), scored by the 95th percentile; "
+        "constraint: no sample diverges (`max:diverged <= 0`), nominally too",
+        f"- t_settle_theta2: time after which |theta2 - theta2*| stays within "
+        f"{s['settle_band']:g} rad until the end (inf: never; such a point is on no front)",
+        f"- storage: {s['storage'] or 'in memory (not kept)'}",
+        "",
+        "## The paper's effort claim at matched performance",
+        "",
+        f"> {CLAIM_QUOTE}",
+        "",
+        "Each front is read as a step function: the least effort a controller needs to reach a "
+        "tracking error is the least effort among its Pareto points with an error at most that "
+        "(no interpolation between tuned points).",
+        "",
+    ]
+    comps = data["comparisons"]
+    for cond in ("nominal", "uncertain"):
+        cl = data["effort_claim"].get(cond)
+        if cl is None:
+            continue
+        c = next(x for x in comps if x["condition"] == cond and x["pair"][1] == "rms_error")
+        lines += [
+            f"**{_cond_text(cond, data)}** — verdict: **{cl['verdict']}** ({cl['criterion']})"
+            + (f"; {cl['reason']}" if cl["reason"] else ""),
+            "",
+        ]
+        for t in ("best_pbc", "best_flatness", "default_pbc", "default_flatness"):
+            lines.append(f"- {_matched_text(c, t)}")
+        lines.append("")
+    lines += ["## Where each front needs less effort", ""]
+    for c in comps:
+        lines.append(
+            f"- {c['pair'][0]} vs {c['pair'][1]}, {_cond_text(c['condition'], data)}: "
+            f"**{_answer_text(c['answer'])}** — {_where_text(c)}"
+        )
+        if c["pair"][1] != "rms_error":
+            for t in ("best_pbc", "best_flatness"):
+                lines.append(f"  - {_matched_text(c, t)}")
+    lines += ["", "## Does uncertainty change the answer?", ""]
+    lines += [f"- {t}" for t in data["findings"] if " vs " in t.split(":", 1)[0]]
+    lines += ["", "## Default gains (trial 0 of every study)", ""]
+    for kind, g in data["default_gains"].items():
+        origin = f"the scenario's `{g['label']}`" if g["label"] else "the default gains"
+        lines.append(f"- {LABELS[kind]} ({origin}): `{g['toml']}`")
+    for f in data["fronts"]:
+        if f["default"] is not None:
+            d = f["default"]
+            lines.append(
+                f"  - {LABELS[f['kind']]}, {f['pair'][0]} vs {f['pair'][1]}, {f['condition']}: "
+                f"{f['objectives'][0]} {fmt(d['effort'])}, {f['objectives'][1]} "
+                f"{fmt(d['perf'])}" + ("" if d["feasible"] else " (infeasible: a sample diverged)")
+            )
+    lines += [
+        "",
+        "## Pareto points and their gains",
+        "",
+        "Each line in the last column goes as is under a scenario's `[controllers]` table "
+        "(`docs/scenarios.md`).",
+        "",
+    ]
+    for f in data["fronts"]:
+        lines += _md_front(f, data)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(data: dict[str, Any], outdir: Path) -> None:
+    """Write ``report.json`` and ``report.md`` into ``outdir``."""
+    write_json(data, outdir / "report.json")
+    write_text(markdown(data), outdir / "report.md")
+
+
+def summary_lines(data: dict[str, Any]) -> list[str]:
+    """The lines printed after the outputs are written."""
+    return ["  " + t for t in data["findings"]]
