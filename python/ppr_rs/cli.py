@@ -11,6 +11,8 @@
     writes ``paper.gif`` with both controllers.
 ``ppr-rs robustness ...``
     The robustness study (``ppr_rs.robustness``).
+``ppr-rs compare ...``
+    The fair comparison by Pareto fronts (``ppr_rs.compare``).
 
 Every error a user can fix (bad arguments, an invalid or unreadable scenario file, a missing
 extra, an unusable ``--out``) is one line on stderr and exit status 2; an unexpected failure is
@@ -484,7 +486,18 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         help="robustness study (ppr_rs.robustness); arguments are passed on",
         add_help=False,
     )
-    return parser, {"paper": p_paper, "simulate": p_sim, "animate": p_anim, "robustness": p_rob}
+    p_cmp = sub.add_parser(
+        "compare",
+        help="Pareto fronts of PBC and flatness control (ppr_rs.compare); arguments are passed on",
+        add_help=False,
+    )
+    return parser, {
+        "paper": p_paper,
+        "simulate": p_sim,
+        "animate": p_anim,
+        "robustness": p_rob,
+        "compare": p_cmp,
+    }
 
 
 def _have_matplotlib() -> bool:
@@ -666,6 +679,10 @@ def _main(args_list: list[str]) -> int:
             raise CliError(f"the robustness study is not available ({exc})") from None
         status = robustness_main(args_list[1:])
         return int(status or 0)
+    if args_list and args_list[0] == "compare":
+        from .compare import main as compare_main
+
+        return int(compare_main(args_list[1:]) or 0)
     parser, subs = _parser()
     args, extra = parser.parse_known_args(args_list)
     if extra:

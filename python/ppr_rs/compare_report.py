@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._format import EFFORT_L2_UNIT
-from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE
+from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE, ON_OTHER, ON_PAPER
 from .compare_fronts import dominance_counts, envelope_intervals, front_summary, least_effort_at
 from .control import FlatnessController, PassivityController
 from .scenario import FlatnessSpec, PassivitySpec
@@ -357,7 +357,10 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
                     **compare_fronts(pts),
                 }
             )
-    claim: dict[str, Any] = {"quote": CLAIM_QUOTE}
+    claim: dict[str, Any] = {
+        "quote": CLAIM_QUOTE,
+        "scenario": ON_PAPER if cfg.scenario.is_paper() else ON_OTHER,
+    }
     for c in comparisons:
         if c["pair"] == ["effort_l2", "rms_error"]:
             claim[c["condition"]] = effort_claim(c["matched"])
@@ -575,6 +578,9 @@ def markdown(data: dict[str, Any]) -> str:
         "## The paper's effort claim at matched performance",
         "",
         f"> {CLAIM_QUOTE}",
+        "",
+        f"Checked on {data['effort_claim']['scenario']}"
+        + ("." if data["effort_claim"]["scenario"] == ON_PAPER else " (the claim is the paper's)."),
         "",
         "Each front is read as a step function: the least effort a controller needs to reach a "
         "tracking error is the least effort among its Pareto points with an error at most that "

@@ -490,11 +490,16 @@ class StudyJob:
         the lines to print once they are installed; ``log`` prints one progress line.
     outputs : tuple of str
         The files written, for the final message.
+    interrupted : callable or None
+        Called once the outputs are installed: True when ``produce`` stopped early on Ctrl-C
+        and wrote what it had (the outputs say so); :func:`run_cli` then returns 130. None:
+        ``produce`` never does.
     """
 
     announce: str
     produce: Callable[[Path, Callable[[str], None]], list[str]]
     outputs: tuple[str, ...]
+    interrupted: Callable[[], bool] | None = None
 
 
 def _have_matplotlib() -> bool:
@@ -526,7 +531,8 @@ def run_cli(
     prepare : callable
         Turns the parsed arguments into a :class:`StudyJob`; raises :class:`StudyInputError`
         (or any ValueError/TypeError) for input the user can fix. Runs after ``--out`` is
-        checked and before any simulation.
+        checked and before any simulation. ``produce`` may raise :class:`StudyInputError`
+        too (status 2, nothing written), for a problem found only once the work started.
     needs_matplotlib : bool
         Refuse (exit 2) when matplotlib is missing.
 
@@ -535,7 +541,9 @@ def run_cli(
     int
         0 when every output was installed, 2 for bad arguments, a bad ``--out`` or input file or
         a missing extra (one line on stderr), 1 for an unexpected failure and 130 on Ctrl-C; in
-        the last two cases ``--out`` is left as it was.
+        the last two cases ``--out`` is left as it was, unless the job handled the Ctrl-C
+        itself and wrote partial outputs (:attr:`StudyJob.interrupted`): then they are
+        installed and the status is 130.
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
 
@@ -563,6 +571,8 @@ def run_cli(
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; nothing written", file=sys.stderr)
         return 130
+    except StudyInputError as exc:  # found only once the work started (a stored study, ...)
+        return error(str(exc))
     except OSError as exc:
         where = exc.filename or args.out
         return error(f"cannot write the outputs into {where}: {exc.strerror or exc}")
@@ -571,4 +581,7 @@ def run_cli(
     for line in lines:
         print(line)
     print(f"wrote {', '.join(job.outputs)} to {args.out}", flush=True)
+    if job.interrupted is not None and job.interrupted():
+        print(f"{prog}: interrupted; the outputs hold the work done until then", file=sys.stderr)
+        return 130
     return 0
