@@ -3,6 +3,7 @@ and bad input."""
 
 from __future__ import annotations
 
+import itertools
 import warnings
 from pathlib import Path
 from typing import Any
@@ -32,12 +33,12 @@ def _params(study: Any) -> list[dict[str, float]]:
 def test_known_boundary_optimum_faster_poles_track_better() -> None:
     # Premise: on this range the rms error falls as the (common) pole moves left.
     rms = [
-        ppr_rs.monte_carlo(FLAT.replace(poles=[-p] * 4), n=1, progress=False).metrics[
-            "rms_error"
-        ][0]
+        ppr_rs.monte_carlo(FLAT.replace(poles=[-p] * 4), n=1, progress=False).metrics["rms_error"][
+            0
+        ]
         for p in (0.5, 1.0, 2.0, 3.0)
     ]
-    assert all(a > b for a, b in zip(rms, rms[1:], strict=False))
+    assert all(a > b for a, b in itertools.pairwise(rms))
     res = tune.tune(FLAT, n_trials=56, space={"p": (0.5, 3.0)}, seed=1)
     corner = ppr_rs.monte_carlo(FLAT.replace(poles=[-3.0] * 4), n=1, progress=False)
     best = res.values["rms_error"]
@@ -51,7 +52,13 @@ def test_first_trial_is_the_controllers_own_gains() -> None:
     res = tune.tune(ctrl, n_trials=9, **SHORT)
     first = res.study.trials[0]
     assert first.params == {
-        "lam0": 0.7, "lam1": 0.8, "lam2": 0.9, "lam3": 1.1, "kv0": 5.0, "kv1": 6.0, "kv2": 1.5
+        "lam0": 0.7,
+        "lam1": 0.8,
+        "lam2": 0.9,
+        "lam3": 1.1,
+        "kv0": 5.0,
+        "kv1": 6.0,
+        "kv2": 1.5,
     }
     assert res.base["trial"] == 0 and res.base["controller"] == ctrl
     mc = ppr_rs.monte_carlo(ctrl, n=1, progress=False, **SHORT)

@@ -484,7 +484,18 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         help="robustness study (ppr_rs.robustness); arguments are passed on",
         add_help=False,
     )
-    return parser, {"paper": p_paper, "simulate": p_sim, "animate": p_anim, "robustness": p_rob}
+    p_tune = sub.add_parser(
+        "tune",
+        help="tune one controller of a scenario file (ppr_rs.tune); arguments are passed on",
+        add_help=False,
+    )
+    return parser, {
+        "paper": p_paper,
+        "simulate": p_sim,
+        "animate": p_anim,
+        "robustness": p_rob,
+        "tune": p_tune,
+    }
 
 
 def _have_matplotlib() -> bool:
@@ -666,6 +677,10 @@ def _main(args_list: list[str]) -> int:
             raise CliError(f"the robustness study is not available ({exc})") from None
         status = robustness_main(args_list[1:])
         return int(status or 0)
+    if args_list and args_list[0] == "tune":
+        from .cli_tune import main as tune_main
+
+        return tune_main(args_list[1:])
     parser, subs = _parser()
     args, extra = parser.parse_known_args(args_list)
     if extra:

@@ -468,6 +468,22 @@ class Scenario:
             return matched_state(self.trajectory() if traj is None else traj, self.params, 0.0)
         return np.array(self.x0, dtype=np.float64)
 
+    def batch_kwargs(self) -> dict[str, Any]:
+        """``t_final, dt, disturbance`` and the sampled-data settings as ``monte_carlo`` (and
+        ``tune``) keywords; the plant (``plant_params``) and ``x0`` (``initial_state()``) are
+        given separately. The noise seed is not included: a batch derives it from its own
+        ``seed``."""
+        out: dict[str, Any] = {
+            "t_final": self.t_final,
+            "dt": self.dt,
+            "disturbance": self.disturbance,
+        }
+        if self.digital is not None:
+            kw = self.digital.kwargs()
+            kw.pop("seed", None)
+            out.update(kw)
+        return out
+
     def time_grid(self) -> FloatArray:
         """The recorded time grid ``t[i] = i * dt * record_every`` [s], shape (n,)."""
         cfg = sim_config(self.params, np.zeros(8), self.t_final, self.dt, None, self.record_every)
