@@ -486,6 +486,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         help="robustness study (ppr_rs.robustness); arguments are passed on",
         add_help=False,
     )
+    p_tune = sub.add_parser(
+        "tune",
+        help="tune one controller of a scenario file (ppr_rs.tune); arguments are passed on",
+        add_help=False,
+    )
     p_cmp = sub.add_parser(
         "compare",
         help="Pareto fronts of PBC and flatness control (ppr_rs.compare); arguments are passed on",
@@ -496,6 +501,7 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         "simulate": p_sim,
         "animate": p_anim,
         "robustness": p_rob,
+        "tune": p_tune,
         "compare": p_cmp,
     }
 
@@ -679,6 +685,10 @@ def _main(args_list: list[str]) -> int:
             raise CliError(f"the robustness study is not available ({exc})") from None
         status = robustness_main(args_list[1:])
         return int(status or 0)
+    if args_list and args_list[0] == "tune":
+        from .cli_tune import main as tune_main
+
+        return tune_main(args_list[1:])
     if args_list and args_list[0] == "compare":
         from .compare import main as compare_main
 
