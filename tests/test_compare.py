@@ -410,3 +410,23 @@ def test_cli_default_pairs(tmp_path: Path, short_file: Path) -> None:
         ("effort_l2", "rms_error"),
         ("effort_l2", "t_settle_theta2"),
     }
+
+
+def test_cli_refuses_a_stored_study_it_cannot_continue(
+    tmp_path: Path, short_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import optuna
+
+    db = f"sqlite:///{tmp_path / 'tune.db'}"
+    cfg = CompareConfig(n=2, pairs=RMS, scenario=load_scenario(short_file))
+    foreign = optuna.create_study(
+        storage=db,
+        study_name=study_name(cfg, "pbc", RMS[0], "nominal"),
+        directions=["minimize", "minimize"],
+    )
+    foreign.optimize(lambda t: (t.suggest_float("x", 0.0, 1.0), 1.0), n_trials=1)
+    out = tmp_path / "out"
+    args = [short_file, "--out", out, "--samples", "2", "--performance", "rms_error"]
+    assert _cli(*args, "--trials", "3", "--storage", db) == 2
+    assert "storage" in capsys.readouterr().err
+    assert not out.exists()

@@ -427,17 +427,9 @@ def run_compare(cfg: CompareConfig, log: Callable[[str], None] = print) -> Compa
     ctrls, origin = study_controllers(scen)
     threads = resolve_threads(cfg.threads)
     x0: Any = scen.x0 if isinstance(scen.x0, str) else scen.initial_state()
-    sim_kwargs: dict[str, Any] = {
-        "t_final": scen.t_final,
-        "dt": scen.dt,
-        "threads": cfg.threads,
-    }
+    sim_kwargs: dict[str, Any] = {**scen.batch_kwargs(), "threads": cfg.threads}
     if any("t_settle_theta2" in p for p in cfg.pairs):
         sim_kwargs["settle_band"] = cfg.settle_band
-    if scen.disturbance is not None:
-        sim_kwargs["disturbance"] = scen.disturbance
-    if scen.digital is not None:
-        sim_kwargs.update({k: v for k, v in scen.digital.kwargs().items() if k != "seed"})
     fronts: dict[tuple[str, tuple[str, str], str], FrontResult] = {}
     jobs = [(c, p, k) for c in CONDITIONS for p in cfg.pairs for k in CONTROLLERS]
     interrupted = False
