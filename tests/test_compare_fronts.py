@@ -16,6 +16,7 @@ from ppr_rs.compare_fronts import (
     non_dominated,
     pareto_arrays,
     ratio_curve,
+    ratio_summary,
 )
 from ppr_rs.compare_report import compare_fronts, effort_claim, matched
 
@@ -149,3 +150,22 @@ def test_shape_mismatch_is_refused() -> None:
         non_dominated([1.0, 2.0], [1.0])
     with pytest.raises(ValueError, match="exactly two"):
         envelope_intervals({"pbc": PBC})
+
+
+def test_ratio_summary_weights_by_log_width() -> None:
+    # Ratios 3/4 on [1, 2), 3/2 on [2, 3), 3/4 on [3, 4): widths log 2, log 1.5, log 4/3.
+    rs = ratio_summary(*ratio_curve(FLAT, PBC))
+    assert rs is not None
+    assert rs["min"] == pytest.approx(0.75) and rs["max"] == pytest.approx(1.5)
+    # Below 1 on log(2) + log(4/3) = log(8/3) of log(4): more than half, so the median is 3/4.
+    assert rs["below_one"] == pytest.approx(math.log(8 / 3) / math.log(4))
+    assert rs["median"] == pytest.approx(0.75)
+    assert ratio_summary([], []) is None
+    assert ratio_summary([2.0], [1.25]) == {
+        "min": 1.25,
+        "max": 1.25,
+        "median": 1.25,
+        "below_one": 0.0,
+    }
+    c = compare_fronts({"pbc": PBC, "flatness": FLAT})
+    assert c["ratio"] == rs

@@ -28,6 +28,7 @@ __all__ = [
     "non_dominated",
     "pareto_arrays",
     "ratio_curve",
+    "ratio_summary",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -251,6 +252,42 @@ def ratio_curve(
             dtype=np.float64,
         )
     return x.astype(np.float64), r.astype(np.float64)
+
+
+def ratio_summary(x: npt.ArrayLike, ratio: npt.ArrayLike) -> dict[str, Any] | None:
+    """Minimum, maximum and median of a step-function ratio over its closed range.
+
+    Parameters
+    ----------
+    x, ratio : array_like, shape (m,)
+        As returned by :func:`ratio_curve`: ``ratio[i]`` holds on ``[x[i], x[i + 1])``.
+
+    Returns
+    -------
+    dict or None
+        ``min``, ``max`` and ``median`` over ``[x[0], x[-1])``, the median weighted by the
+        width of each interval (on a log scale when ``x[0] > 0``, linear otherwise), and
+        ``below_one``, the fraction of that range where the ratio is below 1; with a single
+        breakpoint, its value for all four (``below_one`` 0 or 1). None when ``x`` is empty.
+    """
+    xs = np.asarray(x, dtype=np.float64).reshape(-1)
+    rs = np.asarray(ratio, dtype=np.float64).reshape(-1)
+    if xs.size == 0:
+        return None
+    if xs.size == 1:
+        v = float(rs[0])
+        return {"min": v, "max": v, "median": v, "below_one": float(v < 1.0)}
+    w = np.log(xs[1:] / xs[:-1]) if xs[0] > 0 else np.diff(xs)
+    r = rs[:-1]
+    order = np.argsort(r, kind="stable")
+    cum = np.cumsum(w[order])
+    med = float(r[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
+    return {
+        "min": float(np.min(r)),
+        "max": float(np.max(r)),
+        "median": med,
+        "below_one": float(np.sum(w[r < 1.0]) / np.sum(w)),
+    }
 
 
 def dominance_counts(

@@ -19,7 +19,14 @@ import numpy as np
 
 from ._format import EFFORT_L2_UNIT
 from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE, ON_OTHER, ON_PAPER
-from .compare_fronts import dominance_counts, envelope_intervals, front_summary, least_effort_at
+from .compare_fronts import (
+    dominance_counts,
+    envelope_intervals,
+    front_summary,
+    least_effort_at,
+    ratio_curve,
+    ratio_summary,
+)
 from .control import FlatnessController, PassivityController
 from .scenario import FlatnessSpec, PassivitySpec
 from .study import LABELS, fmt, pct, write_json, write_text
@@ -226,11 +233,14 @@ def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
         ``envelope`` (:func:`ppr_rs.compare_fronts.envelope_intervals`), ``dominance``
         (:func:`ppr_rs.compare_fronts.dominance_counts`) and ``answer``: ``"pbc"`` or
         ``"flatness"`` (that front needs less effort at every performance both reach and reaches
-        at least as far), ``"mixed"``, ``"tie"`` or ``"inconclusive"`` (a front is empty).
+        at least as far), ``"mixed"``, ``"tie"`` or ``"inconclusive"`` (a front is empty);
+        ``ratio``: the flatness / PBC least-effort ratio over the common range
+        (:func:`ppr_rs.compare_fronts.ratio_summary`; None when a front is empty).
     """
     fr = {k: fronts[k] for k in _KINDS}
     env = envelope_intervals(fr)
     dom = dominance_counts(fr)
+    ratio = ratio_summary(*ratio_curve(fr["flatness"], fr["pbc"]))
     low = env["lower_everywhere"]
     if env["common_from"] is None:
         answer = "inconclusive"
@@ -240,7 +250,7 @@ def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
         answer = "tie"
     else:
         answer = "mixed"
-    return {"envelope": env, "dominance": dom, "answer": answer}
+    return {"envelope": env, "dominance": dom, "answer": answer, "ratio": ratio}
 
 
 def effort_claim(matches: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
@@ -366,7 +376,8 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
             claim[c["condition"]] = effort_claim(c["matched"])
     changes = []
     for pair in cfg.pairs:
-        ans = {c["condition"]: c["answer"] for c in comparisons if c["pair"] == list(pair)}
+        mine = {c["condition"]: c for c in comparisons if c["pair"] == list(pair)}
+        ans = {k: c["answer"] for k, c in mine.items()}
         known = "inconclusive" not in ans.values()
         changes.append(
             {
@@ -374,6 +385,9 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
                 "nominal": ans["nominal"],
                 "uncertain": ans["uncertain"],
                 "changes": (ans["nominal"] != ans["uncertain"]) if known else None,
+                "ratio_median": {
+                    k: None if c["ratio"] is None else c["ratio"]["median"] for k, c in mine.items()
+                },
             }
         )
     default_gains = {
@@ -467,6 +481,13 @@ def _where_text(c: dict[str, Any]) -> str:
         parts.append(
             f"only {LABELS[o['name']]} reaches {perf} in [{fmt(o['from'])}, {fmt(o['to'])})"
         )
+    rt = c["ratio"]
+    if rt is not None:
+        parts.append(
+            f"flatness/PBC least-effort ratio over the common range: median {fmt(rt['median'])} "
+            f"(from {fmt(rt['min'])} to {fmt(rt['max'])}), below 1 on {pct(rt['below_one'])} "
+            "of it"
+        )
     parts.append(
         f"{dom['pbc']['dominated']} of {dom['pbc']['points']} PBC points are dominated by a "
         f"flatness point, {dom['flatness']['dominated']} of {dom['flatness']['points']} "
@@ -477,12 +498,37 @@ def _where_text(c: dict[str, Any]) -> str:
 
 def _answer_text(a: str) -> str:
     return {
-        "pbc": "PBC",
-        "flatness": "flatness",
-        "mixed": "mixed",
-        "tie": "tie",
-        "inconclusive": "inconclusive",
+        "pbc": "PBC needs less effort at every performance both reach",
+        "flatness": "flatness needs less effort at every performance both reach",
+        "mixed": "neither front needs less effort everywhere (mixed)",
+        "tie": "both need the same effort",
+        "inconclusive": "no comparison (a front is empty)",
     }[a]
+
+
+def _change_texts(data: dict[str, Any]) -> list[str]:
+    out = []
+    for ch in data["uncertainty_changes"]:
+        pair = f"{ch['pair'][0]} vs {ch['pair'][1]}"
+        if ch["changes"] is None:
+            out.append(
+                f"{pair}: inconclusive whether uncertainty changes the answer (a front is "
+                f"empty): nominal {ch['nominal']}, uncertain {ch['uncertain']}"
+            )
+        else:
+            verb = "changes" if ch["changes"] else "does not change"
+            med = ch["ratio_median"]
+            meds = (
+                ""
+                if None in med.values()
+                else f"; median flatness/PBC effort ratio {fmt(med['nominal'])} nominally, "
+                f"{fmt(med['uncertain'])} under uncertainty"
+            )
+            out.append(
+                f"{pair}: nominally {_answer_text(ch['nominal'])}; under uncertainty "
+                f"{_answer_text(ch['uncertain'])} (uncertainty {verb} the answer{meds})"
+            )
+    return out
 
 
 def _findings(data: dict[str, Any]) -> list[str]:
@@ -501,20 +547,16 @@ def _findings(data: dict[str, Any]) -> list[str]:
                 + (f" (flatness/PBC effort ratio {txt})" if txt else "")
                 + (f"; {cl['reason']}" if cl["reason"] else "")
             )
-    for ch in data["uncertainty_changes"]:
-        pair = f"{ch['pair'][0]} vs {ch['pair'][1]}"
-        if ch["changes"] is None:
-            out.append(
-                f"{pair}: inconclusive whether uncertainty changes the answer (a front is "
-                f"empty): nominal {ch['nominal']}, uncertain {ch['uncertain']}"
-            )
-        else:
-            verb = "changes" if ch["changes"] else "does not change"
-            out.append(
-                f"{pair}: the front needing less effort is {_answer_text(ch['nominal'])} "
-                f"nominally and {_answer_text(ch['uncertain'])} under uncertainty (uncertainty "
-                f"{verb} the answer)"
-            )
+    for c in data["comparisons"]:
+        rt = c["ratio"]
+        if rt is None:
+            continue
+        out.append(
+            f"{c['pair'][0]} vs {c['pair'][1]}, {_cond_text(c['condition'], data)}: at matched "
+            f"{c['pair'][1]}, flatness needs {fmt(rt['median'])} times the PBC's effort (median "
+            f"over the range both fronts reach; from {fmt(rt['min'])} to {fmt(rt['max'])})"
+        )
+    out += _change_texts(data)
     return out
 
 
@@ -611,7 +653,7 @@ def markdown(data: dict[str, Any]) -> str:
             for t in ("best_pbc", "best_flatness"):
                 lines.append(f"  - {_matched_text(c, t)}")
     lines += ["", "## Does uncertainty change the answer?", ""]
-    lines += [f"- {t}" for t in data["findings"] if " vs " in t.split(":", 1)[0]]
+    lines += [f"- {t}" for t in _change_texts(data)]
     lines += ["", "## Default gains (trial 0 of every study)", ""]
     for kind, g in data["default_gains"].items():
         origin = f"the scenario's `{g['label']}`" if g["label"] else "the default gains"
