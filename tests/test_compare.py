@@ -26,7 +26,7 @@ from ppr_rs.compare import (
     study_name,
 )
 from ppr_rs.compare_fronts import non_dominated
-from ppr_rs.compare_report import controller_toml, markdown, report_data
+from ppr_rs.compare_report import at_bounds, controller_toml, markdown, report_data
 from ppr_rs.metrics import METRIC_NAMES
 from ppr_rs.monte_carlo import monte_carlo
 from ppr_rs.scenario import Scenario, load_scenario, paper_scenario
@@ -145,6 +145,18 @@ def test_controller_toml_builds_the_same_controller() -> None:
             np.testing.assert_array_equal(built.extension0, c.extension0)
 
 
+def test_points_at_a_bound_of_the_search_space() -> None:
+    scen = paper_scenario()
+    traj = scen.trajectory()
+    space = {"lam0": [0.05, 20.0], "kv0": [0.1, 200.0], "kv1": [0.1, 200.0], "p_xB": [0.1, 20.0]}
+    pbc = PassivityController(scen.params, traj, lam=(0.05, 1, 1, 1), kv=(200.0, 10.0, 2.0))
+    assert at_bounds(pbc, space) == ["lam0 = 0.05000 (lower bound)", "kv0 = 200.0 (upper bound)"]
+    flat = FlatnessController(scen.params, traj, [[-20.0] * 4, [-2.0] * 4, [-2.0] * 4])
+    assert at_bounds(flat, space) == ["p_xB = 20.00 (upper bound)"]
+    pair = FlatnessController(scen.params, traj, [-20 + 1j, -20 - 1j, -2.0, -2.0])
+    assert at_bounds(pair, space) == []  # not of the real-pole form: no parameter to check
+
+
 # ----------------------------------------------------------------------------- a small run
 
 
@@ -235,6 +247,9 @@ def test_report_fields(small: CompareResult) -> None:
     assert (s["trials"], s["trials_uncertain"], s["samples"], s["seed"]) == (12, 8, 2, 0)
     assert s["storage"] is None and s["scenario_source"].endswith("short.toml")
     assert data["interrupted"] is False
+    assert set(s["search_space"]) == {"pbc", "flatness"}
+    assert s["search_space"]["flatness"]["p_xB"] == [0.1, 20.0]
+    assert all(isinstance(p["at_bounds"], list) for f in data["fronts"] for p in f["points"])
     assert data["default_gains"]["pbc"]["toml"].startswith('mine = { kind = "pbc"')
     assert len(data["fronts"]) == 4
     for f in data["fronts"]:

@@ -142,6 +142,42 @@ def _short_gains(ctrl: Controller) -> str:
     return "beta " + "; ".join(vec(r) for r in ctrl.beta)
 
 
+def space_values(ctrl: Controller) -> dict[str, float]:
+    """The tuner's search-space parameters of a controller's gains (``lam0``, ``kv2``, ``p_xB``,
+    ...); empty for flatness gains not of the form of the default space (one real pole of
+    multiplicity 4 per flat output)."""
+    if isinstance(ctrl, PassivityController):
+        return {
+            **{f"lam{i}": float(v) for i, v in enumerate(ctrl.lam)},
+            **{f"kv{i}": float(v) for i, v in enumerate(ctrl.kv)},
+        }
+    if ctrl.poles is None:
+        return {}
+    out = {}
+    for o, row in zip(("xB", "yB", "theta2"), ctrl.poles, strict=True):
+        if np.any(row.imag != 0) or np.any(row != row[0]):
+            return {}
+        out[f"p_{o}"] = -float(row[0].real)
+    return out
+
+
+def at_bounds(
+    ctrl: Controller, params: Mapping[str, Sequence[float]], rtol: float = 1e-6
+) -> list[str]:
+    """The search-space parameters of ``ctrl`` at a bound of their range (``params``: name to
+    ``[low, high]``), as ``"kv0 = 200.0 (upper bound)"``."""
+    out = []
+    for name, v in space_values(ctrl).items():
+        if name not in params:
+            continue
+        lo, hi = (float(b) for b in params[name])
+        if v <= lo * (1 + rtol):
+            out.append(f"{name} = {fmt(v)} (lower bound)")
+        elif v >= hi * (1 - rtol):
+            out.append(f"{name} = {fmt(v)} (upper bound)")
+    return out
+
+
 # ----------------------------------------------------------------------------- matched performance
 
 
@@ -292,7 +328,9 @@ def effort_claim(matches: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- report data
 
 
-def _point_data(p: dict[str, Any], kind: str, label: str) -> dict[str, Any]:
+def _point_data(
+    p: dict[str, Any], label: str, space: Mapping[str, Sequence[float]]
+) -> dict[str, Any]:
     ctrl = p["controller"]
     return {
         "trial": p["trial"],
@@ -301,6 +339,7 @@ def _point_data(p: dict[str, Any], kind: str, label: str) -> dict[str, Any]:
         "gains": ctrl.describe(),
         "short": _short_gains(ctrl),
         "toml": controller_toml(ctrl, label),
+        "at_bounds": at_bounds(ctrl, space),
     }
 
 
@@ -308,7 +347,7 @@ def _label(kind: str, f: FrontResult, trial: int) -> str:
     return f"{kind}_{f.pair[1]}_{f.condition}_t{trial}"
 
 
-def _front_data(f: FrontResult) -> dict[str, Any]:
+def _front_data(f: FrontResult, space: Mapping[str, Sequence[float]]) -> dict[str, Any]:
     d = f.default
     return {
         "kind": f.kind,
@@ -325,7 +364,7 @@ def _front_data(f: FrontResult) -> dict[str, Any]:
         if d is None
         else {"effort": d["effort"], "perf": d["perf"], "feasible": d["feasible"]},
         "summary": front_summary(list(f.effort), list(f.perf)),
-        "points": [_point_data(p, f.kind, _label(f.kind, f, p["trial"])) for p in f.points],
+        "points": [_point_data(p, _label(f.kind, f, p["trial"]), space) for p in f.points],
     }
 
 
@@ -347,7 +386,13 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
         optuna_version: str | None = optuna.__version__
     except ImportError:  # pragma: no cover - the study needs it
         optuna_version = None
+    from ._tune_space import build_space
+
     cfg = result.cfg
+    spaces: dict[str, dict[str, list[float]]] = {
+        kind: build_space(ctrl, None).describe()["params"]
+        for kind, ctrl in result.controllers.items()
+    }
     comparisons = []
     for cond in ("nominal", "uncertain"):
         for pair in cfg.pairs:
@@ -357,7 +402,9 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
             for entry in m.values():
                 for k in _KINDS:
                     if entry.get(k) is not None:
-                        entry[k]["trial"] = fr[k].points[entry[k].pop("index")]["trial"]
+                        pt = fr[k].points[entry[k].pop("index")]
+                        entry[k]["trial"] = pt["trial"]
+                        entry[k]["at_bounds"] = at_bounds(pt["controller"], spaces[k])
             comparisons.append(
                 {
                     "pair": list(pair),
@@ -404,11 +451,11 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
         "ppr_rs_version": __version__,
         "optuna_version": optuna_version,
         "numpy_version": np.__version__,
-        "settings": cfg.to_dict() | {"threads": result.threads},
+        "settings": cfg.to_dict() | {"threads": result.threads, "search_space": spaces},
         "interrupted": result.interrupted,
         "wall_time_s": result.wall_time,
         "default_gains": default_gains,
-        "fronts": [_front_data(f) for f in result.fronts.values()],
+        "fronts": [_front_data(f, spaces[f.kind]) for f in result.fronts.values()],
         "comparisons": comparisons,
         "effort_claim": claim,
         "uncertainty_changes": changes,
@@ -438,10 +485,18 @@ def _matched_text(c: dict[str, Any], target: str) -> str:
     if m["ratio"] is None:
         return f"{head}: no ratio ({m['reason']})"
     p, f = m["pbc"], m["flatness"]
-    return (
+    text = (
         f"{head}: PBC needs {fmt(p['effort'])}, flatness {fmt(f['effort'])} "
         f"{_unit(c['pair'][0])}, ratio flatness/PBC {fmt(m['ratio'])}"
     )
+    bounds = [
+        f"{LABELS[k]}'s point has {', '.join(m[k]['at_bounds'])}"
+        for k in _KINDS
+        if m[k].get("at_bounds")
+    ]
+    if bounds:
+        text += " — at the edge of the search space (" + "; ".join(bounds) + ")"
+    return text
 
 
 def _where_text(c: dict[str, Any]) -> str:
@@ -573,11 +628,14 @@ def _md_front(f: dict[str, Any], data: dict[str, Any]) -> list[str]:
         return [*lines, "No Pareto point.", ""]
     lines += [
         f"| trial | {f['objectives'][0]} [{_unit(e)}] | {f['objectives'][1]} [{_unit(p)}] "
-        "| gains |",
-        "|---:|---:|---:|---|",
+        "| gains | at a bound of the search space |",
+        "|---:|---:|---:|---|---|",
     ]
     for pt in f["points"]:
-        lines.append(f"| {pt['trial']} | {fmt(pt['effort'])} | {fmt(pt['perf'])} | {pt['short']} |")
+        lines.append(
+            f"| {pt['trial']} | {fmt(pt['effort'])} | {fmt(pt['perf'])} | {pt['short']} | "
+            f"{', '.join(pt['at_bounds']) or '-'} |"
+        )
     lines += ["", "```toml", "[controllers]", *(pt["toml"] for pt in f["points"]), "```"]
     return [*lines, ""]
 
@@ -615,6 +673,14 @@ def markdown(data: dict[str, Any]) -> str:
         "constraint: no sample diverges (`max:diverged <= 0`), nominally too",
         f"- t_settle_theta2: time after which |theta2 - theta2*| stays within "
         f"{s['settle_band']:g} rad until the end (inf: never; such a point is on no front)",
+        "- search spaces (log-uniform, the tuner's defaults widened to hold the default "
+        "gains): "
+        + "; ".join(
+            f"{LABELS[k]} " + ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, (lo, hi) in sp.items())
+            for k, sp in s["search_space"].items()
+        )
+        + ". A front ends where its space ends: a range only one front reaches is a range the "
+        "other does not reach within its space",
         f"- storage: {s['storage'] or 'in memory (not kept)'}",
         "",
         "## The paper's effort claim at matched performance",
