@@ -12,9 +12,7 @@ rejected.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -24,24 +22,35 @@ import numpy as np
 import numpy.typing as npt
 
 from ._sampled import sampled_config
-from ._toml import MISSING, ScenarioError, Table, number, pole, type_name, vector
+from ._toml import ScenarioError, Table, number, vector
 from ._validate import PAPER_X0, STATE_NAMES, sim_config
 from .control import FlatnessController, PassivityController
 from .disturbance import DISTURBANCE_FIELDS, Disturbance
 from .flatness import matched_state
 from .params import PARAM_NAMES, RobotParams
 from .plan import (
-    PROFILES,
     Feedforward,
-    Profile,
     Trajectory,
-    rest_to_rest,
-    through,
-    time_scaled,
-    waypoints,
 )
 from .result import SimResult
+from .scenario_controllers import (
+    RESERVED_LABELS,
+    ControllerSpec,
+    FlatnessSpec,
+    PassivitySpec,
+    parse_controllers,
+)
 from .scenario_digital import DigitalSpec, parse_digital
+from .scenario_plan import (
+    LIMIT_KEYS,
+    Limits,
+    PlanSpec,
+    RestToRestPlan,
+    ThroughPlan,
+    TimeScaledPlan,
+    WaypointsPlan,
+    parse_plan,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -67,241 +76,8 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Controller labels that would collide with other entries of ``report.json``.
-RESERVED_LABELS: frozenset[str] = frozenset(
-    {
-        "scenario",
-        "setup",
-        "comparison",
-        "claims",
-        "feedforward",
-        "thresholds",
-        "summary",
-        "figures",
-        "notes",
-        "version",
-        "runs",
-    }
-)
-_LABEL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,39}$")
-_PI_4 = math.pi / 4
-
 
 # ---------------------------------------------------------------------- specifications
-@dataclasses.dataclass(frozen=True)
-class RestToRestPlan:
-    """``plan.kind = "rest_to_rest"``: ``ppr_rs.plan.rest_to_rest(start, goal, t0, t1)``.
-
-    ``start``, ``goal``: ``(xB [m], yB [m], theta2 [rad])``; ``t0 < t1`` [s].
-    """
-
-    start: tuple[float, float, float] = (0.5, 0.5, _PI_4)
-    goal: tuple[float, float, float] = (1.5, 1.5, _PI_4)
-    t0: float = 10.0
-    t1: float = 30.0
-    profile: Profile = "paper"
-    kind: Literal["rest_to_rest"] = "rest_to_rest"
-
-    def build(self) -> Trajectory:
-        """The plan as a :class:`ppr_rs.Trajectory`."""
-        return rest_to_rest(self.start, self.goal, self.t0, self.t1, profile=self.profile)
-
-    def to_dict(self) -> dict[str, Any]:
-        """TOML-ready description."""
-        return {
-            "kind": self.kind,
-            "start": list(self.start),
-            "goal": list(self.goal),
-            "t0": self.t0,
-            "t1": self.t1,
-            "profile": self.profile,
-        }
-
-
-@dataclasses.dataclass(frozen=True)
-class WaypointsPlan:
-    """``plan.kind = "waypoints"``: ``ppr_rs.plan.waypoints(points, times)``, at rest at each point.
-
-    ``points``: ``k >= 2`` rows ``(xB [m], yB [m], theta2 [rad])``; ``times``: ``k`` increasing [s].
-    """
-
-    points: tuple[tuple[float, float, float], ...]
-    times: tuple[float, ...]
-    profile: Profile = "paper"
-    kind: Literal["waypoints"] = "waypoints"
-
-    def build(self) -> Trajectory:
-        """The plan as a :class:`ppr_rs.Trajectory`."""
-        return waypoints(self.points, self.times, profile=self.profile)
-
-    def to_dict(self) -> dict[str, Any]:
-        """TOML-ready description."""
-        return {
-            "kind": self.kind,
-            "points": [list(p) for p in self.points],
-            "times": list(self.times),
-            "profile": self.profile,
-        }
-
-
-@dataclasses.dataclass(frozen=True)
-class ThroughPlan:
-    """``plan.kind = "through"``: ``ppr_rs.plan.through(points, times, velocities=...)``.
-
-    A C4 spline through every point, at rest only at the first and the last. ``points``:
-    ``k >= 2`` rows ``(xB [m], yB [m], theta2 [rad])``; ``times``: ``k`` increasing [s];
-    ``velocities``: ``k - 2`` rows of rates at the interior points, or None (free).
-    """
-
-    points: tuple[tuple[float, float, float], ...]
-    times: tuple[float, ...]
-    velocities: tuple[tuple[float, float, float], ...] | None = None
-    kind: Literal["through"] = "through"
-
-    def build(self) -> Trajectory:
-        """The plan as a :class:`ppr_rs.Trajectory`."""
-        return through(self.points, self.times, velocities=self.velocities)
-
-    def to_dict(self) -> dict[str, Any]:
-        """TOML-ready description."""
-        out: dict[str, Any] = {
-            "kind": self.kind,
-            "points": [list(p) for p in self.points],
-            "times": list(self.times),
-        }
-        if self.velocities is not None:
-            out["velocities"] = [list(v) for v in self.velocities]
-        return out
-
-
-BasePlanSpec = RestToRestPlan | WaypointsPlan | ThroughPlan
-
-
-@dataclasses.dataclass(frozen=True)
-class TimeScaledPlan:
-    """``plan.time_scale_to_limits = true``: ``ppr_rs.plan.time_scaled`` of another plan.
-
-    The plan of ``base`` slowed (or sped up) uniformly to the shortest duration whose
-    feedforward with the model ``params`` meets ``limits`` (the scenario's ``[limits]``; ``F1``,
-    ``F2``, ``T`` not given are unlimited, ``phi`` is the deflection limit).
-    """
-
-    base: BasePlanSpec
-    params: RobotParams
-    limits: Limits
-
-    @property
-    def kind(self) -> str:
-        """The kind of the plan that is scaled."""
-        return self.base.kind
-
-    def build(self) -> Trajectory:
-        """The time-scaled plan as a :class:`ppr_rs.Trajectory`."""
-        lim = tuple(
-            math.inf if v is None else v for v in (self.limits.F1, self.limits.F2, self.limits.T)
-        )
-        return time_scaled(self.base.build(), self.params, lim, max_deflection=self.limits.phi)
-
-    def to_dict(self) -> dict[str, Any]:
-        """TOML-ready description (the base plan's, with ``time_scale_to_limits = true``)."""
-        return {**self.base.to_dict(), "time_scale_to_limits": True}
-
-
-PlanSpec = RestToRestPlan | WaypointsPlan | ThroughPlan | TimeScaledPlan
-
-
-@dataclasses.dataclass(frozen=True)
-class PassivitySpec:
-    """A ``[controllers.<label>]`` table of kind ``"pbc"``: :class:`ppr_rs.PassivityController`.
-
-    ``lam``: Λ for ``(xB, yB, theta, theta2)`` [1/s], > 0; ``kv``: damping on ``(xB, yB, theta)``.
-    """
-
-    label: str = "pbc"
-    lam: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    kv: tuple[float, float, float] = (10.0, 10.0, 2.0)
-    kind: Literal["pbc"] = "pbc"
-
-    def build(self, params: RobotParams, traj: Trajectory) -> PassivityController:
-        """The controller for the model ``params`` and the plan ``traj``."""
-        return PassivityController(params, traj, lam=self.lam, kv=self.kv)
-
-    def gains(self) -> dict[str, Any]:
-        """The gains as a TOML-ready table."""
-        return {"lam": list(self.lam), "kv": list(self.kv)}
-
-
-@dataclasses.dataclass(frozen=True)
-class FlatnessSpec:
-    """A ``[controllers.<label>]`` table of kind ``"flatness"``: :class:`ppr_rs.FlatnessController`.
-
-    Either ``poles`` (4 values, or 3 rows of 4, one per flat output; complex poles as strings
-    such as ``"-1+0.5j"``) or ``beta`` (``b0..b3``, 4 values or 3 rows); ``extension0`` the
-    initial ``(F1 [N], F1dot [N/s], F2 [N], F2dot [N/s])``.
-    """
-
-    label: str = "flatness"
-    poles: tuple[tuple[complex, ...], ...] | None = ((-2.0, -2.0, -2.0, -2.0),)
-    beta: tuple[tuple[float, ...], ...] | None = None
-    extension0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    kind: Literal["flatness"] = "flatness"
-
-    def build(self, params: RobotParams, traj: Trajectory) -> FlatnessController:
-        """The controller for the model ``params`` and the plan ``traj``."""
-        if self.beta is not None:
-            beta = np.array(self.beta[0] if len(self.beta) == 1 else self.beta, dtype=np.float64)
-            return FlatnessController(params, traj, beta=beta, extension0=self.extension0)
-        assert self.poles is not None
-        poles = np.array(self.poles[0] if len(self.poles) == 1 else self.poles, dtype=np.complex128)
-        return FlatnessController(params, traj, poles, extension0=self.extension0)
-
-    def gains(self) -> dict[str, Any]:
-        """The gains as a TOML-ready table (complex poles as strings)."""
-        out: dict[str, Any] = {}
-        if self.beta is not None:
-            rows: list[list[Any]] = [list(r) for r in self.beta]
-            out["beta"] = rows[0] if len(rows) == 1 else rows
-        elif self.poles is not None:
-            prows = [[_pole_out(z) for z in r] for r in self.poles]
-            out["poles"] = prows[0] if len(prows) == 1 else prows
-        out["extension0"] = list(self.extension0)
-        return out
-
-
-ControllerSpec = PassivitySpec | FlatnessSpec
-
-
-def _pole_out(z: complex) -> float | str:
-    z = complex(z)
-    if z.imag == 0.0:
-        return float(z.real)
-    return f"{z.real!r}{z.imag:+}j"
-
-
-@dataclasses.dataclass(frozen=True)
-class Limits:
-    """Optional actuator/deflection limits checked against the plan's feedforward peaks.
-
-    ``F1``, ``F2`` [N], ``T`` [N·m], ``phi`` [rad]; ``None`` means unchecked.
-    """
-
-    F1: float | None = None
-    F2: float | None = None
-    T: float | None = None
-    phi: float | None = None
-
-    def check(self, peaks: Mapping[str, float]) -> dict[str, bool]:
-        """For each limited quantity, whether the peak exceeds the limit."""
-        out: dict[str, bool] = {}
-        for name in ("F1", "F2", "T", "phi"):
-            lim = getattr(self, name)
-            if lim is not None:
-                out[name] = bool(peaks[name] > lim)
-        return out
-
-    def to_dict(self) -> dict[str, float]:
-        """TOML-ready table of the limits that are set."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -603,16 +379,6 @@ _TOP_KEYS = (
     "sensor",
     "actuator",
 )
-_PLAN_KEYS = {
-    "rest_to_rest": ("kind", "start", "goal", "t0", "t1", "profile", "time_scale_to_limits"),
-    "waypoints": ("kind", "points", "times", "profile", "time_scale_to_limits"),
-    "through": ("kind", "points", "times", "velocities", "time_scale_to_limits"),
-}
-_CONTROLLER_KEYS = {
-    "pbc": ("kind", "lam", "kv"),
-    "flatness": ("kind", "poles", "beta", "extension0"),
-}
-_LIMIT_KEYS = ("F1", "F2", "T", "phi")
 
 
 def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
@@ -644,13 +410,13 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
     lim_tab = top.table("limits")
     limits = None
     if lim_tab is not None:
-        lim_tab.allow(*_LIMIT_KEYS)
+        lim_tab.allow(*LIMIT_KEYS)
         vals = {
             k: lim_tab.number(k, positive=True) for k in ("F1", "F2", "T", "phi") if lim_tab.has(k)
         }
         lim_tab.finish()
         limits = Limits(**vals)
-    plan = _plan(top, params, limits)
+    plan = parse_plan(top, params, limits)
     try:
         traj = plan.build()
     except (TypeError, ValueError) as exc:
@@ -664,7 +430,7 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> Scenario:
             "controllers",
             "required table is missing (add [controllers.pbc] and/or [controllers.flatness])",
         )
-    controllers = _controllers(ctrl_tab, params, traj)
+    controllers = parse_controllers(ctrl_tab, params, traj)
 
     dist_tab = top.table("disturbance")
     disturbance = None
@@ -738,184 +504,3 @@ def _x0(top: Table) -> tuple[float, ...] | Literal["matched"]:
         tab.finish()
         return vals
     return vector("x0", value, 8)
-
-
-def _plan(top: Table, params: RobotParams, limits: Limits | None) -> PlanSpec:
-    tab = top.table("plan")
-    if tab is None:
-        top.fail("plan", "required table is missing")
-    kind = tab.string("kind")
-    if kind in _PLAN_KEYS:
-        tab.allow(*_PLAN_KEYS[kind])
-    plan: BasePlanSpec
-    if kind == "rest_to_rest":
-        start = tab.vector("start", 3)
-        goal = tab.vector("goal", 3)
-        t0 = tab.number("t0")
-        t1 = tab.number("t1")
-        if not t1 > t0:
-            tab.fail("t1", f"must be > plan.t0 ({t0:g} s), got {t1:g}")
-        plan = RestToRestPlan(
-            start=_xyz(start), goal=_xyz(goal), t0=t0, t1=t1, profile=_profile(tab)
-        )
-    elif kind == "waypoints":
-        points, times = _points_times(tab)
-        plan = WaypointsPlan(points=points, times=times, profile=_profile(tab))
-    elif kind == "through":
-        points, times = _points_times(tab)
-        velocities = None
-        if tab.has("velocities"):
-            raw = tab.get("velocities")
-            n_int = len(points) - 2
-            if not isinstance(raw, list) or len(raw) != n_int:
-                tab.fail(
-                    "velocities",
-                    f"expected an array of {n_int} rates [xB_dot, yB_dot, theta2_dot], one per "
-                    f"interior point, got {type_name(raw)}"
-                    + (f" of length {len(raw)}" if isinstance(raw, list) else ""),
-                )
-            velocities = tuple(
-                _xyz(vector(f"{tab.key('velocities')}[{i}]", v, 3)) for i, v in enumerate(raw)
-            )
-        plan = ThroughPlan(points=points, times=times, velocities=velocities)
-    else:
-        tab.fail("kind", f'expected "rest_to_rest", "waypoints" or "through", got {kind!r}')
-    scale = False
-    if tab.has("time_scale_to_limits"):
-        scale = tab.get("time_scale_to_limits")
-        if not isinstance(scale, bool):
-            tab.fail("time_scale_to_limits", f"expected true or false, got {type_name(scale)}")
-    tab.finish()
-    if not scale:
-        return plan
-    if limits is None or all(getattr(limits, k) is None for k in _LIMIT_KEYS):
-        tab.fail("time_scale_to_limits", "needs a [limits] table with F1, F2, T and/or phi")
-    return TimeScaledPlan(base=plan, params=params, limits=limits)
-
-
-def _points_times(tab: Table) -> tuple[tuple[tuple[float, float, float], ...], tuple[float, ...]]:
-    pts_raw = tab.get("points")
-    if not isinstance(pts_raw, list) or len(pts_raw) < 2:
-        tab.fail(
-            "points",
-            "expected an array of at least 2 points [xB, "
-            f"yB, theta2], got {type_name(pts_raw)}"
-            + (f" of length {len(pts_raw)}" if isinstance(pts_raw, list) else ""),
-        )
-    points = tuple(_xyz(vector(f"{tab.key('points')}[{i}]", p, 3)) for i, p in enumerate(pts_raw))
-    times_raw = tab.get("times")
-    times = vector(tab.key("times"), times_raw, len(points))
-    for i in range(1, len(times)):
-        if not times[i] > times[i - 1]:
-            raise ScenarioError(
-                f"{tab.key('times')}[{i}]",
-                f"times must increase, got {times[i]:g} after {times[i - 1]:g}",
-            )
-    return points, times
-
-
-def _profile(tab: Table) -> Profile:
-    value = tab.string("profile", "paper")
-    if value == "paper":
-        return "paper"
-    if value == "symmetric":
-        return "symmetric"
-    tab.fail("profile", f"expected one of {', '.join(map(repr, PROFILES))}, got {value!r}")
-
-
-def _xyz(v: tuple[float, ...]) -> tuple[float, float, float]:
-    return (v[0], v[1], v[2])
-
-
-def _controllers(tab: Table, params: RobotParams, traj: Trajectory) -> tuple[ControllerSpec, ...]:
-    if not tab.data:
-        raise ScenarioError(
-            "controllers",
-            "no controller given (add [controllers.pbc] and/or [controllers.flatness])",
-        )
-    specs: list[ControllerSpec] = []
-    for label in list(tab.data):
-        if not _LABEL_RE.match(label):
-            raise ScenarioError(
-                tab.key(label),
-                "labels must start with a letter and use letters, digits, '_' or '-'",
-            )
-        if label in RESERVED_LABELS:
-            raise ScenarioError(tab.key(label), f"the label {label!r} is reserved; choose another")
-        sub = tab.table(label)
-        assert sub is not None
-        default_kind = label if label in ("pbc", "flatness") else MISSING
-        kind = sub.string("kind", default_kind)
-        if kind in _CONTROLLER_KEYS:
-            sub.allow(*_CONTROLLER_KEYS[kind])
-        spec: ControllerSpec
-        if kind == "pbc":
-            lam = sub.vector("lam", 4, [1.0, 1.0, 1.0, 1.0])
-            kv = sub.vector("kv", 3, [10.0, 10.0, 2.0])
-            for i, v in enumerate(lam):
-                if v <= 0:
-                    raise ScenarioError(f"{sub.key('lam')}[{i}]", f"must be > 0, got {v:g}")
-            for i, v in enumerate(kv):
-                if v < 0:
-                    raise ScenarioError(f"{sub.key('kv')}[{i}]", f"must be >= 0, got {v:g}")
-            spec = PassivitySpec(
-                label=label, lam=(lam[0], lam[1], lam[2], lam[3]), kv=(kv[0], kv[1], kv[2])
-            )
-        elif kind == "flatness":
-            if sub.has("poles") and sub.has("beta"):
-                sub.fail("beta", "give poles or beta, not both")
-            ext = sub.vector("extension0", 4, [0.0, 0.0, 0.0, 0.0])
-            extension0 = (ext[0], ext[1], ext[2], ext[3])
-            if sub.has("beta"):
-                beta = _rows(sub, "beta", real=True)
-                spec = FlatnessSpec(label=label, poles=None, beta=beta, extension0=extension0)
-            else:
-                poles = (
-                    _rows(sub, "poles", real=False)
-                    if sub.has("poles")
-                    else ((-2.0, -2.0, -2.0, -2.0),)
-                )
-                spec = FlatnessSpec(label=label, poles=poles, extension0=extension0)
-        else:
-            sub.fail("kind", f'expected "pbc" or "flatness", got {kind!r}')
-        sub.finish()
-        field = "beta" if isinstance(spec, FlatnessSpec) and spec.beta is not None else "poles"
-        key = sub.key(field) if isinstance(spec, FlatnessSpec) else sub.path
-        try:
-            ctrl = spec.build(params, traj)
-        except (TypeError, ValueError) as exc:
-            raise ScenarioError(key, str(exc)) from None
-        if isinstance(ctrl, FlatnessController) and not np.all(np.isfinite(ctrl.beta)):
-            raise ScenarioError(
-                key, "the feedback coefficients (beta) overflow; choose poles of moderate size"
-            )
-        specs.append(spec)
-    tab.finish()
-    return tuple(specs)
-
-
-def _rows(tab: Table, name: str, *, real: bool) -> tuple[tuple[Any, ...], ...]:
-    value = tab.get(name)
-    key = tab.key(name)
-    if not isinstance(value, list):
-        tab.fail(name, f"expected 4 values or 3 rows of 4, got {type_name(value)}")
-    rows = value if value and isinstance(value[0], list) else [value]
-    if len(rows) not in (1, 3):
-        tab.fail(name, f"expected 4 values or 3 rows of 4 (xB, yB, theta2), got {len(rows)} rows")
-    out: list[tuple[Any, ...]] = []
-    for r, row in enumerate(rows):
-        rkey = key if len(rows) == 1 else f"{key}[{r}]"
-        if not isinstance(row, list) or len(row) != 4:
-            raise ScenarioError(
-                rkey,
-                f"expected 4 values, got {type_name(row)}"
-                + (f" of length {len(row)}" if isinstance(row, list) else ""),
-            )
-        if real:
-            out.append(tuple(number(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
-        else:
-            out.append(tuple(pole(f"{rkey}[{i}]", v) for i, v in enumerate(row)))
-    if not real:
-        # Keep real poles as floats so that scenarios compare equal after a round trip.
-        return tuple(tuple(float(z.real) if z.imag == 0 else z for z in row) for row in out)
-    return tuple(out)
