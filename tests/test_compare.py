@@ -97,7 +97,7 @@ def test_config_refuses_bad_fields_by_name() -> None:
         cfg.replace(pairs=(("effort_l2", "effort_l2"),))
     with pytest.raises(TypeError, match="storage"):
         cfg.replace(storage=3)
-    assert cfg.replace(trials=5).trials == 5 and cfg.trials == 200
+    assert cfg.replace(trials=5).trials == 5 and cfg.trials == 400
 
 
 def test_objectives_and_study_names() -> None:

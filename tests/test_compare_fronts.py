@@ -160,6 +160,9 @@ def test_ratio_summary_weights_by_log_width() -> None:
     # Below 1 on log(2) + log(4/3) = log(8/3) of log(4): more than half, so the median is 3/4.
     assert rs["below_one"] == pytest.approx(math.log(8 / 3) / math.log(4))
     assert rs["median"] == pytest.approx(0.75)
+    banded = ratio_summary(*ratio_curve(FLAT, PBC), band=(1.0, 2.0))
+    assert banded is not None
+    assert banded["in_band"] == pytest.approx(math.log(1.5) / math.log(4))
     assert ratio_summary([], []) is None
     assert ratio_summary([2.0], [1.25]) == {
         "min": 1.25,
@@ -168,4 +171,5 @@ def test_ratio_summary_weights_by_log_width() -> None:
         "below_one": 0.0,
     }
     c = compare_fronts({"pbc": PBC, "flatness": FLAT})
-    assert c["ratio"] == rs
+    # In the claim's band [1.5, 2.5] on [2, 3) only.
+    assert c["ratio"] == {**rs, "in_band": pytest.approx(math.log(1.5) / math.log(4))}

@@ -157,8 +157,8 @@ class CompareConfig(StudyConfigBase):
     """
 
     n: int = 16
-    trials: int = 200
-    trials_uncertain: int = 120
+    trials: int = 400
+    trials_uncertain: int = 200
     uncertainty: float = 0.2
     settle_band: float = SETTLE_BAND
     storage: str | None = None

@@ -254,21 +254,26 @@ def ratio_curve(
     return x.astype(np.float64), r.astype(np.float64)
 
 
-def ratio_summary(x: npt.ArrayLike, ratio: npt.ArrayLike) -> dict[str, Any] | None:
+def ratio_summary(
+    x: npt.ArrayLike, ratio: npt.ArrayLike, band: tuple[float, float] | None = None
+) -> dict[str, Any] | None:
     """Minimum, maximum and median of a step-function ratio over its closed range.
 
     Parameters
     ----------
     x, ratio : array_like, shape (m,)
         As returned by :func:`ratio_curve`: ``ratio[i]`` holds on ``[x[i], x[i + 1])``.
+    band : (float, float), optional
+        A closed interval of ratios; its share of the range is ``in_band``.
 
     Returns
     -------
     dict or None
         ``min``, ``max`` and ``median`` over ``[x[0], x[-1])``, the median weighted by the
         width of each interval (on a log scale when ``x[0] > 0``, linear otherwise), and
-        ``below_one``, the fraction of that range where the ratio is below 1; with a single
-        breakpoint, its value for all four (``below_one`` 0 or 1). None when ``x`` is empty.
+        ``below_one``, the fraction of that range where the ratio is below 1 (and ``in_band``
+        the fraction where it lies in ``band``); with a single breakpoint, its value for
+        ``min``, ``max`` and ``median`` and 0 or 1 for the fractions. None when ``x`` is empty.
     """
     xs = np.asarray(x, dtype=np.float64).reshape(-1)
     rs = np.asarray(ratio, dtype=np.float64).reshape(-1)
@@ -276,18 +281,25 @@ def ratio_summary(x: npt.ArrayLike, ratio: npt.ArrayLike) -> dict[str, Any] | No
         return None
     if xs.size == 1:
         v = float(rs[0])
-        return {"min": v, "max": v, "median": v, "below_one": float(v < 1.0)}
+        one = {"min": v, "max": v, "median": v, "below_one": float(v < 1.0)}
+        if band is not None:
+            one["in_band"] = float(band[0] <= v <= band[1])
+        return one
     w = np.log(xs[1:] / xs[:-1]) if xs[0] > 0 else np.diff(xs)
     r = rs[:-1]
     order = np.argsort(r, kind="stable")
     cum = np.cumsum(w[order])
     med = float(r[order][int(np.searchsorted(cum, 0.5 * cum[-1]))])
-    return {
+    out: dict[str, Any] = {
         "min": float(np.min(r)),
         "max": float(np.max(r)),
         "median": med,
         "below_one": float(np.sum(w[r < 1.0]) / np.sum(w)),
     }
+    if band is not None:
+        inside = (r >= band[0]) & (r <= band[1])
+        out["in_band"] = float(np.sum(w[inside]) / np.sum(w))
+    return out
 
 
 def dominance_counts(

@@ -276,7 +276,9 @@ def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
     fr = {k: fronts[k] for k in _KINDS}
     env = envelope_intervals(fr)
     dom = dominance_counts(fr)
-    ratio = ratio_summary(*ratio_curve(fr["flatness"], fr["pbc"]))
+    ratio = ratio_summary(
+        *ratio_curve(fr["flatness"], fr["pbc"]), band=DEFAULT_THRESHOLDS.effort_ratio_band
+    )
     low = env["lower_everywhere"]
     if env["common_from"] is None:
         answer = "inconclusive"
@@ -289,12 +291,16 @@ def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
     return {"envelope": env, "dominance": dom, "answer": answer, "ratio": ratio}
 
 
-def effort_claim(matches: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+def effort_claim(
+    matches: Mapping[str, Mapping[str, Any]], over_range: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """The paper's claim checked on the two matched-performance ratios of the tracking fronts.
 
     ``holds`` when both ratios (at the best PBC error and at the best flatness error) lie in
     the claims' band (``ppr_rs.claims.Thresholds.effort_ratio_band``), ``does not hold`` when
     none of those available does, ``inconclusive`` when neither ratio exists or they disagree.
+    ``over_range`` (the ``ratio`` of :func:`compare_fronts`, the ratio over every error both
+    fronts reach) is reported beside the verdict as ``over_range``.
     """
     lo, hi = DEFAULT_THRESHOLDS.effort_ratio_band
     ratios = {t: matches[t]["ratio"] for t in ("best_pbc", "best_flatness")}
@@ -322,6 +328,7 @@ def effort_claim(matches: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         "verdict": verdict,
         "ratios": ratios,
         "reason": why,
+        "over_range": None if over_range is None else dict(over_range),
     }
 
 
@@ -420,7 +427,7 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
     }
     for c in comparisons:
         if c["pair"] == ["effort_l2", "rms_error"]:
-            claim[c["condition"]] = effort_claim(c["matched"])
+            claim[c["condition"]] = effort_claim(c["matched"], c["ratio"])
     changes = []
     for pair in cfg.pairs:
         mine = {c["condition"]: c for c in comparisons if c["pair"] == list(pair)}
@@ -597,10 +604,19 @@ def _findings(data: dict[str, Any]) -> list[str]:
                 for t, v in r.items()
                 if v is not None
             )
+            rng = cl["over_range"]
+            band = f"[{cl['band'][0]:g}, {cl['band'][1]:g}]"
+            over = (
+                ""
+                if rng is None
+                else f"; over every rms_error both fronts reach the ratio is in {band} on "
+                f"{pct(rng['in_band'])} of the range"
+            )
             out.append(
                 f"Effort claim, {_cond_text(cond, data)}: {cl['verdict']}"
                 + (f" (flatness/PBC effort ratio {txt})" if txt else "")
                 + (f"; {cl['reason']}" if cl["reason"] else "")
+                + over
             )
     for c in data["comparisons"]:
         rt = c["ratio"]
@@ -708,6 +724,16 @@ def markdown(data: dict[str, Any]) -> str:
         ]
         for t in ("best_pbc", "best_flatness", "default_pbc", "default_flatness"):
             lines.append(f"- {_matched_text(c, t)}")
+        rng = cl["over_range"]
+        if rng is not None:
+            lines.append(
+                "- over every rms_error both fronts reach (from "
+                f"{fmt(c['envelope']['common_from'])} m, rad): ratio from {fmt(rng['min'])} "
+                f"to {fmt(rng['max'])}, median "
+                f"{fmt(rng['median'])} (weighted by log error), in [{cl['band'][0]:g}, "
+                f"{cl['band'][1]:g}] on {pct(rng['in_band'])} and below 1 on "
+                f"{pct(rng['below_one'])} of that range"
+            )
         lines.append("")
     lines += ["## Where each front needs less effort", ""]
     for c in comps:
