@@ -86,7 +86,7 @@ fn runs(cr: &mut Criterion) {
     g.sample_size(20);
     g.bench_function("pbc", |b| {
         b.iter(|| {
-            let mut acc = MetricsAcc::new(1e-3);
+            let mut acc = MetricsAcc::new(1e-3, opts.settle_band);
             let out = run(
                 &pbc,
                 &p,
@@ -100,7 +100,7 @@ fn runs(cr: &mut Criterion) {
     });
     g.bench_function("flatness", |b| {
         b.iter(|| {
-            let mut acc = MetricsAcc::new(1e-3);
+            let mut acc = MetricsAcc::new(1e-3, opts.settle_band);
             let out = run(
                 &fl,
                 &p,

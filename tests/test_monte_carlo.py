@@ -19,6 +19,7 @@ import ppr_rs
 from ppr_rs import metrics as mmetrics
 from ppr_rs.monte_carlo import (
     DISTURBANCE_NAMES,
+    SUMMARY_METRICS,
     X0_NAMES,
     MCResult,
     disturbance_from_array,
@@ -289,7 +290,7 @@ def test_run_chunk_is_picklable_task(pbc: Any) -> None:
     out = pickle.loads(pickle.dumps(run_chunk))(
         pickle.loads(pickle.dumps(pbc)), mc.plant, mc.x0, mc.disturbance, DT, mc.n_steps, 1e6, 1
     )
-    assert out.shape == (4, 8)
+    assert out.shape == (4, len(mmetrics.METRIC_NAMES))
     np.testing.assert_array_equal(bits(out[:, 0]), bits(mc.metrics["rms_error"]))
 
 
@@ -425,7 +426,7 @@ def test_summary(pbc: Any) -> None:
         assert row[key] == pytest.approx(np.quantile(v, q), rel=1e-14)
     assert row["mean"] == pytest.approx(np.mean(v))
     assert row["min"] == np.min(v) and row["max"] == np.max(v)
-    assert set(s["metrics"]) == set(mmetrics.METRIC_NAMES[:6])
+    assert set(s["metrics"]) == set(SUMMARY_METRICS)
     assert "p2.5" in mc.summary(quantiles=[0.025])["metrics"]["max_error"]
     table = mc.summary_table()
     assert "| rms_error |" in table and "0 of 30 samples diverged" in table

@@ -13,7 +13,7 @@ import pytest
 
 import ppr_rs
 from ppr_rs import robustness as rb
-from ppr_rs.monte_carlo import MCResult
+from ppr_rs.monte_carlo import SUMMARY_METRICS, MCResult
 
 pytest.importorskip("matplotlib")
 pytest.importorskip("scipy")
@@ -52,7 +52,7 @@ def test_report_json_content(quick: Path) -> None:
             s = c["controllers"][k]
             assert 0.0 <= s["divergence_rate"] <= 1.0
             assert 0.0 <= s["success_rate"] <= 1.0 - s["divergence_rate"] + 1e-12
-            assert set(s["metrics"]) == set(ppr_rs.metrics.METRIC_NAMES[:6])
+            assert set(s["metrics"]) == set(SUMMARY_METRICS)
         for m, p in c["paired_flatness_vs_pbc"].items():
             assert p["n_pairs"] <= cfg.n, m
             if p["n_pairs"]:

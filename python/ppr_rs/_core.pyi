@@ -110,6 +110,7 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
+        settle_band: float = 0.01,
     ) -> _F: ...
     def batch_record(
         self,
@@ -127,4 +128,5 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
+        settle_band: float = 0.01,
     ) -> dict[str, _F]: ...

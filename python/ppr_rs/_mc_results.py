@@ -11,16 +11,21 @@ import numpy.typing as npt
 
 from ._mc_hardware import HARDWARE_NAMES, hardware_row_to_sensor_actuator
 from ._mc_sampling import DISTURBANCE_NAMES, X0_NAMES, disturbance_from_array
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, SETTLE_BAND
 from .params import PARAM_NAMES, RobotParams
 
-__all__ = ["VALUE_METRICS", "MCResult", "Trajectories"]
+__all__ = ["SUMMARY_METRICS", "VALUE_METRICS", "MCResult", "Trajectories"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 #: Metrics that are real-valued (``diverged`` is bool, ``t_diverged`` only set when diverged).
 VALUE_METRICS: tuple[str, ...] = METRIC_NAMES[:6]
+#: Metrics that ``MCResult.summary`` reports: the value metrics and ``t_settle_theta2`` (whose
+#: ``+inf``, not settled within the horizon, is a value, not a failure).
+SUMMARY_METRICS: tuple[str, ...] = (*VALUE_METRICS, "t_settle_theta2")
+#: Metrics for which ``+inf`` is a legitimate value of a sample that did not diverge.
+_INF_VALUED: frozenset[str] = frozenset({"t_settle_theta2"})
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -63,9 +68,11 @@ class MCResult:
     metrics : dict of str to ndarray, each shape (n,)
         ``rms_error``, ``max_error``, ``final_error`` (flat-output error norm, m and rad
         combined), ``effort_l2`` [sqrt(∫|u|² dt)], ``effort_peak`` [N or N·m],
-        ``max_deflection`` [rad], ``diverged`` (bool) and ``t_diverged`` [s, NaN when the sample
-        did not diverge]. The real-valued metrics are NaN for diverged samples and finite for
-        the others (a non-finite state, input or metric always counts as divergence).
+        ``max_deflection`` [rad], ``diverged`` (bool), ``t_diverged`` [s, NaN when the sample
+        did not diverge] and ``t_settle_theta2`` [s, band ``settle_band``; ``+inf`` when not
+        settled at ``t_final``]. The real-valued metrics are NaN for diverged samples and
+        finite for the others (a non-finite state, input or metric always counts as
+        divergence), but for the ``+inf`` of ``t_settle_theta2``.
     plant : ndarray, shape (n, 5)
         Sampled plant parameters ``M [kg], m [kg], l [m], I [kg·m²], K [N·m/rad]``.
     x0 : ndarray, shape (n, 8)
@@ -103,6 +110,8 @@ class MCResult:
         The per-sample gains given to ``monte_carlo`` (read-only, one row per sample: ``lam``
         (n, 4), ``kv`` (n, 3), ``beta`` (n, 3, 4), ``poles`` (n, 3, 4) complex [1/s]), None
         when every sample ran the controller's own gains.
+    settle_band : float
+        Band of ``t_settle_theta2`` on |theta2 - theta2*| [rad].
     """
 
     metrics: dict[str, npt.NDArray[Any]]
@@ -123,6 +132,7 @@ class MCResult:
     control_delay: int = 0
     noise_seed: int | None = None
     gains: dict[str, npt.NDArray[Any]] | None = None
+    settle_band: float = SETTLE_BAND
 
     def __len__(self) -> int:
         return self.n
@@ -148,7 +158,12 @@ class MCResult:
 
         Non-finite values of samples that did not diverge (which the core does not produce, but a
         result built by hand may hold) are left out of the statistics and counted in
-        ``dropped``, never dropped silently.
+        ``dropped``, never dropped silently. The exception is ``+inf`` in ``t_settle_theta2``
+        (not settled within the horizon), a value like any other: it counts in ``count``, is
+        also counted in ``n_inf``, and ranks above every finite time, so that ``max`` and a
+        quantile are ``inf`` when their rank falls on (or interpolates towards) an unsettled
+        sample, the others are the finite quantiles numpy's linear rule gives; ``mean`` is
+        ``inf`` and ``std`` NaN when any sample did not settle.
 
         Parameters
         ----------
@@ -160,22 +175,29 @@ class MCResult:
         dict
             ``n``, ``n_diverged``, ``divergence_rate``, ``metrics`` (for each real-valued metric a
             dict with ``count``, ``dropped`` (non-finite values left out), ``mean``, ``std``,
-            ``min``, the quantiles and ``max``; NaN when no value is left) and ``t_diverged``
+            ``min``, the quantiles and ``max``; NaN when no value is left; ``n_inf`` for
+            ``t_settle_theta2``, left out when a hand-built result lacks it) and ``t_diverged``
             (``count``, ``min``, ``median``, ``max`` over the diverged samples).
         """
         qs = _check_quantiles(quantiles)
         ok = ~self.diverged
         out_metrics: dict[str, dict[str, float]] = {}
-        for name in VALUE_METRICS:
-            v = self.metrics[name][ok]
-            finite = np.isfinite(v)
-            v = v[finite]
-            row: dict[str, float] = {"count": float(v.size), "dropped": float(np.sum(~finite))}
+        for name in SUMMARY_METRICS:
+            if name not in self.metrics:
+                continue
+            v = np.asarray(self.metrics[name][ok], dtype=np.float64)
+            inf_ok = name in _INF_VALUED
+            kept = np.isfinite(v) | (inf_ok & (v == np.inf))
+            v = v[kept]
+            row: dict[str, float] = {"count": float(v.size), "dropped": float(np.sum(~kept))}
+            if inf_ok:
+                row["n_inf"] = float(np.sum(v == np.inf))
             if v.size:
-                row["mean"] = float(np.mean(v))
-                row["std"] = float(np.std(v))
+                n_inf = int(np.sum(v == np.inf))
+                row["mean"] = float("inf") if n_inf else float(np.mean(v))
+                row["std"] = float("nan") if n_inf else float(np.std(v))
                 row["min"] = float(np.min(v))
-                for q, val in zip(qs, np.quantile(v, qs), strict=True):
+                for q, val in zip(qs, _quantiles(v, qs), strict=True):
                     row[_qkey(q)] = float(val)
                 row["max"] = float(np.max(v))
             else:
@@ -279,6 +301,22 @@ class MCResult:
         if self.hardware is not None:
             cols.update({f"hw_{k}": self.hardware[:, j] for j, k in enumerate(HARDWARE_NAMES)})
         return pd.DataFrame(cols)
+
+
+def _quantiles(v: FloatArray, qs: list[float]) -> list[float]:
+    """numpy's linear quantiles of ``v`` (finite values and possibly ``+inf``), ``inf`` where a
+    quantile's rank ``q * (n - 1)`` lies past the last finite value."""
+    finite = v[np.isfinite(v)]
+    if finite.size == v.size:
+        return [float(x) for x in np.quantile(v, qs)]
+    # +inf replaced by the largest finite value keeps the order, so the quantiles that only
+    # involve finite ranks are unchanged.
+    top = float(np.max(finite)) if finite.size else 0.0
+    vals = np.quantile(np.where(np.isfinite(v), v, top), qs)
+    last = finite.size - 1
+    return [
+        float("inf") if q * (v.size - 1) > last else float(x) for q, x in zip(qs, vals, strict=True)
+    ]
 
 
 def _qkey(q: float) -> str:

@@ -26,7 +26,7 @@ from ._mc_results import Trajectories
 from ._mc_sampling import SampleTables
 from ._sampled import SampledConfig
 from .control import FlatnessController, PassivityController
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, SETTLE_BAND
 from .sim import core_array, core_controller
 
 __all__ = [
@@ -90,6 +90,8 @@ class RunSettings:
         Sampled-data settings (rate, steps per period, delay, nominal sensor and actuator, and
         the noise seed as ``sampled.seed``), None for the continuous loop. Each sample's own
         sensor and actuator are the rows of ``SampleTables.hardware``.
+    settle_band : float
+        Band of the ``t_settle_theta2`` metric on |theta2 - theta2*| [rad].
     """
 
     dt: float
@@ -99,6 +101,7 @@ class RunSettings:
     threads: int = 1
     chunk_size: int | None = None
     sampled: SampledConfig | None = None
+    settle_band: float = SETTLE_BAND
 
     @property
     def n_records(self) -> int | None:
@@ -139,7 +142,7 @@ def run_job(job: MCJob) -> Any:
 
     Returns
     -------
-    ndarray, shape (k, 8), or dict
+    ndarray, shape (k, 9), or dict
         As ``run_chunk``.
     """
     s = job.samples
@@ -190,6 +193,7 @@ def _run_rows(job: MCJob, controller: Controller, a: int, b: int, threads: int) 
         hardware=s.hardware,
         sampled=cfg.sampled,
         first_sample=s.first,
+        settle_band=cfg.settle_band,
     )
 
 
@@ -220,6 +224,7 @@ def run_chunk(
     hardware: FloatArray | None = None,
     sampled: SampledConfig | None = None,
     first_sample: int = 0,
+    settle_band: float = SETTLE_BAND,
 ) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
@@ -251,10 +256,12 @@ def run_chunk(
     first_sample : int
         Global index of the chunk's first sample: sample ``j`` of the chunk draws its sensor
         noise from the stream ``(sampled.seed, first_sample + j)``.
+    settle_band : float
+        Band of the ``t_settle_theta2`` metric [rad].
 
     Returns
     -------
-    ndarray, shape (k, 8), or dict
+    ndarray, shape (k, 9), or dict
         Metrics in ``ppr_rs.metrics.METRIC_NAMES`` order (``diverged`` as 0.0 / 1.0); with
         ``record_every``, a dict with those ``metrics`` and the arrays ``t (n_rec,)``,
         ``q (k, n_rec, 4)``, ``qdot (k, n_rec, 4)``, ``u (k, n_rec, 3)``, ``q_ref (n_rec, 4)``.
@@ -284,6 +291,7 @@ def run_chunk(
             int(record_every),
             dist,
             **smp,
+            settle_band=float(settle_band),
         )
         return rec
     out = core.batch(
@@ -295,6 +303,7 @@ def run_chunk(
         int(threads),
         dist,
         **smp,
+        settle_band=float(settle_band),
     )
     return np.asarray(out, dtype=np.float64)
 

@@ -114,7 +114,7 @@ from ._mc_hardware import (
     hardware_table,
     noise_seed,
 )
-from ._mc_results import VALUE_METRICS, MCResult, Trajectories
+from ._mc_results import SUMMARY_METRICS, VALUE_METRICS, MCResult, Trajectories
 from ._mc_running import (
     MAX_RECORD_VALUES,
     MAX_THREADS,
@@ -146,7 +146,7 @@ from ._sampled import sampled_config
 from ._validate import PAPER_X0, STATE_BOUND, check_int, horizon
 from .control import FlatnessController, PassivityController
 from .hardware import Actuator, Sensor
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, SETTLE_BAND, check_settle_band
 from .sim import check_controller
 
 __all__ = [
@@ -159,6 +159,7 @@ __all__ = [
     "MAX_SAMPLES",
     "MAX_THREADS",
     "SAMPLED_HARDWARE_NAMES",
+    "SUMMARY_METRICS",
     "VALUE_METRICS",
     "X0_NAMES",
     "MCJob",
@@ -204,6 +205,7 @@ def monte_carlo(
     actuator: Actuator | None = None,
     hardware: Mapping[str, Any] | npt.NDArray[np.float64] | None = None,
     gains: Mapping[str, Any] | None = None,
+    settle_band: float = SETTLE_BAND,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -275,6 +277,9 @@ def monte_carlo(
         (one row for the three flat outputs) or (n, 3, 4), for a ``FlatnessController``. Each
         row is checked as the controller's constructor checks it (module docstring,
         "Per-sample gains").
+    settle_band : float
+        Band of the ``t_settle_theta2`` metric on |theta2 - theta2*| [rad], finite and > 0
+        (``ppr_rs.metrics``); kept as ``MCResult.settle_band``.
 
     Returns
     -------
@@ -316,7 +321,8 @@ def monte_carlo(
             raise ValueError(f"threads must be <= {MAX_THREADS}, got {nthreads}")
     chunk = None if chunk_size is None else check_int("chunk_size", chunk_size, 1)
     rec_every = None if record_every is None else check_int("record_every", record_every, 1)
-    settings = RunSettings(h, n_steps, bound, rec_every, nthreads, chunk)
+    band = check_settle_band(settle_band)
+    settings = RunSettings(h, n_steps, bound, rec_every, nthreads, chunk, settle_band=band)
     n_rec = settings.n_records
     if n_rec is not None and nn * n_rec * 11 > MAX_RECORD_VALUES:
         raise ValueError(
@@ -361,6 +367,7 @@ def monte_carlo(
         dt=h,
         n_steps=n_steps,
         state_bound=bound,
+        settle_band=band,
         wall_time=wall,
         trajectories=sink.trajectories(),
     )

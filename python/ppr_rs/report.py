@@ -11,7 +11,9 @@ Definitions used beyond the API metrics (``ppr_rs.metrics``), for a flat output 
 
 * settling band ``b = max(settle_fraction * max|e|, settle_floor)``;
 * settling time: the first recorded time after which ``|e| <= b`` for the rest of the run
-  (``None`` when ``|e| > b`` at ``t_final``: not settled within the horizon);
+  (``None`` when ``|e| > b`` at ``t_final``: not settled within the horizon); unlike the API
+  metric ``t_settle_theta2`` (``ppr_rs.metrics``, absolute band ``settle_band`` [rad], ``inf``
+  when not settled), this band grows with the run's own peak error;
 * overshoots: how many times ``e`` passes from one side of the band to the other
   (``e > b`` to ``e < -b`` or back), a count of oscillation half-cycles that ignores
   round-off chatter around zero.

@@ -139,7 +139,7 @@ fn run_sample<C: Controller, O: SampledObserver<C::State>>(
 
 /// Metrics of one sample.
 pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Result<Metrics> {
-    let mut acc = MetricsAcc::new(opts.dt);
+    let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
     let out = run_sample(ctrl, s, opts, &mut acc)?;
     Ok(acc.finish(out))
 }
@@ -218,13 +218,13 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         let h = F4::splat(h);
         std::array::from_fn(|j| z[j] + k[j] * h)
     };
-    let mut acc = [MetricsAcc::new(opts.dt); LANES];
+    let mut acc = [MetricsAcc::new(opts.dt, opts.settle_band); LANES];
     let mut outcome = [Outcome::Completed; LANES];
     let mut alive = [true; LANES];
     let observe = |acc: &mut [MetricsAcc; LANES], alive: &[bool; LANES], p: &LanePoint| {
         for i in (0..n).filter(|&i| alive[i]) {
             let u = [p.u[0].0[i], p.u[1].0[i], p.u[2].0[i]];
-            acc[i].push_squared(p.e2.0[i], u, p.u2.0[i], p.phi.0[i]);
+            acc[i].push_squared(p.e2.0[i], p.e_theta2.0[i], u, p.u2.0[i], p.phi.0[i]);
         }
     };
     let h = opts.dt;
@@ -300,6 +300,8 @@ struct LanePoint {
     u: [F4; 3],
     /// |e|^2, the squared flat-output error.
     e2: F4,
+    /// theta2 - theta2*, the last entry of the error.
+    e_theta2: F4,
     /// |u|^2.
     u2: F4,
     /// Deflection theta2 - theta.
@@ -319,6 +321,7 @@ impl LanePoint {
         ];
         LanePoint {
             e2: e[0] * e[0] + e[1] * e[1] + e[2] * e[2],
+            e_theta2: e[2],
             u2: u[0] * u[0] + u[1] * u[1] + u[2] * u[2],
             phi: z[3] - z[2],
             u,
@@ -554,7 +557,7 @@ pub fn run_batch_record_polled<C: Controller, P: FnMut() -> bool>(
             let mut slices = items[i].lock().unwrap_or_else(PoisonError::into_inner);
             let ((q, qd), u) = &mut *slices;
             let mut obs = SampleRecorder {
-                acc: MetricsAcc::new(opts.dt),
+                acc: MetricsAcc::new(opts.dt, opts.settle_band),
                 every,
                 q,
                 qd,

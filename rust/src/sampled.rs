@@ -540,13 +540,13 @@ mod tests {
         let c = Flatness::new(p, plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
         let opts = Options::new(1e-3, 2000, 1e6).unwrap();
         let x0 = [0.45, 0.55, 0.7, 0.75, 0.0, 0.0, 0.0, 0.0];
-        let mut cont = MetricsAcc::new(1e-3);
+        let mut cont = MetricsAcc::new(1e-3, opts.settle_band);
         let oc = crate::sim::run(&c, &p, &Disturbance::none(), &x0, &opts, &mut cont);
         let rms = |n_per: u64| {
             let smp =
                 Sampling::from_slice(n_per, 1000.0 / n_per as f64, 0, &hw(f64::INFINITY, 0.0), 0)
                     .unwrap();
-            let mut acc = MetricsAcc::new(1e-3);
+            let mut acc = MetricsAcc::new(1e-3, opts.settle_band);
             let o = run_sampled(&c, &p, &Disturbance::none(), &x0, &opts, &smp, 0, &mut acc);
             acc.finish(o.unwrap()).rms_error
         };

@@ -21,6 +21,9 @@ pub const MAX_RECORDS: u64 = 20_000_000;
 /// Steps between two looks at the cancellation flag (a power of two minus one, as a mask).
 pub const CANCEL_CHECK_MASK: u64 = 1023;
 
+/// Default band of the theta2 settling time [rad] ([`Options::settle_band`]).
+pub const DEFAULT_SETTLE_BAND: f64 = 0.01;
+
 /// Validated integration settings.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -34,6 +37,9 @@ pub struct Options {
     /// When set and raised, runs stop early with [`Outcome::Cancelled`] (checked every 1024
     /// steps).
     pub cancel: Option<Arc<AtomicBool>>,
+    /// Band of [`Metrics::t_settle_theta2`] on |theta2 - theta2*| [rad], finite and > 0
+    /// ([`DEFAULT_SETTLE_BAND`] unless set by [`Options::with_settle_band`]).
+    pub settle_band: f64,
 }
 
 impl Options {
@@ -62,6 +68,21 @@ impl Options {
             n_steps,
             state_bound,
             cancel: None,
+            settle_band: DEFAULT_SETTLE_BAND,
+        })
+    }
+
+    /// The same options with the settling band `band` [rad] (finite and > 0).
+    pub fn with_settle_band(self, band: f64) -> Result<Self> {
+        if !(band.is_finite() && band > 0.0) {
+            return Err(Error::invalid(
+                "settle_band",
+                format!("must be finite and > 0 [rad], got {band}"),
+            ));
+        }
+        Ok(Options {
+            settle_band: band,
+            ..self
         })
     }
 }
@@ -346,6 +367,10 @@ pub struct MetricsAcc {
     last_u2: f64,
     peak_u: f64,
     max_phi: f64,
+    /// Settling band on |theta2 - theta2*| [rad].
+    band: f64,
+    /// One past the index of the last grid point with |theta2 - theta2*| > band (0: none).
+    out_end: u64,
     /// First grid point at which a sum overflowed (each point's |e|^2 and |u|^2 are finite,
     /// [`point_ok`], but their sums can still overflow); such a run counts as diverged there.
     /// `u64::MAX` when none did.
@@ -371,13 +396,17 @@ pub struct Metrics {
     pub diverged: bool,
     /// Time of divergence, NaN when none.
     pub t_diverged: f64,
+    /// Time of the grid point after the last one with |theta2 - theta2*| > settle band: 0 when
+    /// never outside, +inf when outside at t_final.
+    pub t_settle_theta2: f64,
 }
 
 impl Metrics {
     /// Number of values in [`Metrics::to_array`].
-    pub const COUNT: usize = 8;
+    pub const COUNT: usize = 9;
 
-    /// `[rms_error, max_error, final_error, effort_l2, effort_peak, max_deflection, diverged, t_diverged]`.
+    /// `[rms_error, max_error, final_error, effort_l2, effort_peak, max_deflection, diverged,
+    /// t_diverged, t_settle_theta2]`.
     pub fn to_array(&self) -> [f64; Self::COUNT] {
         [
             self.rms_error,
@@ -388,13 +417,15 @@ impl Metrics {
             self.max_deflection,
             if self.diverged { 1.0 } else { 0.0 },
             self.t_diverged,
+            self.t_settle_theta2,
         ]
     }
 }
 
 impl MetricsAcc {
-    /// Accumulator for grid spacing `dt`.
-    pub fn new(dt: f64) -> Self {
+    /// Accumulator for grid spacing `dt` and settling band `settle_band` [rad] (validated by
+    /// [`Options::with_settle_band`]).
+    pub fn new(dt: f64, settle_band: f64) -> Self {
         MetricsAcc {
             dt,
             n: 0,
@@ -405,6 +436,8 @@ impl MetricsAcc {
             last_u2: 0.0,
             peak_u: 0.0,
             max_phi: 0.0,
+            band: settle_band,
+            out_end: 0,
             overflow_at: u64::MAX,
         }
     }
@@ -414,13 +447,13 @@ impl MetricsAcc {
     pub fn push(&mut self, e: [f64; 3], u: [f64; 3], phi: f64) {
         let e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
         let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
-        self.push_squared(e2, u, u2, phi);
+        self.push_squared(e2, e[2], u, u2, phi);
     }
 
     /// [`MetricsAcc::push`] with `e2 = |e|^2` and `u2 = |u|^2` already computed (in that
-    /// order of operations).
+    /// order of operations); `e_theta2 = e[2]`.
     #[inline]
-    pub fn push_squared(&mut self, e2: f64, u: [f64; 3], u2: f64, phi: f64) {
+    pub fn push_squared(&mut self, e2: f64, e_theta2: f64, u: [f64; 3], u2: f64, phi: f64) {
         let en = e2.sqrt();
         if self.n > 0 {
             self.effort_int += 0.5 * self.dt * (self.last_u2 + u2);
@@ -431,6 +464,9 @@ impl MetricsAcc {
         self.last_u2 = u2;
         self.peak_u = self.peak_u.max(u[0].abs()).max(u[1].abs()).max(u[2].abs());
         self.max_phi = self.max_phi.max(phi.abs());
+        if e_theta2.abs() > self.band {
+            self.out_end = self.n + 1;
+        }
         // Sums of finite non-negative terms: only an overflow to infinity can make them
         // non-finite (max_phi is a max of finite values).
         if self.sum_e2.max(self.effort_int) > f64::MAX && self.overflow_at == u64::MAX {
@@ -461,6 +497,12 @@ impl MetricsAcc {
                 max_deflection: self.max_phi,
                 diverged: false,
                 t_diverged: f64::NAN,
+                t_settle_theta2: if self.out_end > 0 && self.out_end == self.n {
+                    // Outside the band at t_final: not settled within the horizon.
+                    f64::INFINITY
+                } else {
+                    self.out_end as f64 * self.dt
+                },
             },
             Outcome::Cancelled { .. } => Metrics {
                 rms_error: f64::NAN,
@@ -471,6 +513,7 @@ impl MetricsAcc {
                 max_deflection: f64::NAN,
                 diverged: false,
                 t_diverged: f64::NAN,
+                t_settle_theta2: f64::NAN,
             },
             Outcome::Diverged { t, .. } => Metrics {
                 rms_error: f64::NAN,
@@ -481,6 +524,7 @@ impl MetricsAcc {
                 max_deflection: f64::NAN,
                 diverged: true,
                 t_diverged: t,
+                t_settle_theta2: f64::NAN,
             },
         }
     }
@@ -572,7 +616,7 @@ mod tests {
         let beta = [[16.0, 32.0, 24.0, 8.0]; 3];
         let c = Flatness::new(p, traj, beta, [0.0; 4]).unwrap();
         let opts = Options::new(1e-3, 40_000, 1e6).unwrap();
-        let mut acc = MetricsAcc::new(1e-3);
+        let mut acc = MetricsAcc::new(1e-3, DEFAULT_SETTLE_BAND);
         let out = run(
             &c,
             &p,
@@ -642,13 +686,13 @@ mod tests {
         let flag = Arc::new(AtomicBool::new(false));
         opts.cancel = Some(Arc::clone(&flag));
         let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
-        let mut acc = MetricsAcc::new(1e-3);
+        let mut acc = MetricsAcc::new(1e-3, DEFAULT_SETTLE_BAND);
         assert_eq!(
             run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc),
             Outcome::Completed
         );
         flag.store(true, Ordering::Relaxed);
-        let mut acc = MetricsAcc::new(1e-3);
+        let mut acc = MetricsAcc::new(1e-3, DEFAULT_SETTLE_BAND);
         let out = run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc);
         assert_eq!(out, Outcome::Cancelled { step: 0 });
         assert!(acc.finish(out).rms_error.is_nan());
@@ -669,7 +713,7 @@ mod tests {
         for v in [&rec.t, &rec.q, &rec.qd, &rec.u, &rec.q_ref] {
             assert!(v.iter().all(|x| x.is_finite()));
         }
-        let mut acc = MetricsAcc::new(1e-2);
+        let mut acc = MetricsAcc::new(1e-2, DEFAULT_SETTLE_BAND);
         let out = run(&Free(p), &p, &Disturbance::none(), &x0, &opts, &mut acc);
         let m = acc.finish(out);
         assert!(m.diverged && m.rms_error.is_nan());
@@ -677,7 +721,7 @@ mod tests {
 
     #[test]
     fn overflowing_metric_sums_count_as_divergence() {
-        let mut acc = MetricsAcc::new(1.0);
+        let mut acc = MetricsAcc::new(1.0, DEFAULT_SETTLE_BAND);
         acc.push([0.0; 3], [1e153, 0.0, 0.0], 0.0);
         acc.push([0.0; 3], [1e153, 0.0, 0.0], 0.0);
         let ok = acc.finish(Outcome::Completed);
@@ -692,6 +736,56 @@ mod tests {
             t: 5000.0,
         });
         assert_eq!(early.t_diverged, m.t_diverged);
+    }
+
+    #[test]
+    fn settling_time_is_the_point_after_the_last_one_outside_the_band() {
+        let dt = 0.5;
+        let run_of = |e2s: &[f64], band: f64| {
+            let mut acc = MetricsAcc::new(dt, band);
+            for &e in e2s {
+                acc.push([0.0, 0.0, e], [0.0; 3], 0.0);
+            }
+            acc.finish(Outcome::Completed).t_settle_theta2
+        };
+        // Outside at points 0 and 2 (|-0.3| > 0.1, a negative error counts by its magnitude),
+        // on the band at point 3 (inside): settled from point 3, t = 1.5 s.
+        let e = [-0.3, 0.05, 0.2, 0.1, 0.0];
+        assert_eq!(run_of(&e, 0.1), 1.5);
+        assert_eq!(run_of(&e, 0.25), 0.5);
+        assert_eq!(run_of(&e, 1.0), 0.0);
+        assert_eq!(run_of(&[0.0, 0.0, 0.2], 0.1), f64::INFINITY);
+        // Non-increasing in the band.
+        let mut last = f64::INFINITY;
+        for band in [0.01, 0.06, 0.15, 0.25, 0.35] {
+            let t = run_of(&e, band);
+            assert!(t <= last, "band {band}: {t} > {last}");
+            last = t;
+        }
+        // Undefined for diverged or cancelled runs.
+        let mut acc = MetricsAcc::new(dt, 0.1);
+        acc.push([0.0; 3], [0.0; 3], 0.0);
+        assert!(acc
+            .finish(Outcome::Diverged { step: 1, t: dt })
+            .t_settle_theta2
+            .is_nan());
+        assert!(acc
+            .finish(Outcome::Cancelled { step: 1 })
+            .t_settle_theta2
+            .is_nan());
+        let m = acc.finish(Outcome::Completed);
+        assert_eq!(m.to_array()[Metrics::COUNT - 1], m.t_settle_theta2);
+    }
+
+    #[test]
+    fn settle_band_is_validated() {
+        let opts = Options::new(0.1, 10, 1.0).unwrap();
+        assert_eq!(opts.settle_band, DEFAULT_SETTLE_BAND);
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            let e = opts.clone().with_settle_band(bad).unwrap_err();
+            assert_eq!(e.field(), "settle_band");
+        }
+        assert_eq!(opts.with_settle_band(0.2).unwrap().settle_band, 0.2);
     }
 
     #[test]

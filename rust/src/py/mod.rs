@@ -794,16 +794,16 @@ impl CoreController {
         self.finish_record(py, d)
     }
 
-    /// Metrics of many runs, (n, 8): rms_error, max_error, final_error, effort_l2, effort_peak,
-    /// max_deflection, diverged (0/1), t_diverged. `plants` (n, 5), `x0` (n, 8),
-    /// `disturbance` (n, 18) or None.
+    /// Metrics of many runs, (n, 9): rms_error, max_error, final_error, effort_l2, effort_peak,
+    /// max_deflection, diverged (0/1), t_diverged, t_settle_theta2 (band `settle_band` [rad]).
+    /// `plants` (n, 5), `x0` (n, 8), `disturbance` (n, 18) or None.
     /// `kernel` is `"lanes"` (four samples per SIMD group, the default) or `"scalar"`; both give
     /// bitwise-identical results.
     ///
     /// Sampled-data mode when `hardware` (n, 17) is given (see `simulate_sampled`): sample `i`
     /// runs with row `i` of `hardware`, `steps_per_period`, `rate`, `delay` and the noise stream
     /// of (`seed`, `first_sample + i`); both kernels run it, with bitwise-identical results.
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0, settle_band=0.01))]
     #[allow(clippy::too_many_arguments)]
     fn batch<'py>(
         &self,
@@ -822,6 +822,7 @@ impl CoreController {
         delay: u64,
         seed: u64,
         first_sample: u64,
+        settle_band: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let kernel = match kernel {
             "lanes" => batch::Kernel::Lanes,
@@ -834,6 +835,7 @@ impl CoreController {
         };
         let (mut samples, opts) =
             batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        let opts = opts.with_settle_band(settle_band).map_err(ve)?;
         if let Some(hw) = hardware {
             let smp = (steps_per_period, rate, delay, seed, first_sample);
             sampling_inputs(&mut samples, &hw, smp)?;
@@ -850,12 +852,12 @@ impl CoreController {
         metrics_array(py, &metrics)
     }
 
-    /// Metrics (n, 8) plus every `record_every`-th point of each trajectory:
+    /// Metrics (n, 9) plus every `record_every`-th point of each trajectory:
     /// `(metrics, t (n_rec,), q (n, n_rec, 4), qdot (n, n_rec, 4), u (n, n_rec, 3),
     /// q_ref (n_rec, 4))`; entries after a sample diverged are NaN.
     /// Sampled-data mode with `hardware` as in [`batch`] (`u` is then the input the plant
     /// receives, after delay, limit and lag).
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None, hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None, hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0, settle_band=0.01))]
     #[allow(clippy::too_many_arguments)]
     fn batch_record<'py>(
         &self,
@@ -874,9 +876,11 @@ impl CoreController {
         delay: u64,
         seed: u64,
         first_sample: u64,
+        settle_band: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (mut samples, opts) =
             batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
+        let opts = opts.with_settle_band(settle_band).map_err(ve)?;
         if let Some(hw) = hardware {
             let smp = (steps_per_period, rate, delay, seed, first_sample);
             sampling_inputs(&mut samples, &hw, smp)?;
@@ -902,7 +906,7 @@ impl CoreController {
     }
 }
 
-/// Metrics as an (n, 8) array, allocated fallibly.
+/// Metrics as an (n, 9) array, allocated fallibly.
 fn metrics_array<'py>(
     py: Python<'py>,
     metrics: &[sim::Metrics],

@@ -151,7 +151,7 @@ pub fn run_sampled_lanes<C: Controller>(
     }
     let mut target = [[0.0; 3]; LANES];
     let mut q_prev: [Option<[f64; 4]>; LANES] = [None; LANES];
-    let mut acc = [MetricsAcc::new(h); LANES];
+    let mut acc = [MetricsAcc::new(h, opts.settle_band); LANES];
     let mut outcome = [Outcome::Completed; LANES];
     let mut alive = [true; LANES];
     let finish = |acc: &[MetricsAcc; LANES], outcome: &[Outcome; LANES]| {
