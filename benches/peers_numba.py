@@ -45,7 +45,7 @@ __all__ = ["HAVE_NUMBA", "N_METRICS", "NumbaPeer", "pack_plan", "threading_layer
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Metrics per sample, in the order of the Rust core's batch output:
+#: Metrics per sample, the first columns of the Rust core's batch output (t_settle_theta2 left out):
 #: rms_error, max_error, final_error, effort_l2, effort_peak, max_deflection, diverged, t_diverged.
 N_METRICS = 8
 
