@@ -262,6 +262,11 @@ def test_monte_carlo(case: tuple[Any, dict[str, Any]], n: int, chunk: int | None
         if name in ("diverged", "t_diverged"):
             continue
         ok = ~m["diverged"]
+        if name == "t_settle_theta2":
+            # +inf (not settled) is a value; NaN exactly for the diverged samples.
+            assert np.all(values[ok] >= 0.0), "t_settle_theta2 NaN or < 0 on a sample not diverged"
+            assert np.all(np.isnan(values[~ok])), "t_settle_theta2 not NaN on a diverged sample"
+            continue
         assert np.all(np.isfinite(values[ok])), f"{name} not finite on a sample not diverged"
 
 

@@ -130,7 +130,8 @@ def controller_summary(
     -------
     dict
         ``metrics.compute(result)`` (``rms_error``, ``max_error``, ``final_error``,
-        ``effort_l2``, ``effort_peak``, ``max_deflection``, ``diverged``, ``t_diverged``) and
+        ``effort_l2``, ``effort_peak``, ``max_deflection``, ``diverged``, ``t_diverged``,
+        ``t_settle_theta2`` in the default band ``metrics.SETTLE_BAND``, None when inf) and
         ``status``, ``t_end`` (last recorded time [s]); ``peak_F1``, ``peak_F2`` [N],
         ``peak_T`` [N·m]; ``effort_l2_F1`` etc.;
         per flat output ``rms_error_<y>``, ``max_error_<y>``, ``settling_band_<y>``,

@@ -93,6 +93,7 @@ METRIC_LABELS: dict[str, str] = {
     "effort_l2": f"effort sqrt(∫|u|² dt) [{EFFORT_L2_UNIT}]",
     "effort_peak": "peak input max|F1|,|F2|,|T| [N, N·m]",
     "max_deflection": "max arm deflection |θ2 − θ| [rad]",
+    "t_settle_theta2": "θ2 settling time (absolute band) [s]",
 }
 
 
