@@ -321,3 +321,30 @@ def test_metric_is_last_and_has_a_unit() -> None:
     assert metrics.METRIC_NAMES[:8][-1] == "t_diverged"
     assert METRIC_UNITS["t_settle_theta2"] == "s"
     assert metrics.SETTLE_BAND == 0.01
+
+
+# --------------------------------------------------------------------------- pure-Python reference
+
+
+def test_core_equals_the_pure_python_reference(ctrl: Any) -> None:
+    """The core's batch metric equals ``metrics.compute`` of ``ppr_rs.reference.simulate`` (the
+    two loops agree to about 1e-9, so bands are kept 1e-6 away from every |e_theta2| value)."""
+    from ppr_rs import reference
+
+    dt, t_final = 5e-3, 3.0
+    x0 = np.array([0.5, 0.5, 0.7, 0.82, 0.0, 0.0, 0.0, 0.0])
+    py = reference.simulate(ctrl, x0=x0, t_final=t_final, dt=dt)
+    e = np.abs(py.flat_error[:, 2])
+    bands = [b for b in _bands(py) if np.min(np.abs(e - b)) > 1e-6]
+    assert len(bands) >= 4
+    for band in bands:
+        m = core_controller(ctrl).batch(
+            core_array(NOMINAL.as_array()[None, :]),
+            core_array(x0[None, :]),
+            dt,
+            round(t_final / dt),
+            1e6,
+            1,
+            settle_band=band,
+        )
+        assert m[0, -1] == metrics.compute(py, settle_band=band)["t_settle_theta2"], band
