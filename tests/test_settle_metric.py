@@ -348,3 +348,22 @@ def test_core_equals_the_pure_python_reference(ctrl: Any) -> None:
             settle_band=band,
         )
         assert m[0, -1] == metrics.compute(py, settle_band=band)["t_settle_theta2"], band
+
+
+# --------------------------------------------------------------------------- the study report
+
+
+def test_paper_report_lists_the_metric() -> None:
+    from ppr_rs.report import build_report, render_markdown
+    from ppr_rs.scenario import paper_scenario
+
+    s = paper_scenario()
+    results = s.run()
+    rep = build_report(s, results)
+    md = render_markdown(rep)
+    row = next(line for line in md.splitlines() if line.startswith("| t_settle_theta2 | s |"))
+    for label, res in results.items():
+        t = metrics.compute(res)["t_settle_theta2"]
+        assert rep[label]["t_settle_theta2"] == (None if t == math.inf else t)
+        assert ("not settled" if t == math.inf else ppr_rs.report.fmt(t)) in row
+    assert "absolute band 0.01 rad" in md

@@ -33,7 +33,6 @@ METRIC_UNITS: dict[str, str] = {
     "effort_l2": EFFORT_L2_UNIT,
     "effort_peak": "N, N·m",
     "max_deflection": "rad",
-    "t_settle_theta2": "s",
     "peak_F1": "N",
     "peak_F2": "N",
     "peak_T": "N·m",
@@ -41,6 +40,7 @@ METRIC_UNITS: dict[str, str] = {
     "settling_time_xB": "s",
     "settling_time_yB": "s",
     "settling_time_theta2": "s",
+    "t_settle_theta2": "s",
     "overshoots_theta2": "-",
 }
 

@@ -484,7 +484,7 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     lines += ["|---|---|" + "---|" * len(labels)]
     for key, unit in METRIC_UNITS.items():
         row = [fmt(report[lab].get(key)) for lab in labels]
-        if key.startswith("settling_time"):
+        if key.startswith("settling_time") or key == "t_settle_theta2":
             row = [
                 "not settled"
                 if report[lab].get("status") == "ok" and report[lab].get(key) is None
@@ -502,7 +502,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "the first time after which the error stays "
         f"within max({_given(th['settle_fraction'])} · max|e|, "
         f"{_given(th['settle_floor'])}); overshoots: "
-        "passages from one side of that band to the other."
+        "passages from one side of that band to the other; t_settle_theta2: the same for "
+        f"theta2 in the absolute band {_given(metrics.SETTLE_BAND)} rad."
     )
     comp = report.get("comparison", {})
     if "effort_ratio_flatness_pbc" in comp:
