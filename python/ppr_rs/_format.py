@@ -40,6 +40,7 @@ METRIC_UNITS: dict[str, str] = {
     "settling_time_xB": "s",
     "settling_time_yB": "s",
     "settling_time_theta2": "s",
+    "t_settle_theta2": "s",
     "overshoots_theta2": "-",
 }
 

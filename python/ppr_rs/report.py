@@ -11,7 +11,9 @@ Definitions used beyond the API metrics (``ppr_rs.metrics``), for a flat output 
 
 * settling band ``b = max(settle_fraction * max|e|, settle_floor)``;
 * settling time: the first recorded time after which ``|e| <= b`` for the rest of the run
-  (``None`` when ``|e| > b`` at ``t_final``: not settled within the horizon);
+  (``None`` when ``|e| > b`` at ``t_final``: not settled within the horizon); unlike the API
+  metric ``t_settle_theta2`` (``ppr_rs.metrics``, absolute band ``settle_band`` [rad], ``inf``
+  when not settled), this band grows with the run's own peak error;
 * overshoots: how many times ``e`` passes from one side of the band to the other
   (``e > b`` to ``e < -b`` or back), a count of oscillation half-cycles that ignores
   round-off chatter around zero.
@@ -128,7 +130,8 @@ def controller_summary(
     -------
     dict
         ``metrics.compute(result)`` (``rms_error``, ``max_error``, ``final_error``,
-        ``effort_l2``, ``effort_peak``, ``max_deflection``, ``diverged``, ``t_diverged``) and
+        ``effort_l2``, ``effort_peak``, ``max_deflection``, ``diverged``, ``t_diverged``,
+        ``t_settle_theta2`` in the default band ``metrics.SETTLE_BAND``, None when inf) and
         ``status``, ``t_end`` (last recorded time [s]); ``peak_F1``, ``peak_F2`` [N],
         ``peak_T`` [N·m]; ``effort_l2_F1`` etc.;
         per flat output ``rms_error_<y>``, ``max_error_<y>``, ``settling_band_<y>``,
@@ -481,7 +484,7 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     lines += ["|---|---|" + "---|" * len(labels)]
     for key, unit in METRIC_UNITS.items():
         row = [fmt(report[lab].get(key)) for lab in labels]
-        if key.startswith("settling_time"):
+        if key.startswith("settling_time") or key == "t_settle_theta2":
             row = [
                 "not settled"
                 if report[lab].get("status") == "ok" and report[lab].get(key) is None
@@ -499,7 +502,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "the first time after which the error stays "
         f"within max({_given(th['settle_fraction'])} · max|e|, "
         f"{_given(th['settle_floor'])}); overshoots: "
-        "passages from one side of that band to the other."
+        "passages from one side of that band to the other; t_settle_theta2: the same for "
+        f"theta2 in the absolute band {_given(metrics.SETTLE_BAND)} rad."
     )
     comp = report.get("comparison", {})
     if "effort_ratio_flatness_pbc" in comp:
