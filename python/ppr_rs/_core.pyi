@@ -110,6 +110,8 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
+        gains: _F | None = None,
+        noise_index: npt.NDArray[np.uint64] | None = None,
     ) -> _F: ...
     def batch_record(
         self,
@@ -127,4 +129,6 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
+        gains: _F | None = None,
+        noise_index: npt.NDArray[np.uint64] | None = None,
     ) -> dict[str, _F]: ...

@@ -9,7 +9,7 @@
 
 use std::sync::{Mutex, PoisonError};
 
-use crate::control::{ControlEval, Controller, LoopState};
+use crate::control::{ControlEval, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
@@ -38,6 +38,70 @@ pub struct Sample {
     pub sampled: Option<Sampling>,
     /// Global sample index: selects the sample's noise stream in sampled mode.
     pub index: u64,
+    /// The law's packed gains for this sample ([`with_gains`]; None: the controller's own).
+    pub gains: Option<[f64; GAIN_LEN]>,
+}
+
+/// A controller with other (checked) packed gains: the same law, reference and model.
+struct Gained<'a, C> {
+    ctrl: &'a C,
+    gains: [f64; GAIN_LEN],
+}
+
+impl<C: Controller> Controller for Gained<'_, C> {
+    type State = C::State;
+    type Ref = C::Ref;
+    fn params(&self) -> &Params {
+        self.ctrl.params()
+    }
+    fn initial(&self, x0: &[f64; 8]) -> Self::State {
+        self.ctrl.initial(x0)
+    }
+    #[inline(always)]
+    fn reference(&self, t: f64) -> Self::Ref {
+        self.ctrl.reference(t)
+    }
+    #[inline(always)]
+    fn q_ref(r: &Self::Ref) -> nalgebra::Vector4<f64> {
+        C::q_ref(r)
+    }
+    #[inline(always)]
+    fn law_with<T: Real>(
+        &self,
+        g: &[T; GAIN_LEN],
+        r: &Self::Ref,
+        z: &[T; 12],
+        s: T,
+        c: T,
+    ) -> ([T; 3], [T; 4]) {
+        self.ctrl.law_with(g, r, z, s, c)
+    }
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        self.gains
+    }
+    fn gain_len(&self) -> usize {
+        self.ctrl.gain_len()
+    }
+    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
+        self.ctrl.check_gains(g)
+    }
+}
+
+/// The gains of four lanes: lane `i` has those of `gains(i)`, or the controller's own.
+#[inline(always)]
+fn lane_gains<C: Controller>(
+    ctrl: &C,
+    gains: impl Fn(usize) -> Option<[f64; GAIN_LEN]>,
+) -> [F4; GAIN_LEN] {
+    let own = ctrl.gains();
+    let per: [[f64; GAIN_LEN]; LANES] = std::array::from_fn(|i| gains(i).unwrap_or(own));
+    std::array::from_fn(|j| {
+        let mut v = F4::splat(0.0);
+        for (i, g) in per.iter().enumerate() {
+            v.set_lane(i, g[j]);
+        }
+        v
+    })
 }
 
 /// Validate arrays of plants `(n, 5)`, initial states `(n, 8)` and disturbances `(n, 18)` (or none),
@@ -85,6 +149,7 @@ pub fn samples(plants: &[f64], x0: &[f64], dist: Option<&[f64]>) -> Result<Vec<S
                 dist: d,
                 sampled: None,
                 index: i as u64,
+                gains: None,
             }
         });
     }
@@ -123,9 +188,81 @@ pub fn with_sampling(
     Ok(())
 }
 
+/// Give sample `i` the gains of row `i` of `gains` (row-major `(n, width)`, `width` the
+/// controller's [`Controller::gain_len`], the leading entries of the packed layout, see
+/// [`GAIN_LEN`]), each row checked by the controller's rules; `first` is the global index of
+/// the first sample (for the messages).
+pub fn with_gains<C: Controller>(
+    ctrl: &C,
+    samples: &mut [Sample],
+    gains: &[f64],
+    width: usize,
+    first: u64,
+) -> Result<()> {
+    let n = samples.len();
+    let want = ctrl.gain_len();
+    if want == 0 {
+        // The controller's own message says why it takes none.
+        return ctrl.check_gains(&[0.0; GAIN_LEN]);
+    }
+    if width != want || gains.len() != want * n {
+        return Err(Error::invalid(
+            "gains",
+            format!("must have shape ({n}, {want}), one row per sample"),
+        ));
+    }
+    let mut packed = try_vec("gains", n)?;
+    for (i, row) in gains.chunks_exact(want).enumerate() {
+        let mut g = [0.0; GAIN_LEN];
+        g[..want].copy_from_slice(row);
+        ctrl.check_gains(&g).map_err(|e| {
+            let msg = e.to_string();
+            let msg = msg.strip_prefix("gains: ").unwrap_or(&msg);
+            Error::invalid("gains", format!("sample {}: {msg}", first + i as u64))
+        })?;
+        packed.push(g);
+    }
+    for (s, g) in samples.iter_mut().zip(packed) {
+        s.gains = Some(g);
+    }
+    Ok(())
+}
+
+/// Give sample `i` the noise stream `index[i]` (instead of its global index): samples with the
+/// same stream, settings and inputs see the same noise.
+pub fn with_noise_index(samples: &mut [Sample], index: &[u64]) -> Result<()> {
+    if index.len() != samples.len() {
+        return Err(Error::invalid(
+            "noise_index",
+            format!(
+                "must have shape ({},), got ({},)",
+                samples.len(),
+                index.len()
+            ),
+        ));
+    }
+    for (s, &i) in samples.iter_mut().zip(index) {
+        s.index = i;
+    }
+    Ok(())
+}
+
 /// Run one sample, continuous or sampled, feeding every grid point to `obs` (the sampled loop
 /// fails only when its delay line cannot be allocated).
 fn run_sample<C: Controller, O: SampledObserver<C::State>>(
+    ctrl: &C,
+    s: &Sample,
+    opts: &Options,
+    obs: &mut O,
+) -> Result<Outcome> {
+    match s.gains {
+        None => run_sample_with(ctrl, s, opts, obs),
+        Some(gains) => run_sample_with(&Gained { ctrl, gains }, s, opts, obs),
+    }
+}
+
+/// [`run_sample`] with `ctrl`'s own gains.
+fn run_sample_with<C: Controller, O: SampledObserver<C::State>>(
     ctrl: &C,
     s: &Sample,
     opts: &Options,
@@ -158,8 +295,10 @@ pub enum Kernel {
 /// Closed-loop derivative of four lanes and the commanded inputs (a function rather than a
 /// closure so that it is always inlined into the AVX2 build of the caller).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn lane_deriv<C: Controller>(
     ctrl: &C,
+    gains: &[F4; GAIN_LEN],
     plant: &Consts<F4>,
     dists: &[Disturbance; LANES],
     any_dist: bool,
@@ -168,7 +307,7 @@ fn lane_deriv<C: Controller>(
     z: &[F4; 12],
 ) -> ([F4; 12], [F4; 3]) {
     let (s, c) = z[3].sin_cos();
-    let (u, ext_dot) = ctrl.law(r, z, s, c);
+    let (u, ext_dot) = ctrl.law_with(gains, r, z, s, c);
     let mut up = u;
     if any_dist {
         for (i, d) in dists.iter().enumerate() {
@@ -204,6 +343,7 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     let plant = Consts::<F4>::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
     let dists: [Disturbance; LANES] = std::array::from_fn(|i| lane(i).dist);
     let any_dist = dists.iter().any(Disturbance::is_active);
+    let gains = lane_gains(ctrl, |i| lane(i).gains);
     let zero = F4::splat(0.0);
     let mut z = [zero; 12];
     for i in 0..LANES {
@@ -212,8 +352,9 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
             z[j].0[i] = *v;
         }
     }
-    let deriv =
-        |t: f64, r: &C::Ref, z: &[F4; 12]| lane_deriv(ctrl, &plant, &dists, any_dist, t, r, z);
+    let deriv = |t: f64, r: &C::Ref, z: &[F4; 12]| {
+        lane_deriv(ctrl, &gains, &plant, &dists, any_dist, t, r, z)
+    };
     let axpy = |z: &[F4; 12], k: &[F4; 12], h: f64| -> [F4; 12] {
         let h = F4::splat(h);
         std::array::from_fn(|j| z[j] + k[j] * h)
@@ -420,6 +561,7 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
                     dist: &x.dist,
                     smp,
                     index: x.index,
+                    gains: x.gains,
                 })
             })
             .collect();
@@ -709,7 +851,14 @@ mod tests {
         fn q_ref(_r: &()) -> nalgebra::Vector4<f64> {
             nalgebra::Vector4::zeros()
         }
-        fn law<T: Real>(&self, _r: &(), z: &[T; 12], _s: T, _c: T) -> ([T; 3], [T; 4]) {
+        fn law_with<T: Real>(
+            &self,
+            _g: &[T; GAIN_LEN],
+            _r: &(),
+            z: &[T; 12],
+            _s: T,
+            _c: T,
+        ) -> ([T; 3], [T; 4]) {
             let zero = T::splat(0.0);
             ([z[4] * T::splat(self.1), zero, zero], [zero; 4])
         }
@@ -872,6 +1021,195 @@ mod tests {
         let a = run_batch(&fl, &t, &opts, 1, Kernel::Scalar).unwrap();
         let b = run_batch(&fl, &t, &opts, 1, Kernel::Lanes).unwrap();
         assert_eq!(bits(&a), bits(&b));
+    }
+
+    /// Seven samples with distinct plants, initial states and disturbances, and sampled-data
+    /// settings with noise, lags and limits for the sampled variant.
+    fn mixed_samples(sampled: bool) -> Vec<Sample> {
+        let n = 7;
+        let (mut plants, mut x0, mut dist, mut hw) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            let f = 1.0 + 0.07 * i as f64;
+            plants.extend_from_slice(&[5.0 * f, 0.5, 0.4 / f, 0.2, 2.0 * f]);
+            x0.extend_from_slice(&[0.4, 0.4, 0.6, 0.6 - 0.02 * i as f64, 0.0, 0.0, 0.0, 0.1]);
+            let mut d = [0.0; DIST_LEN];
+            d[0] = 0.05 * i as f64;
+            d[2 * PER_INPUT + 3] = 0.01;
+            d[2 * PER_INPUT + 4] = 3.0;
+            dist.extend_from_slice(&d);
+            let mut row = [0.0; HARDWARE_LEN];
+            row[..4].copy_from_slice(&[2e-4 * (1 + i) as f64; 4]);
+            row[4..8].copy_from_slice(&[1e-3; 4]);
+            row[13..16].copy_from_slice(&[3.0, 2.0 + i as f64, 0.4]);
+            row[16] = if i % 3 == 1 { 0.01 } else { 0.0 };
+            hw.extend_from_slice(&row);
+        }
+        let mut s = samples(&plants, &x0, Some(&dist)).unwrap();
+        if sampled {
+            with_sampling(&mut s, &hw, 5, 200.0, 1, 11, 0).unwrap();
+        }
+        s
+    }
+
+    #[test]
+    fn per_sample_gains_are_the_runs_of_controllers_built_with_them() {
+        use crate::control::Flatness;
+        use crate::trajectory::rest_to_rest_tour;
+        let p = Params::default();
+        let traj = rest_to_rest_tour(&[[0.5, 0.5, 0.3], [1.0, 0.8, 1.2]], &[0.2, 1.5]).unwrap();
+        let opts = Options::new(1e-3, 1200, 1e6).unwrap();
+        let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let fl = Flatness::new(p, traj.clone(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+        let n = 7;
+        let lam = |i: usize| [1.0 + 0.3 * i as f64, 2.0, 1.5, 0.5 + 0.1 * i as f64];
+        let kv = |i: usize| [10.0 + i as f64, 8.0, 2.0 - 0.2 * i as f64];
+        // (s + a)^4 with a = 2 + 0.25 i on the first output.
+        let beta = |i: usize| {
+            let a = 2.0 + 0.25 * i as f64;
+            let first = [a.powi(4), 4.0 * a.powi(3), 6.0 * a * a, 4.0 * a];
+            [first, [16.0, 32.0, 24.0, 8.0], [81.0, 108.0, 54.0, 12.0]]
+        };
+        let pbc_rows: Vec<f64> = (0..n)
+            .flat_map(|i| [lam(i).to_vec(), kv(i).to_vec()].concat())
+            .collect();
+        let fl_rows: Vec<f64> = (0..n).flat_map(|i| beta(i).concat()).collect();
+        for sampled in [false, true] {
+            let base = mixed_samples(sampled);
+            // Sample 3 keeps the controller's own gains.
+            let mut s = base.clone();
+            with_gains(&pbc, &mut s, &pbc_rows, 7, 0).unwrap();
+            s[3].gains = None;
+            let single: Vec<Metrics> = (0..n)
+                .map(|i| {
+                    let (l, k) = if i == 3 {
+                        ([1.0; 4], [10.0, 10.0, 2.0])
+                    } else {
+                        (lam(i), kv(i))
+                    };
+                    let c = Passivity::new(p, traj.clone(), l, k).unwrap();
+                    run_one(&c, &base[i], &opts).unwrap()
+                })
+                .collect();
+            for (threads, kernel) in [(1, Kernel::Scalar), (2, Kernel::Lanes), (1, Kernel::Lanes)] {
+                let b = run_batch(&pbc, &s, &opts, threads, kernel).unwrap();
+                assert_eq!(bits(&single), bits(&b), "pbc sampled={sampled} {kernel:?}");
+            }
+            let (m, _) = run_batch_record(&pbc, &s, &opts, 2, 7).unwrap();
+            assert_eq!(bits(&single), bits(&m), "pbc recorded sampled={sampled}");
+            assert_ne!(single[0].rms_error, single[1].rms_error);
+
+            let mut s = base.clone();
+            with_gains(&fl, &mut s, &fl_rows, 12, 0).unwrap();
+            let single: Vec<Metrics> = (0..n)
+                .map(|i| {
+                    let c = Flatness::new(p, traj.clone(), beta(i), [0.0; 4]).unwrap();
+                    run_one(&c, &base[i], &opts).unwrap()
+                })
+                .collect();
+            for k in 1..=n {
+                let b = run_batch(&fl, &s[..k], &opts, 1, Kernel::Lanes).unwrap();
+                assert_eq!(
+                    bits(&single[..k]),
+                    bits(&b),
+                    "flatness sampled={sampled} first {k}"
+                );
+            }
+            let (m, rec) = run_batch_record(&fl, &s, &opts, 2, 7).unwrap();
+            assert_eq!(
+                bits(&single),
+                bits(&m),
+                "flatness recorded sampled={sampled}"
+            );
+            // The recorded trajectory is that of the controller built with the gains.
+            let c = Flatness::new(p, traj.clone(), beta(5), [0.0; 4]).unwrap();
+            let (_, one) = run_batch_record(&c, &base[5..6], &opts, 1, 7).unwrap();
+            let w = rec.n_rec * 4;
+            assert_eq!(&rec.q[5 * w..6 * w], &one.q[..]);
+        }
+    }
+
+    #[test]
+    fn bad_gains_name_the_sample() {
+        use crate::control::Flatness;
+        let p = Params::default();
+        let tr = Trajectory::constant([0.5, 0.5, 0.7]);
+        let pbc = Passivity::new(p, tr.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let fl = Flatness::new(p, tr, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+        let mut s = mixed_samples(false);
+        let mut rows: Vec<f64> = (0..7)
+            .flat_map(|_| [1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
+            .collect();
+        rows[3 * 7 + 5] = -1.0;
+        let e = with_gains(&pbc, &mut s, &rows, 7, 10).unwrap_err();
+        assert_eq!(e.field(), "gains");
+        assert!(
+            e.to_string().contains("sample 13") && e.to_string().contains("kv"),
+            "{e}"
+        );
+        assert!(s.iter().all(|x| x.gains.is_none()), "nothing half-applied");
+        rows[3 * 7 + 5] = f64::NAN;
+        assert!(with_gains(&pbc, &mut s, &rows, 7, 0).is_err());
+        rows[3 * 7 + 5] = 2.0;
+        rows[6 * 7] = 0.0;
+        let e = with_gains(&pbc, &mut s, &rows, 7, 0).unwrap_err();
+        assert!(
+            e.to_string().contains("sample 6") && e.to_string().contains("lam"),
+            "{e}"
+        );
+        // The wrong width for the controller.
+        assert_eq!(
+            with_gains(&fl, &mut s, &rows, 7, 0).unwrap_err().field(),
+            "gains"
+        );
+        assert_eq!(
+            with_gains(&pbc, &mut s, &rows[..42], 7, 0)
+                .unwrap_err()
+                .field(),
+            "gains"
+        );
+        let mut beta: Vec<f64> = (0..7)
+            .flat_map(|_| [16.0, 32.0, 24.0, 8.0].repeat(3))
+            .collect();
+        beta[2 * 12 + 4..2 * 12 + 8].copy_from_slice(&[1.0; 4]);
+        let e = with_gains(&fl, &mut s, &beta, 12, 0).unwrap_err();
+        assert!(
+            e.to_string().contains("sample 2") && e.to_string().contains("Hurwitz"),
+            "{e}"
+        );
+        // A law without gains refuses them.
+        let e = with_gains(&Runaway(p, 1.0), &mut s, &rows, 7, 0).unwrap_err();
+        assert_eq!(e.field(), "gains");
+    }
+
+    #[test]
+    fn samples_with_the_same_noise_stream_see_the_same_noise() {
+        let p = Params::default();
+        let tr = Trajectory::constant([0.5, 0.5, 0.7]);
+        let c = Passivity::new(p, tr, [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let plants: Vec<f64> = (0..5).flat_map(|_| p.to_array()).collect();
+        let x0: Vec<f64> = (0..5)
+            .flat_map(|_| [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let mut row = [0.0; HARDWARE_LEN];
+        row[..8].copy_from_slice(&[1e-3; 8]);
+        row[13..16].copy_from_slice(&[f64::INFINITY; 3]);
+        let hw: Vec<f64> = (0..5).flat_map(|_| row).collect();
+        let opts = Options::new(1e-3, 400, 1e6).unwrap();
+        let mut s = samples(&plants, &x0, None).unwrap();
+        with_sampling(&mut s, &hw, 4, 250.0, 0, 3, 0).unwrap();
+        let own = run_batch(&c, &s, &opts, 1, Kernel::Scalar).unwrap();
+        with_noise_index(&mut s, &[2, 0, 2, 9, 2]).unwrap();
+        for kernel in [Kernel::Scalar, Kernel::Lanes] {
+            let m = run_batch(&c, &s, &opts, 2, kernel).unwrap();
+            assert_eq!(bits(&m[0..1]), bits(&own[2..3]));
+            assert_eq!(bits(&m[2..3]), bits(&own[2..3]));
+            assert_eq!(bits(&m[4..5]), bits(&own[2..3]));
+            assert_eq!(bits(&m[1..2]), bits(&own[0..1]));
+            assert_ne!(bits(&m[3..4]), bits(&own[3..4]));
+        }
+        let e = with_noise_index(&mut s, &[0; 4]).unwrap_err();
+        assert_eq!(e.field(), "noise_index");
     }
 
     #[test]

@@ -88,13 +88,19 @@ pub struct ControlEval {
     pub q_ref: Vector4<f64>,
 }
 
+/// Length of a packed gain vector: a passivity-based controller uses the first 7 (`lam`, then
+/// `kv`), a flatness-based one all 12 (`beta` row-major), the layout of the Python
+/// `controller.gains()`.
+pub const GAIN_LEN: usize = 12;
+
 /// A feedback law evaluated along the closed loop.
 ///
 /// The law is split into its time-only part ([`Controller::reference`], the plan and what the
 /// flatness map makes of it) and its state-dependent part ([`Controller::law`]), so that RK4
 /// can evaluate the reference once per distinct time: stages 2 and 3 share `t + h/2`, and stage
 /// 4's time is the next step's first. The state-dependent part is written over any [`Real`]
-/// (one trajectory, or four in SIMD lanes sharing the reference).
+/// (one trajectory, or four in SIMD lanes sharing the reference), and so are its gains
+/// ([`Controller::law_with`]), so that lanes may carry different gains.
 pub trait Controller: Sync {
     /// Closed-loop state type.
     type State: LoopState;
@@ -108,9 +114,34 @@ pub trait Controller: Sync {
     fn reference(&self, t: f64) -> Self::Ref;
     /// The desired q in a reference.
     fn q_ref(r: &Self::Ref) -> Vector4<f64>;
-    /// The law at closed-loop state `z = [q, qd, ext]` (ext zero without an extension) given
-    /// the reference and `(s, c)` = (sin, cos) of theta2: `(u, ext_dot)`.
-    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]);
+    /// The law with the packed gains `g` (see [`GAIN_LEN`]) at closed-loop state
+    /// `z = [q, qd, ext]` (ext zero without an extension) given the reference and
+    /// `(s, c)` = (sin, cos) of theta2: `(u, ext_dot)`.
+    fn law_with<T: Real>(
+        &self,
+        g: &[T; GAIN_LEN],
+        r: &Self::Ref,
+        z: &[T; 12],
+        s: T,
+        c: T,
+    ) -> ([T; 3], [T; 4]);
+    /// The controller's own packed gains (zeros for a law without gains).
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        [0.0; GAIN_LEN]
+    }
+    /// How many leading entries of a packed gain vector the law uses (0: it has no gains).
+    fn gain_len(&self) -> usize {
+        0
+    }
+    /// Check packed gains by the constructor's rules (field `gains`).
+    fn check_gains(&self, _g: &[f64; GAIN_LEN]) -> Result<()> {
+        Err(Error::invalid("gains", "this control law has no gains"))
+    }
+    /// [`Controller::law_with`] the controller's own gains.
+    #[inline(always)]
+    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
+        self.law_with(&self.gains().map(T::splat), r, z, s, c)
+    }
     /// The law at state `z` given the reference and `(sin theta2, cos theta2)` of `z`.
     #[inline]
     fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval {
@@ -139,25 +170,57 @@ pub struct Passivity {
     traj: Trajectory,
     /// The reference while the plan rests before / after its motion.
     held: [[Vector4<f64>; 3]; 2],
-    lam: [f64; 4],
-    kv: [f64; 3],
+    /// `[lam (4), kv (3), 0 (5)]`.
+    gains: [f64; GAIN_LEN],
+}
+
+/// `lam` > 0 and `kv` >= 0, all finite.
+fn check_pbc(lam: &[f64], kv: &[f64]) -> Result<()> {
+    if !lam.iter().all(|v| v.is_finite() && *v > 0.0) {
+        return Err(Error::invalid(
+            "lam",
+            format!("must be finite and > 0, got {lam:?}"),
+        ));
+    }
+    if !kv.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Err(Error::invalid(
+            "kv",
+            format!("must be finite and >= 0, got {kv:?}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Each row of `beta` Hurwitz.
+fn check_beta(beta: &[[f64; 4]; 3]) -> Result<()> {
+    for row in beta {
+        if !is_hurwitz(row) {
+            return Err(Error::invalid(
+                "beta",
+                format!("{row:?} is not a Hurwitz set"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `beta` from packed gains.
+fn beta_of(g: &[f64; GAIN_LEN]) -> [[f64; 4]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|k| g[4 * i + k]))
+}
+
+/// A constructor's error as an error of packed gains.
+fn as_gains(e: Error) -> Error {
+    Error::invalid("gains", e.to_string())
 }
 
 impl Passivity {
     /// Validated construction: `lam` > 0, `kv` >= 0, all finite.
     pub fn new(params: Params, traj: Trajectory, lam: [f64; 4], kv: [f64; 3]) -> Result<Self> {
-        if !lam.iter().all(|v| v.is_finite() && *v > 0.0) {
-            return Err(Error::invalid(
-                "lam",
-                format!("must be finite and > 0, got {lam:?}"),
-            ));
-        }
-        if !kv.iter().all(|v| v.is_finite() && *v >= 0.0) {
-            return Err(Error::invalid(
-                "kv",
-                format!("must be finite and >= 0, got {kv:?}"),
-            ));
-        }
+        check_pbc(&lam, &kv)?;
+        let mut gains = [0.0; GAIN_LEN];
+        gains[..4].copy_from_slice(&lam);
+        gains[4..7].copy_from_slice(&kv);
         let held = [
             desired_q(&params, &traj.held(true)),
             desired_q(&params, &traj.held(false)),
@@ -167,8 +230,7 @@ impl Passivity {
             consts: Consts::new(&params),
             traj,
             held,
-            lam,
-            kv,
+            gains,
         })
     }
 
@@ -182,14 +244,16 @@ impl Passivity {
     ) -> (Vector4<f64>, Vector4<f64>, Vector4<f64>) {
         let (s, c) = sin_cos(q[3]);
         let r = self.reference(t);
-        let (big_q, s_v) = self.full_law_g(&r, &(*q).into(), &(*qd).into(), s, c);
+        let (big_q, s_v) = self.full_law_g(&self.gains, &r, &(*q).into(), &(*qd).into(), s, c);
         (Vector4::from(big_q), Vector4::from(s_v), r[0])
     }
 
-    /// (3.2) at `(q, qd)` for the desired `[q_d, qd_d, qdd_d]`: `(Q, s)`.
+    /// (3.2) with the packed gains `g` at `(q, qd)` for the desired `[q_d, qd_d, qdd_d]`:
+    /// `(Q, s)`.
     #[inline(always)]
     fn full_law_g<T: Real>(
         &self,
+        g: &[T; GAIN_LEN],
         r: &[Vector4<f64>; 3],
         q: &[T; 4],
         qd: &[T; 4],
@@ -202,14 +266,14 @@ impl Passivity {
         let mut xid = [T::splat(0.0); 4];
         let mut s_v = [T::splat(0.0); 4];
         for i in 0..4 {
-            let lam = T::splat(self.lam[i]);
+            let lam = g[i];
             // xi = qd_d - Lam e, xi' = qdd_d - Lam e', s = qd - xi.
             xi[i] = T::splat(qd_d[i]) - lam * (q[i] - T::splat(q_d[i]));
             xid[i] = T::splat(qdd_d[i]) - lam * (qd[i] - T::splat(qd_d[i]));
             s_v[i] = qd[i] - xi[i];
         }
         let (ml, a) = (k.ml, k.a);
-        let kv = self.kv.map(T::splat);
+        let kv = [g[4], g[5], g[6]];
         let spring = k.k * (q[2] - q[3]);
         // D xi' + C xi + K q - Kv s, row by row (C has only the fdot column in rows xB, yB).
         let big_q = [
@@ -252,11 +316,30 @@ impl Controller for Passivity {
         r[0]
     }
 
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        self.gains
+    }
+
+    fn gain_len(&self) -> usize {
+        7
+    }
+
+    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
+        check_pbc(&g[..4], &g[4..7]).map_err(as_gains)
+    }
+
     #[inline(always)]
-    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
+    fn law_with<T: Real>(
+        &self,
+        g: &[T; GAIN_LEN],
+        r: &Self::Ref,
+        z: &[T; 12],
+        s: T,
+        c: T,
+    ) -> ([T; 3], [T; 4]) {
         let q = [z[0], z[1], z[2], z[3]];
         let qd = [z[4], z[5], z[6], z[7]];
-        let (big_q, _) = self.full_law_g(r, &q, &qd, s, c);
+        let (big_q, _) = self.full_law_g(g, r, &q, &qd, s, c);
         ([big_q[0], big_q[1], big_q[2]], [T::splat(0.0); 4])
     }
 }
@@ -269,8 +352,8 @@ pub struct Flatness {
     traj: Trajectory,
     /// The reference while the plan rests before / after its motion.
     held: [FlatRef; 2],
-    /// `beta[i] = (b0, b1, b2, b3)` for flat output i.
-    beta: [[f64; 4]; 3],
+    /// `beta` row-major: `beta[i] = (b0, b1, b2, b3)` for flat output i.
+    gains: [f64; GAIN_LEN],
     ext0: [f64; 4],
 }
 
@@ -290,14 +373,7 @@ impl Flatness {
         beta: [[f64; 4]; 3],
         ext0: [f64; 4],
     ) -> Result<Self> {
-        for row in &beta {
-            if !is_hurwitz(row) {
-                return Err(Error::invalid(
-                    "beta",
-                    format!("{row:?} is not a Hurwitz set"),
-                ));
-            }
-        }
+        check_beta(&beta)?;
         if !ext0.iter().all(|v| v.is_finite()) {
             return Err(Error::invalid("extension0", "must be finite"));
         }
@@ -310,7 +386,7 @@ impl Flatness {
             consts: Consts::new(&params),
             traj,
             held,
-            beta,
+            gains: std::array::from_fn(|j| beta[j / 4][j % 4]),
             ext0,
         })
     }
@@ -364,8 +440,27 @@ impl Controller for Flatness {
         r.q_ref
     }
 
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        self.gains
+    }
+
+    fn gain_len(&self) -> usize {
+        GAIN_LEN
+    }
+
+    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
+        check_beta(&beta_of(g)).map_err(as_gains)
+    }
+
     #[inline(always)]
-    fn law<T: Real>(&self, r: &FlatRef, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
+    fn law_with<T: Real>(
+        &self,
+        g: &[T; GAIN_LEN],
+        r: &FlatRef,
+        z: &[T; 12],
+        s: T,
+        c: T,
+    ) -> ([T; 3], [T; 4]) {
         let k = Consts::<T>::splat(&self.consts);
         let q = [z[0], z[1], z[2], z[3]];
         let qd = [z[4], z[5], z[6], z[7]];
@@ -375,7 +470,7 @@ impl Controller for Flatness {
         // v = y*'''' - sum_k beta_k e^(k): the error obeys p(d/dt) e = 0.
         let mut v = [T::splat(0.0); 3];
         for (i, vi) in v.iter_mut().enumerate() {
-            let b = self.beta[i].map(T::splat);
+            let b = [g[4 * i], g[4 * i + 1], g[4 * i + 2], g[4 * i + 3]];
             let st = |k: usize| T::splat(star[k][i]);
             *vi = st(4)
                 - b[0] * (y[0][i] - st(0))

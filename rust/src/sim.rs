@@ -534,8 +534,9 @@ mod tests {
         fn q_ref(_r: &()) -> Vector4<f64> {
             Vector4::zeros()
         }
-        fn law<T: crate::real::Real>(
+        fn law_with<T: crate::real::Real>(
             &self,
+            _g: &[T; crate::control::GAIN_LEN],
             _r: &(),
             _z: &[T; 12],
             _s: T,

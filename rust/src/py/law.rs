@@ -13,7 +13,7 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::control::Controller;
+use crate::control::{Controller, GAIN_LEN};
 use crate::flatness::desired_q;
 use crate::params::Params;
 use crate::real::Real;
@@ -135,7 +135,23 @@ impl Controller for PyLaw {
         r.1
     }
 
-    fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], _s: T, _c: T) -> ([T; 3], [T; 4]) {
+    fn check_gains(&self, _g: &[f64; GAIN_LEN]) -> crate::error::Result<()> {
+        Err(crate::error::Error::invalid(
+            "gains",
+            "a control law written in Python has no gains to set per sample",
+        ))
+    }
+
+    /// A Python law has no gains: `g` is ignored (and per-sample gains are refused by
+    /// [`Controller::check_gains`]).
+    fn law_with<T: Real>(
+        &self,
+        _g: &[T; GAIN_LEN],
+        r: &Self::Ref,
+        z: &[T; 12],
+        _s: T,
+        _c: T,
+    ) -> ([T; 3], [T; 4]) {
         let zero = T::splat(0.0);
         let mut u = [zero; 3];
         for lane in 0..T::WIDTH {

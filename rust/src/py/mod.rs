@@ -9,7 +9,9 @@ use numpy::{
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{
+    PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyTypeError, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -524,7 +526,66 @@ fn sampling_inputs(
     batch::with_sampling(samples, &v, steps_per_period, rate, delay, seed, first).map_err(ve)
 }
 
+/// Per-sample gains `(n, 7 or 12)` and noise stream indices `(n,)` of a batch call.
+struct PerSample<'py> {
+    gains: Option<Bound<'py, PyAny>>,
+    noise_index: Option<Bound<'py, PyAny>>,
+}
+
+/// A TypeError naming `field`, which is not the array it should be.
+fn not_array(field: &str, want: &str) -> PyErr {
+    PyTypeError::new_err(format!("{field}: expected {want}"))
+}
+
 impl CoreController {
+    /// Validate the arrays of a batch call (see [`batch_inputs`], [`sampling_inputs`]) and
+    /// apply the per-sample gains and noise streams.
+    #[allow(clippy::too_many_arguments)]
+    fn batch_samples(
+        &self,
+        plants: &PyReadonlyArray2<'_, f64>,
+        x0: &PyReadonlyArray2<'_, f64>,
+        (dt, n_steps, state_bound): (f64, u64, f64),
+        disturbance: Option<PyReadonlyArray2<'_, f64>>,
+        hardware: Option<PyReadonlyArray2<'_, f64>>,
+        smp: (u64, f64, u64, u64, u64),
+        per: PerSample<'_>,
+    ) -> PyResult<(Vec<batch::Sample>, Options)> {
+        let (mut samples, opts) = batch_inputs(plants, x0, dt, n_steps, state_bound, disturbance)?;
+        if let Some(hw) = hardware {
+            sampling_inputs(&mut samples, &hw, smp)?;
+        }
+        let n = samples.len();
+        if let Some(g) = per.gains {
+            let g: PyReadonlyArray2<'_, f64> = g
+                .extract()
+                .map_err(|_| not_array("gains", "a 2-D float64 array, one row per sample"))?;
+            if g.shape()[0] != n {
+                return Err(PyValueError::new_err(format!(
+                    "gains: expected one row per sample, shape ({n}, {}), got {:?}",
+                    g.shape()[1],
+                    g.shape()
+                )));
+            }
+            let v = copied("gains", &g)?;
+            let first = smp.4;
+            with_law!(
+                &self.law,
+                c => batch::with_gains(c, &mut samples, &v, g.shape()[1], first)
+            )
+            .map_err(ve)?;
+        }
+        if let Some(ix) = per.noise_index {
+            let ix: PyReadonlyArray1<'_, u64> = ix.extract().map_err(|_| {
+                not_array("noise_index", "a 1-D uint64 array, one index per sample")
+            })?;
+            let mut v = try_vec("noise_index", ix.len()).map_err(ve)?;
+            v.extend(ix.as_array().iter().copied());
+            batch::with_noise_index(&mut samples, &v).map_err(ve)?;
+        }
+        Ok((samples, opts))
+    }
+
     /// Whether the law is written in Python.
     fn is_python(&self) -> bool {
         matches!(self.law, Law::Py(_))
@@ -802,8 +863,13 @@ impl CoreController {
     ///
     /// Sampled-data mode when `hardware` (n, 17) is given (see `simulate_sampled`): sample `i`
     /// runs with row `i` of `hardware`, `steps_per_period`, `rate`, `delay` and the noise stream
-    /// of (`seed`, `first_sample + i`); both kernels run it, with bitwise-identical results.
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
+    /// of (`seed`, `first_sample + i`), or of (`seed`, `noise_index[i]`) when `noise_index`
+    /// (n,) uint64 is given; both kernels run it, with bitwise-identical results.
+    ///
+    /// `gains` (n, 7) for the passivity-based law (`lam`, `kv`) or (n, 12) for the flatness
+    /// law (`beta` row-major), the `gains()` layout: sample `i` runs with row `i` (checked as
+    /// the constructor checks its gains), bitwise as a controller built with it.
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, disturbance=None, kernel="lanes", hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0, gains=None, noise_index=None))]
     #[allow(clippy::too_many_arguments)]
     fn batch<'py>(
         &self,
@@ -822,6 +888,8 @@ impl CoreController {
         delay: u64,
         seed: u64,
         first_sample: u64,
+        gains: Option<Bound<'py, PyAny>>,
+        noise_index: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let kernel = match kernel {
             "lanes" => batch::Kernel::Lanes,
@@ -832,12 +900,15 @@ impl CoreController {
                 )))
             }
         };
-        let (mut samples, opts) =
-            batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        if let Some(hw) = hardware {
-            let smp = (steps_per_period, rate, delay, seed, first_sample);
-            sampling_inputs(&mut samples, &hw, smp)?;
-        }
+        let (samples, opts) = self.batch_samples(
+            &plants,
+            &x0,
+            (dt, n_steps, state_bound),
+            disturbance,
+            hardware,
+            (steps_per_period, rate, delay, seed, first_sample),
+            PerSample { gains, noise_index },
+        )?;
         let metrics = interruptible(py, &opts, |opts, poll| {
             with_law!(
                 &self.law,
@@ -854,8 +925,8 @@ impl CoreController {
     /// `(metrics, t (n_rec,), q (n, n_rec, 4), qdot (n, n_rec, 4), u (n, n_rec, 3),
     /// q_ref (n_rec, 4))`; entries after a sample diverged are NaN.
     /// Sampled-data mode with `hardware` as in [`batch`] (`u` is then the input the plant
-    /// receives, after delay, limit and lag).
-    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None, hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0))]
+    /// receives, after delay, limit and lag); `gains` and `noise_index` as in [`batch`].
+    #[pyo3(signature = (plants, x0, dt, n_steps, state_bound, threads, record_every, disturbance=None, hardware=None, steps_per_period=1, rate=1.0, delay=0, seed=0, first_sample=0, gains=None, noise_index=None))]
     #[allow(clippy::too_many_arguments)]
     fn batch_record<'py>(
         &self,
@@ -874,13 +945,18 @@ impl CoreController {
         delay: u64,
         seed: u64,
         first_sample: u64,
+        gains: Option<Bound<'py, PyAny>>,
+        noise_index: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (mut samples, opts) =
-            batch_inputs(&plants, &x0, dt, n_steps, state_bound, disturbance)?;
-        if let Some(hw) = hardware {
-            let smp = (steps_per_period, rate, delay, seed, first_sample);
-            sampling_inputs(&mut samples, &hw, smp)?;
-        }
+        let (samples, opts) = self.batch_samples(
+            &plants,
+            &x0,
+            (dt, n_steps, state_bound),
+            disturbance,
+            hardware,
+            (steps_per_period, rate, delay, seed, first_sample),
+            PerSample { gains, noise_index },
+        )?;
         let (metrics, rec) = interruptible(py, &opts, |opts, poll| {
             with_law!(
                 &self.law,

@@ -10,7 +10,7 @@
 use nalgebra::Vector4;
 
 use super::{clip, Command, DelayLine, Sampling};
-use crate::control::{Controller, LoopState};
+use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
 use crate::model::Consts;
 use crate::noise;
@@ -31,6 +31,8 @@ pub struct LaneSample<'a> {
     pub smp: &'a Sampling,
     /// Noise stream index.
     pub index: u64,
+    /// Packed gains of the law (None: the controller's own).
+    pub gains: Option<[f64; GAIN_LEN]>,
 }
 
 /// Whether a group of samples may share the lanes kernel: the same steps per period, rate
@@ -128,6 +130,9 @@ pub fn run_sampled_lanes<C: Controller>(
         any_dist: (0..LANES).any(|i| lane(i).dist.is_active()),
     };
     let noisy: [bool; LANES] = std::array::from_fn(|i| smp[i].noisy());
+    let own = ctrl.gains();
+    let gains: [F4; GAIN_LEN] =
+        std::array::from_fn(|j| F4(std::array::from_fn(|i| lane(i).gains.unwrap_or(own)[j])));
 
     let zero = F4::splat(0.0);
     let mut z: Z = [zero; 11];
@@ -202,7 +207,7 @@ pub fn run_sampled_lanes<C: Controller>(
                 meas[i] = (qm, qdm);
             }
             let (s, c) = zz[3].sin_cos();
-            let (u, ed) = ctrl.law(&r, &zz, s, c);
+            let (u, ed) = ctrl.law_with(&gains, &r, &zz, s, c);
             for i in 0..LANES {
                 let cmd = Command {
                     u: [u[0].0[i], u[1].0[i], u[2].0[i]],
