@@ -5,7 +5,8 @@
 ``FlatnessController``. Each distinct row is checked by the controller's own constructor
 (``ctrl.replace(name=row)``), so a sample's gains are exactly those of a fresh controller built
 with them, and the packed core gains of every sample (``controller.gains()`` layout: ``lam`` then
-``kv``, or ``beta`` row-major) go with the samples to the batch runner.
+``kv``, or ``beta`` row-major) go with the samples to the core's batch runner, which carries
+each sample's gains in its SIMD lanes.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy.typing as npt
 
 from .control import FlatnessController, PassivityController
 
-__all__ = ["GAIN_NAMES", "GainTable", "check_gains", "controller_with_gains"]
+__all__ = ["GAIN_NAMES", "GainTable", "check_gains"]
 
 FloatArray = npt.NDArray[np.float64]
 Controller = PassivityController | FlatnessController
@@ -133,10 +134,3 @@ def check_gains(
         given[name] = arr
     packed.setflags(write=False)
     return GainTable(given, packed)
-
-
-def controller_with_gains(controller: Controller, row: FloatArray) -> Controller:
-    """``controller`` with the packed gain vector ``row`` (``controller.gains()`` layout)."""
-    if isinstance(controller, PassivityController):
-        return controller.replace(lam=row[:4], kv=row[4:7])
-    return controller.replace(beta=np.asarray(row).reshape(3, 4))

@@ -98,7 +98,10 @@ class MCResult:
         Delay in whole control periods.
     noise_seed : int or None
         Seed of the sensor noise streams (derived from ``seed``); sample ``i`` uses the stream
-        ``(noise_seed, i)``. None in continuous mode.
+        ``(noise_seed, i)``, or ``(noise_seed, noise_streams[i])``. None in continuous mode.
+    noise_streams : ndarray of uint64, shape (n,), or None
+        The noise stream of each sample given to ``monte_carlo`` (read-only), None for the
+        default ``arange(n)``.
     gains : dict of str to ndarray, or None
         The per-sample gains given to ``monte_carlo`` (read-only, one row per sample: ``lam``
         (n, 4), ``kv`` (n, 3), ``beta`` (n, 3, 4), ``poles`` (n, 3, 4) complex [1/s]), None
@@ -123,6 +126,7 @@ class MCResult:
     control_delay: int = 0
     noise_seed: int | None = None
     gains: dict[str, npt.NDArray[Any]] | None = None
+    noise_streams: npt.NDArray[np.uint64] | None = None
 
     def __len__(self) -> int:
         return self.n
@@ -226,7 +230,8 @@ class MCResult:
         the same plant, initial state and disturbance (pass ``state_bound=mc.state_bound`` too
         when it is not the default). In sampled-data mode it also gives ``control_rate``,
         ``control_delay``, the sample's ``sensor`` and ``actuator``, ``seed`` (the noise seed)
-        and ``noise_sample`` (the sample's global index, selecting its noise stream), so the
+        and ``noise_sample`` (the sample's noise stream: its global index, or
+        ``noise_streams[i]`` when those were given), so the
         run is sample ``i`` bit for bit. With per-sample ``gains``, run the controller
         ``controller.replace(**mc.sample_gains(i))``.
         """
@@ -248,7 +253,11 @@ class MCResult:
                 sensor=sensor,
                 actuator=actuator,
                 seed=self.noise_seed,
-                noise_sample=int(i) % self.n,
+                noise_sample=(
+                    int(i) % self.n
+                    if self.noise_streams is None
+                    else int(self.noise_streams[int(i)])
+                ),
             )
         return out
 

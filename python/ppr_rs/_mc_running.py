@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import itertools
 import math
 import sys
 import time
@@ -21,7 +20,6 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ._mc_gains import controller_with_gains
 from ._mc_results import Trajectories
 from ._mc_sampling import SampleTables
 from ._sampled import SampledConfig
@@ -137,73 +135,35 @@ class MCJob:
 def run_job(job: MCJob) -> Any:
     """Integrate every sample of ``job`` in one batch call (picklable: an executor task).
 
+    Per-sample gains and noise streams go with the samples to the core, whose SIMD lanes
+    carry each sample's own gains.
+
     Returns
     -------
     ndarray, shape (k, 8), or dict
         As ``run_chunk``.
     """
-    s = job.samples
-    if s.gains is None:
-        return _run_rows(job, job.controller, 0, len(s), job.settings.threads)
-    # Per-sample gains: each run of consecutive samples with equal gains is one batch call with
-    # that controller (every sample is integrated alone, so the split changes no bit); the
-    # calls release the GIL and run side by side on the job's threads.
-    g = s.gains
-    cut = [0, *(np.flatnonzero(np.any(g[1:] != g[:-1], axis=1)) + 1).tolist(), len(s)]
-    runs = list(itertools.pairwise(cut))
-    threads = job.settings.threads
-    if len(runs) == 1 or threads == 1:
-        parts = [
-            _run_rows(job, controller_with_gains(job.controller, g[a]), a, b, threads)
-            for a, b in runs
-        ]
-    else:
-        with cf.ThreadPoolExecutor(max_workers=min(threads, len(runs))) as pool:
-            parts = list(
-                pool.map(
-                    lambda ab: _run_rows(
-                        job, controller_with_gains(job.controller, g[ab[0]]), ab[0], ab[1], 1
-                    ),
-                    runs,
-                )
-            )
-    return _concat(parts)
-
-
-def _run_rows(job: MCJob, controller: Controller, a: int, b: int, threads: int) -> Any:
-    """``run_chunk`` on the job's samples ``a`` to ``b - 1`` with ``controller``."""
-    s, cfg = job.samples.rows(a, b), job.settings
+    s, cfg = job.samples, job.settings
     rec = cfg.record_every
     if rec is not None:
         # Every grid point past the horizon is the same record: keeps the value in the core's range.
         rec = min(rec, cfg.n_steps + 1)
     return run_chunk(
-        controller,
+        job.controller,
         s.plant,
         s.x0,
         s.disturbance,
         cfg.dt,
         cfg.n_steps,
         cfg.state_bound,
-        threads,
+        cfg.threads,
         rec,
         hardware=s.hardware,
         sampled=cfg.sampled,
         first_sample=s.first,
+        gains=s.gains,
+        noise_index=s.noise_index,
     )
-
-
-def _concat(parts: list[Any]) -> Any:
-    """The results of consecutive ``run_chunk`` calls as one (metrics and per-sample records
-    stacked; the time grid and the reference are the same in every part)."""
-    if len(parts) == 1:
-        return parts[0]
-    if isinstance(parts[0], dict):
-        out = dict(parts[0])
-        for name in ("metrics", "q", "qdot", "u"):
-            out[name] = np.concatenate([np.asarray(p[name]) for p in parts], axis=0)
-        return out
-    return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=0)
 
 
 def run_chunk(
@@ -220,6 +180,8 @@ def run_chunk(
     hardware: FloatArray | None = None,
     sampled: SampledConfig | None = None,
     first_sample: int = 0,
+    gains: FloatArray | None = None,
+    noise_index: npt.NDArray[np.uint64] | None = None,
 ) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
@@ -251,6 +213,13 @@ def run_chunk(
     first_sample : int
         Global index of the chunk's first sample: sample ``j`` of the chunk draws its sensor
         noise from the stream ``(sampled.seed, first_sample + j)``.
+    gains : ndarray, shape (k, 7) or (k, 12), optional
+        Each sample's packed controller gains (``controller.gains()`` layout: ``lam`` then
+        ``kv``, or ``beta`` row-major), checked by the core as the constructor checks them;
+        None runs every sample with the controller's own gains.
+    noise_index : ndarray of uint64, shape (k,), optional
+        Sample ``j`` draws its sensor noise from the stream ``(sampled.seed, noise_index[j])``
+        instead (sampled-data mode only).
 
     Returns
     -------
@@ -273,6 +242,12 @@ def run_chunk(
             "seed": int(sampled.seed),
             "first_sample": int(first_sample),
         }
+    if noise_index is not None:
+        if sampled is None:
+            raise ValueError("noise_index needs the sampled-data mode (hardware and sampled)")
+        smp["noise_index"] = np.require(noise_index, dtype=np.uint64, requirements=["C", "A"])
+    if gains is not None:
+        smp["gains"] = core_array(gains)
     if record_every is not None:
         rec: dict[str, Any] = core.batch_record(
             core_array(plant),

@@ -96,6 +96,9 @@ class SampleTables:
     gains : ndarray, shape (n, 7) or (n, 12), or None
         Each sample's controller gains packed as ``controller.gains()`` (``lam`` then ``kv``, or
         ``beta`` row-major), None when every sample runs the controller's own gains.
+    noise_index : ndarray of uint64, shape (n,), or None
+        Each sample's sensor noise stream in sampled-data mode, None for the global sample
+        index (``first`` plus the row).
     """
 
     plant: FloatArray
@@ -104,6 +107,7 @@ class SampleTables:
     hardware: FloatArray | None = None
     first: int = 0
     gains: FloatArray | None = None
+    noise_index: npt.NDArray[np.uint64] | None = None
 
     def __len__(self) -> int:
         return int(self.plant.shape[0])
@@ -113,11 +117,13 @@ class SampleTables:
         d = None if self.disturbance is None else self.disturbance[a:b]
         hw = None if self.hardware is None else self.hardware[a:b]
         g = None if self.gains is None else self.gains[a:b]
-        return SampleTables(self.plant[a:b], self.x0[a:b], d, hw, self.first + a, g)
+        ix = None if self.noise_index is None else self.noise_index[a:b]
+        return SampleTables(self.plant[a:b], self.x0[a:b], d, hw, self.first + a, g, ix)
 
     def freeze(self) -> SampleTables:
         """The same tables, made read-only."""
-        extra = tuple(a for a in (self.disturbance, self.hardware, self.gains) if a is not None)
+        opt = (self.disturbance, self.hardware, self.gains, self.noise_index)
+        extra = tuple(a for a in opt if a is not None)
         for arr in (self.plant, self.x0, *extra):
             arr.setflags(write=False)
         return self

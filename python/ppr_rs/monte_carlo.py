@@ -49,6 +49,10 @@ columns keeping ``sensor``'s and ``actuator``'s values; each name draws from its
 the global sample index, with ``noise_seed`` (``MCResult.noise_seed``) the first 64-bit word
 of the stream ``"sensor_noise"`` of ``seed`` (see ``ppr_rs._mc_hardware.noise_seed``): it
 shares no stream with any sampled quantity, so turning the noise on changes no plant draw.
+``noise_streams`` (an (n,) array of ints >= 0, default ``arange(n)``) chooses the stream of
+each sample instead: sample ``i`` draws from ``(noise_seed, noise_streams[i])``, so samples
+given the same stream and the same inputs see the same noise, bit for bit (common random
+numbers across the trials of a tuning run, say); it is kept as ``MCResult.noise_streams``.
 The core's SIMD lanes kernel runs sampled-data samples four at a time, bitwise each sample's
 own run; results stay bitwise the same whatever threads, chunks or executor.
 
@@ -67,10 +71,9 @@ message lists the valid ones, ``GAIN_NAMES``), a wrong shape or a row count othe
 The table is ``MCResult.gains`` (the arrays as given, read-only; ``beta`` and ``poles`` as
 (n, 3, 4)), and ``MCResult.sample_gains(i)`` is sample ``i``'s row of each, so that
 ``simulate(ctrl.replace(**mc.sample_gains(i)), **mc.sample_kwargs(i), ...)`` is sample ``i``
-bit for bit. Consecutive samples with equal gains are integrated in one batch call with that
-controller (SIMD lanes included), samples with distinct gains one call each, the calls of a
-chunk side by side on the threads; every sample is integrated alone either way, so the
-results stay bitwise the same whatever threads, chunks or executor.
+bit for bit. The packed gains of each sample go with the sample to the core, whose SIMD lanes
+kernel carries each lane's own gains: distinct gains per sample cost nothing over the
+controller's own, and the results stay bitwise the same whatever threads, chunks or executor.
 
 Divergence
 ----------
@@ -204,6 +207,7 @@ def monte_carlo(
     actuator: Actuator | None = None,
     hardware: Mapping[str, Any] | npt.NDArray[np.float64] | None = None,
     gains: Mapping[str, Any] | None = None,
+    noise_streams: npt.ArrayLike | None = None,
 ) -> MCResult:
     """Run ``n`` closed-loop simulations on sampled plants, initial states and disturbances.
 
@@ -275,6 +279,11 @@ def monte_carlo(
         (one row for the three flat outputs) or (n, 3, 4), for a ``FlatnessController``. Each
         row is checked as the controller's constructor checks it (module docstring,
         "Per-sample gains").
+    noise_streams : array of int, shape (n,), optional
+        Sensor noise stream of each sample, ints in ``0 .. 2**64 - 1``: sample ``i`` draws its
+        noise from ``(MCResult.noise_seed, noise_streams[i])``; default ``arange(n)`` (each
+        sample its own). Samples sharing a stream (and their inputs) see the same noise. Needs
+        ``control_rate`` (only the sampled-data loop has sensor noise).
 
     Returns
     -------
@@ -328,10 +337,16 @@ def monte_carlo(
     hw = hardware_table(sc, hardware, nn, root)
     settings = dataclasses.replace(settings, sampled=sc)
     gtab = check_gains(controller, gains, nn)
+    streams = _check_noise_streams(noise_streams, nn, sc is not None)
     show = want_progress(progress)
 
     tables = sample_tables(controller, nn, root, plant, x0, disturbance)
-    tables = dataclasses.replace(tables, hardware=hw, gains=None if gtab is None else gtab.packed)
+    tables = dataclasses.replace(
+        tables,
+        hardware=hw,
+        gains=None if gtab is None else gtab.packed,
+        noise_index=streams,
+    ).freeze()
     job = MCJob(controller, tables, settings)
     t_start = time.perf_counter()
     with progress_bar(show, nn, f"monte_carlo[{controller.kind}]") as bar:
@@ -354,6 +369,7 @@ def monte_carlo(
         control_rate=None if sc is None else sc.control_rate,
         control_delay=0 if sc is None else sc.delay,
         noise_seed=None if sc is None else sc.seed,
+        noise_streams=streams,
         seed=seed_used,
         n=nn,
         controller=str(controller.kind),
@@ -364,3 +380,32 @@ def monte_carlo(
         wall_time=wall,
         trajectories=sink.trajectories(),
     )
+
+
+def _check_noise_streams(
+    noise_streams: npt.ArrayLike | None, n: int, sampled: bool
+) -> npt.NDArray[np.uint64] | None:
+    """``noise_streams`` as a read-only uint64 array of shape (n,), or None; raises naming it."""
+    if noise_streams is None:
+        return None
+    if not sampled:
+        raise ValueError(
+            "noise_streams needs a control_rate (it selects the sensor noise stream of each "
+            "sample in the sampled-data loop)"
+        )
+    try:
+        arr = np.asarray(noise_streams)
+    except (TypeError, ValueError) as exc:
+        raise TypeError("noise_streams must be an array of ints, one per sample") from exc
+    if arr.dtype.kind not in "iu":
+        raise TypeError(
+            f"noise_streams must be an array of ints in 0 .. 2**64 - 1, got dtype {arr.dtype}"
+        )
+    if arr.shape != (n,):
+        raise ValueError(f"noise_streams must have shape ({n},), one per sample, got {arr.shape}")
+    if arr.dtype.kind == "i" and n and int(arr.min()) < 0:
+        i = int(np.argmin(arr))
+        raise ValueError(f"noise_streams must be >= 0, got {int(arr[i])} at sample {i}")
+    out = arr.astype(np.uint64)  # always a copy: the caller's array may change later
+    out.setflags(write=False)
+    return out
