@@ -174,12 +174,15 @@ def test_core_refuses_bad_gains_naming_the_sample(case: tuple[Any, dict[str, Any
     for shape in [(4, width), (5, other)]:
         with pytest.raises(ValueError, match="gains"):
             core.batch(plants, x0, DT, 10, 1e6, 1, gains=np.ones(shape))
-    with pytest.raises(TypeError, match="gains"):
+    with pytest.raises(ValueError, match=rf"gains: .* got shape \[{5 * width}\]"):
         core.batch(plants, x0, DT, 10, 1e6, 1, gains=np.ones(5 * width))
+    with pytest.raises(TypeError, match="gains: expected a 2-D float64 array"):
+        core.batch(plants, x0, DT, 10, 1e6, 1, gains=[[1.0] * width] * 5)
     with pytest.raises(TypeError, match="noise_index"):
         core.batch(plants, x0, DT, 10, 1e6, 1, noise_index=np.zeros(5, dtype=np.int64))
-    with pytest.raises(ValueError, match="noise_index"):
-        core.batch(plants, x0, DT, 10, 1e6, 1, noise_index=np.zeros(4, dtype=np.uint64))
+    for shape in [(4,), (5, 1)]:
+        with pytest.raises(ValueError, match="noise_index"):
+            core.batch(plants, x0, DT, 10, 1e6, 1, noise_index=np.zeros(shape, dtype=np.uint64))
 
 
 def test_a_python_law_has_no_gains() -> None:

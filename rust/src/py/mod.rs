@@ -532,8 +532,18 @@ struct PerSample<'py> {
     noise_index: Option<Bound<'py, PyAny>>,
 }
 
-/// A TypeError naming `field`, which is not the array it should be.
-fn not_array(field: &str, want: &str) -> PyErr {
+/// The error for `a`, which is not the array `field` should be: a ValueError naming the shape
+/// when it is a numpy array of the right type but the wrong number of dimensions, else a
+/// TypeError.
+fn not_array(field: &str, a: &Bound<'_, PyAny>, ndim: usize, want: &str) -> PyErr {
+    if let Ok(arr) = a.cast::<numpy::PyUntypedArray>() {
+        if arr.ndim() != ndim {
+            return PyValueError::new_err(format!(
+                "{field}: expected {want}, got shape {:?}",
+                arr.shape()
+            ));
+        }
+    }
     PyTypeError::new_err(format!("{field}: expected {want}"))
 }
 
@@ -557,9 +567,9 @@ impl CoreController {
         }
         let n = samples.len();
         if let Some(g) = per.gains {
-            let g: PyReadonlyArray2<'_, f64> = g
-                .extract()
-                .map_err(|_| not_array("gains", "a 2-D float64 array, one row per sample"))?;
+            let g: PyReadonlyArray2<'_, f64> = g.extract().map_err(|_| {
+                not_array("gains", &g, 2, "a 2-D float64 array, one row per sample")
+            })?;
             if g.shape()[0] != n {
                 return Err(PyValueError::new_err(format!(
                     "gains: expected one row per sample, shape ({n}, {}), got {:?}",
@@ -577,7 +587,12 @@ impl CoreController {
         }
         if let Some(ix) = per.noise_index {
             let ix: PyReadonlyArray1<'_, u64> = ix.extract().map_err(|_| {
-                not_array("noise_index", "a 1-D uint64 array, one index per sample")
+                not_array(
+                    "noise_index",
+                    &ix,
+                    1,
+                    "a 1-D uint64 array, one index per sample",
+                )
             })?;
             let mut v = try_vec("noise_index", ix.len()).map_err(ve)?;
             v.extend(ix.as_array().iter().copied());
