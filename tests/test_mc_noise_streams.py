@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ppr_rs
-from ppr_rs.monte_carlo import MCResult
+from ppr_rs.monte_carlo import MCResult, run_chunk
 
 T_FINAL = 1.0
 DT = 2e-3
@@ -121,3 +121,11 @@ def test_bad_noise_streams_name_the_argument(pbc: Any, value: Any, exc: type, ne
 def test_noise_streams_need_a_control_rate(pbc: Any) -> None:
     with pytest.raises(ValueError, match="noise_streams needs a control_rate"):
         ppr_rs.monte_carlo(pbc, n=2, t_final=0.1, noise_streams=[0, 1])
+
+
+def test_run_chunk_noise_index_needs_the_sampled_mode(pbc: Any) -> None:
+    plants = np.tile(NOMINAL.as_array(), (2, 1))
+    x0 = np.tile(np.asarray(ppr_rs.PAPER_X0, dtype=np.float64), (2, 1))
+    idx = np.zeros(2, dtype=np.uint64)
+    with pytest.raises(ValueError, match="noise_index needs the sampled-data mode"):
+        run_chunk(pbc, plants, x0, None, DT, 10, 1e6, noise_index=idx)
