@@ -111,6 +111,8 @@ class CoreController:
         seed: int = 0,
         first_sample: int = 0,
         settle_band: float = 0.01,
+        gains: _F | None = None,
+        noise_index: npt.NDArray[np.uint64] | None = None,
     ) -> _F: ...
     def batch_record(
         self,
@@ -129,4 +131,6 @@ class CoreController:
         seed: int = 0,
         first_sample: int = 0,
         settle_band: float = 0.01,
+        gains: _F | None = None,
+        noise_index: npt.NDArray[np.uint64] | None = None,
     ) -> dict[str, _F]: ...
