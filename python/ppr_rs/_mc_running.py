@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import itertools
 import math
 import sys
 import time
@@ -21,12 +20,11 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ._mc_gains import controller_with_gains
 from ._mc_results import Trajectories
 from ._mc_sampling import SampleTables
 from ._sampled import SampledConfig
 from .control import FlatnessController, PassivityController
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, SETTLE_BAND
 from .sim import core_array, core_controller
 
 __all__ = [
@@ -90,6 +88,8 @@ class RunSettings:
         Sampled-data settings (rate, steps per period, delay, nominal sensor and actuator, and
         the noise seed as ``sampled.seed``), None for the continuous loop. Each sample's own
         sensor and actuator are the rows of ``SampleTables.hardware``.
+    settle_band : float
+        Band of the ``t_settle_theta2`` metric on |theta2 - theta2*| [rad].
     """
 
     dt: float
@@ -99,6 +99,7 @@ class RunSettings:
     threads: int = 1
     chunk_size: int | None = None
     sampled: SampledConfig | None = None
+    settle_band: float = SETTLE_BAND
 
     @property
     def n_records(self) -> int | None:
@@ -137,73 +138,36 @@ class MCJob:
 def run_job(job: MCJob) -> Any:
     """Integrate every sample of ``job`` in one batch call (picklable: an executor task).
 
+    Per-sample gains and noise streams go with the samples to the core, whose SIMD lanes
+    carry each sample's own gains.
+
     Returns
     -------
-    ndarray, shape (k, 8), or dict
+    ndarray, shape (k, 9), or dict
         As ``run_chunk``.
     """
-    s = job.samples
-    if s.gains is None:
-        return _run_rows(job, job.controller, 0, len(s), job.settings.threads)
-    # Per-sample gains: each run of consecutive samples with equal gains is one batch call with
-    # that controller (every sample is integrated alone, so the split changes no bit); the
-    # calls release the GIL and run side by side on the job's threads.
-    g = s.gains
-    cut = [0, *(np.flatnonzero(np.any(g[1:] != g[:-1], axis=1)) + 1).tolist(), len(s)]
-    runs = list(itertools.pairwise(cut))
-    threads = job.settings.threads
-    if len(runs) == 1 or threads == 1:
-        parts = [
-            _run_rows(job, controller_with_gains(job.controller, g[a]), a, b, threads)
-            for a, b in runs
-        ]
-    else:
-        with cf.ThreadPoolExecutor(max_workers=min(threads, len(runs))) as pool:
-            parts = list(
-                pool.map(
-                    lambda ab: _run_rows(
-                        job, controller_with_gains(job.controller, g[ab[0]]), ab[0], ab[1], 1
-                    ),
-                    runs,
-                )
-            )
-    return _concat(parts)
-
-
-def _run_rows(job: MCJob, controller: Controller, a: int, b: int, threads: int) -> Any:
-    """``run_chunk`` on the job's samples ``a`` to ``b - 1`` with ``controller``."""
-    s, cfg = job.samples.rows(a, b), job.settings
+    s, cfg = job.samples, job.settings
     rec = cfg.record_every
     if rec is not None:
         # Every grid point past the horizon is the same record: keeps the value in the core's range.
         rec = min(rec, cfg.n_steps + 1)
     return run_chunk(
-        controller,
+        job.controller,
         s.plant,
         s.x0,
         s.disturbance,
         cfg.dt,
         cfg.n_steps,
         cfg.state_bound,
-        threads,
+        cfg.threads,
         rec,
         hardware=s.hardware,
         sampled=cfg.sampled,
         first_sample=s.first,
+        settle_band=cfg.settle_band,
+        gains=s.gains,
+        noise_index=s.noise_index,
     )
-
-
-def _concat(parts: list[Any]) -> Any:
-    """The results of consecutive ``run_chunk`` calls as one (metrics and per-sample records
-    stacked; the time grid and the reference are the same in every part)."""
-    if len(parts) == 1:
-        return parts[0]
-    if isinstance(parts[0], dict):
-        out = dict(parts[0])
-        for name in ("metrics", "q", "qdot", "u"):
-            out[name] = np.concatenate([np.asarray(p[name]) for p in parts], axis=0)
-        return out
-    return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts], axis=0)
 
 
 def run_chunk(
@@ -220,6 +184,9 @@ def run_chunk(
     hardware: FloatArray | None = None,
     sampled: SampledConfig | None = None,
     first_sample: int = 0,
+    settle_band: float = SETTLE_BAND,
+    gains: FloatArray | None = None,
+    noise_index: npt.NDArray[np.uint64] | None = None,
 ) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
@@ -251,10 +218,19 @@ def run_chunk(
     first_sample : int
         Global index of the chunk's first sample: sample ``j`` of the chunk draws its sensor
         noise from the stream ``(sampled.seed, first_sample + j)``.
+    settle_band : float
+        Band of the ``t_settle_theta2`` metric [rad].
+    gains : ndarray, shape (k, 7) or (k, 12), optional
+        Each sample's packed controller gains (``controller.gains()`` layout: ``lam`` then
+        ``kv``, or ``beta`` row-major), checked by the core as the constructor checks them;
+        None runs every sample with the controller's own gains.
+    noise_index : ndarray of uint64, shape (k,), optional
+        Sample ``j`` draws its sensor noise from the stream ``(sampled.seed, noise_index[j])``
+        instead (sampled-data mode only).
 
     Returns
     -------
-    ndarray, shape (k, 8), or dict
+    ndarray, shape (k, 9), or dict
         Metrics in ``ppr_rs.metrics.METRIC_NAMES`` order (``diverged`` as 0.0 / 1.0); with
         ``record_every``, a dict with those ``metrics`` and the arrays ``t (n_rec,)``,
         ``q (k, n_rec, 4)``, ``qdot (k, n_rec, 4)``, ``u (k, n_rec, 3)``, ``q_ref (n_rec, 4)``.
@@ -273,6 +249,12 @@ def run_chunk(
             "seed": int(sampled.seed),
             "first_sample": int(first_sample),
         }
+    if noise_index is not None:
+        if sampled is None:
+            raise ValueError("noise_index needs the sampled-data mode (hardware and sampled)")
+        smp["noise_index"] = np.require(noise_index, dtype=np.uint64, requirements=["C", "A"])
+    if gains is not None:
+        smp["gains"] = core_array(gains)
     if record_every is not None:
         rec: dict[str, Any] = core.batch_record(
             core_array(plant),
@@ -284,6 +266,7 @@ def run_chunk(
             int(record_every),
             dist,
             **smp,
+            settle_band=float(settle_band),
         )
         return rec
     out = core.batch(
@@ -295,6 +278,7 @@ def run_chunk(
         int(threads),
         dist,
         **smp,
+        settle_band=float(settle_band),
     )
     return np.asarray(out, dtype=np.float64)
 
