@@ -27,7 +27,6 @@ from ppr_rs.compare import (
 )
 from ppr_rs.compare_fronts import non_dominated
 from ppr_rs.compare_report import at_bounds, controller_toml, markdown, report_data
-from ppr_rs.metrics import METRIC_NAMES
 from ppr_rs.monte_carlo import monte_carlo
 from ppr_rs.scenario import Scenario, load_scenario, paper_scenario
 
@@ -57,7 +56,6 @@ kv = [8.0, 10.0, 2.0]
 poles = [-1.5, -1.5, -1.5, -1.5]
 """
 RMS = (("effort_l2", "rms_error"),)
-HAVE_SETTLE = "t_settle_theta2" in METRIC_NAMES
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +95,7 @@ def test_config_refuses_bad_fields_by_name() -> None:
         cfg.replace(pairs=(("effort_l2", "effort_l2"),))
     with pytest.raises(TypeError, match="storage"):
         cfg.replace(storage=3)
-    assert cfg.replace(trials=5).trials == 5 and cfg.trials == 400
+    assert cfg.replace(trials=5).trials == 5 and cfg.trials == 600
 
 
 def test_objectives_and_study_names() -> None:
@@ -414,7 +412,6 @@ def test_cli_interrupt_writes_partial_outputs(
     assert (out / "front_rms_error.png").exists()
 
 
-@pytest.mark.skipif(not HAVE_SETTLE, reason="t_settle_theta2 is not a metric of this build")
 def test_cli_default_pairs(tmp_path: Path, short_file: Path) -> None:
     out = tmp_path / "out"
     assert _cli(short_file, "--out", out, "--samples", "2", "--trials", "6") == 0

@@ -103,7 +103,7 @@ def test_envelope_intervals_known_answer() -> None:
         {"from": 3.0, "to": 4.0, "lower": "flatness"},
         {"from": 4.0, "to": None, "lower": "pbc"},
     ]
-    assert env["lower_everywhere"] is None
+    assert env["lower_everywhere"] is None and env["shares_scale"] == "log"
     sh = env["shares"]
     assert sh["flatness"] == pytest.approx((math.log(2) + math.log(4 / 3)) / math.log(4))
     assert sh["pbc"] == pytest.approx(math.log(1.5) / math.log(4))

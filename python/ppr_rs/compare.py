@@ -99,8 +99,7 @@ _NOT_OBJECTIVES = ("diverged", "t_diverged")
 def _metric_choices() -> list[str]:
     from .metrics import METRIC_NAMES
 
-    names = dict.fromkeys((*METRIC_NAMES, "t_settle_theta2"))
-    return [m for m in names if m not in _NOT_OBJECTIVES]
+    return [m for m in METRIC_NAMES if m not in _NOT_OBJECTIVES]
 
 
 def _check_pairs(pairs: Any) -> tuple[tuple[str, str], ...]:
@@ -157,8 +156,8 @@ class CompareConfig(StudyConfigBase):
     """
 
     n: int = 16
-    trials: int = 400
-    trials_uncertain: int = 200
+    trials: int = 600
+    trials_uncertain: int = 300
     uncertainty: float = 0.2
     settle_band: float = SETTLE_BAND
     storage: str | None = None
@@ -427,9 +426,11 @@ def run_compare(cfg: CompareConfig, log: Callable[[str], None] = print) -> Compa
     ctrls, origin = study_controllers(scen)
     threads = resolve_threads(cfg.threads)
     x0: Any = scen.x0 if isinstance(scen.x0, str) else scen.initial_state()
-    sim_kwargs: dict[str, Any] = {**scen.batch_kwargs(), "threads": cfg.threads}
-    if any("t_settle_theta2" in p for p in cfg.pairs):
-        sim_kwargs["settle_band"] = cfg.settle_band
+    sim_kwargs: dict[str, Any] = {
+        **scen.batch_kwargs(),
+        "threads": cfg.threads,
+        "settle_band": cfg.settle_band,
+    }
     fronts: dict[tuple[str, tuple[str, str], str], FrontResult] = {}
     jobs = [(c, p, k) for c in CONDITIONS for p in cfg.pairs for k in CONTROLLERS]
     interrupted = False

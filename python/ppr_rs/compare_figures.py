@@ -32,10 +32,7 @@ if TYPE_CHECKING:
 __all__ = ["AXIS_LABELS", "figures", "write_figures"]
 
 #: Axis labels with units.
-AXIS_LABELS: dict[str, str] = {
-    **METRIC_LABELS,
-    "t_settle_theta2": "θ2 settling time t_settle_theta2 [s]",
-}
+AXIS_LABELS: dict[str, str] = METRIC_LABELS
 
 
 def _label(metric: str) -> str:

@@ -146,7 +146,8 @@ def envelope_intervals(
         intervals with the same ``lower`` merged, the last one open (``to`` None);
         ``shares``: for each name and ``"tie"``, the fraction of the closed part of the common
         range (from ``common_from`` to the last breakpoint) where it is lower, measured on a
-        log scale when every breakpoint is > 0 (None when that part is empty);
+        log scale when every breakpoint is > 0 (None when that part is empty), and
+        ``shares_scale``, ``"log"`` or ``"linear"``;
         ``lower_everywhere``: the name that needs less effort on every interval (ties
         allowed, at least one interval strictly lower), ``"tie"`` or None (mixed or no
         common range).
@@ -164,6 +165,7 @@ def envelope_intervals(
         "only": None,
         "intervals": [],
         "shares": None,
+        "shares_scale": None,
         "lower_everywhere": None,
     }
     if any(arr[k][0].size == 0 for k in names):
@@ -191,6 +193,7 @@ def envelope_intervals(
             intervals.append({"from": float(x), "to": to, "lower": lower})
     out["intervals"] = intervals
     out["shares"] = _shares(intervals, names)
+    out["shares_scale"] = "log" if all(iv["from"] > 0 for iv in intervals) else "linear"
     lowers = {iv["lower"] for iv in intervals}
     if lowers == {"tie"}:
         out["lower_everywhere"] = "tie"

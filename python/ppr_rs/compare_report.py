@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._format import EFFORT_L2_UNIT
+from ._format import METRIC_UNITS
 from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE, ON_OTHER, ON_PAPER
 from .compare_fronts import (
     dominance_counts,
@@ -53,16 +53,8 @@ CLAIM_QUOTE = (
     '"The control effort required under the flatness approach is almost twice of the required '
     'under the passivity approach" (Section 5).'
 )
-#: Units of the objectives, as printed.
-UNITS: dict[str, str] = {
-    "effort_l2": EFFORT_L2_UNIT,
-    "effort_peak": "N, N·m",
-    "rms_error": "m, rad",
-    "max_error": "m, rad",
-    "final_error": "m, rad",
-    "max_deflection": "rad",
-    "t_settle_theta2": "s",
-}
+#: Units of the objectives, as printed (those of every table of ppr_rs).
+UNITS: dict[str, str] = METRIC_UNITS
 _KINDS = ("pbc", "flatness")
 
 
@@ -506,6 +498,11 @@ def _matched_text(c: dict[str, Any], target: str) -> str:
     return text
 
 
+def _last_cut(intervals: list[dict[str, Any]]) -> float:
+    closed = [v["to"] for v in intervals if v["to"] is not None]
+    return float(closed[-1]) if closed else float(intervals[-1]["from"])
+
+
 def _where_text(c: dict[str, Any]) -> str:
     env, dom, perf = c["envelope"], c["dominance"], c["pair"][1]
     if env["common_from"] is None:
@@ -535,7 +532,8 @@ def _where_text(c: dict[str, Any]) -> str:
                 for k, v in sh.items()
                 if v > 0
             )
-            + " of the common range up to the last point)"
+            + f" of [{fmt(iv[0]['from'])}, {fmt(_last_cut(iv))}) on a "
+            f"{env['shares_scale']} scale; beyond it each front's least-effort point)"
         )
         parts.append(f"less effort by {perf} range{share}: {spans}")
     if env["only"] is not None:
