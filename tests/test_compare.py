@@ -442,3 +442,24 @@ def test_cli_refuses_a_stored_study_it_cannot_continue(
     assert _cli(*args, "--trials", "3", "--storage", db) == 2
     assert "storage" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_without_optuna_exits_2(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "optuna", None)  # import optuna raises ImportError
+    out = tmp_path / "out"
+    assert _cli("--out", out, "--trials", "2") == 2
+    assert "pip install 'ppr_rs[tune]'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_ppr_rs_compare_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from ppr_rs.cli import main as ppr_rs_main
+
+    out = tmp_path / "out"
+    assert ppr_rs_main(["compare", "--out", str(out), "--trials", "0"]) == 2
+    assert "ppr-rs compare: error" in capsys.readouterr().err
+    assert ppr_rs_main(["compare", "--help"]) == 0
+    assert "--performance" in capsys.readouterr().out
+    assert not out.exists()

@@ -518,7 +518,7 @@ def build_parser(prog: str = "ppr-rs compare") -> argparse.ArgumentParser:
         description=(
             "The fair comparison of PBC and flatness control: multi-objective tuning of both "
             "controllers (effort_l2 against rms_error and against t_settle_theta2, nominal and "
-            "under ±20 %% parametric uncertainty); writes the Pareto-front figures, report.md "
+            "under ±20 % parametric uncertainty); writes the Pareto-front figures, report.md "
             "and report.json into --out."
         ),
     )
