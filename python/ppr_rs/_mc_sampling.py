@@ -177,8 +177,9 @@ def check_samples(n: Any) -> int:
     nn = check_int("n", n, 1)
     if nn > MAX_SAMPLES:
         raise ValueError(
-            f"n must be <= {MAX_SAMPLES:,} (got {nn:,}): the sampled tables alone would take "
-            f"about {nn * 312 / 1e9:.3g} GB (39 values per sample); run them in several calls"
+            f"n must be <= {MAX_SAMPLES:,} (got {nn:,}): the sampled tables and metrics alone "
+            f"would take about {nn * 320 / 1e9:.3g} GB (40 values per sample: plant 5, x0 8, "
+            "disturbance 18, metrics 9; more with hardware or gains); run them in several calls"
         )
     return nn
 
