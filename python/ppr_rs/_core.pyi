@@ -110,9 +110,9 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
-        settle_band: float = 0.01,
         gains: _F | None = None,
         noise_index: npt.NDArray[np.uint64] | None = None,
+        settle_band: float = 0.01,
     ) -> _F: ...
     def batch_record(
         self,
@@ -130,7 +130,7 @@ class CoreController:
         delay: int = 0,
         seed: int = 0,
         first_sample: int = 0,
-        settle_band: float = 0.01,
         gains: _F | None = None,
         noise_index: npt.NDArray[np.uint64] | None = None,
+        settle_band: float = 0.01,
     ) -> dict[str, _F]: ...
