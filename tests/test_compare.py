@@ -328,7 +328,8 @@ def test_interrupted_study_keeps_its_trials_and_stops_the_rest(
     assert statuses == ["done", "interrupted", "not run", "not run"]
     assert res.fronts[("flatness", RMS[0], "nominal")].n_trials == 3
     data = report_data(res, "test")
-    assert data["interrupted"] is True and "Interrupted" in markdown(data)
+    md = markdown(data)
+    assert data["interrupted"] is True and "Interrupted" in md and "with `--storage`" in md
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -668,8 +668,13 @@ def markdown(data: dict[str, Any]) -> str:
     if data["interrupted"]:
         lines += [
             "**Interrupted**: a study was stopped by Ctrl-C; its trials done are reported, the "
-            "studies after it were not run (their fronts are empty). Run again with the same "
-            "`--storage` to continue.",
+            "studies after it were not run (their fronts are empty). "
+            + (
+                f"Run again with `--storage {s['storage']}` to continue."
+                if s["storage"]
+                else "The studies were in memory: run again, with `--storage` to keep the "
+                "trials of an interrupted run."
+            ),
             "",
         ]
     src = s["scenario_source"] or "the paper's Section 5 (`ppr_rs.scenario.paper_scenario()`)"
