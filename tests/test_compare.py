@@ -464,3 +464,19 @@ def test_ppr_rs_compare_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture
     assert ppr_rs_main(["compare", "--help"]) == 0
     assert "--performance" in capsys.readouterr().out
     assert not out.exists()
+
+
+def test_same_seed_same_fronts(short_file: Path) -> None:
+    cfg = CompareConfig(
+        trials=8, trials_uncertain=4, n=2, pairs=RMS, scenario=load_scenario(short_file)
+    )
+    a = run_compare(cfg, log=lambda s: None)
+    b = run_compare(cfg.replace(threads=1), log=lambda s: None)
+    c = run_compare(cfg.replace(seed=3), log=lambda s: None)
+    for key, fa in a.fronts.items():
+        pa = [(p["trial"], p["effort"], p["perf"]) for p in fa.points]
+        assert pa == [(p["trial"], p["effort"], p["perf"]) for p in b.fronts[key].points]
+    assert any(
+        [p["perf"] for p in fa.points] != [p["perf"] for p in c.fronts[key].points]
+        for key, fa in a.fronts.items()
+    )
