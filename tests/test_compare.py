@@ -26,7 +26,8 @@ from ppr_rs.compare import (
     study_name,
 )
 from ppr_rs.compare_fronts import non_dominated
-from ppr_rs.compare_report import at_bounds, controller_toml, markdown, report_data
+from ppr_rs.compare_gains import at_bounds, controller_toml
+from ppr_rs.compare_report import markdown, report_data
 from ppr_rs.monte_carlo import monte_carlo
 from ppr_rs.scenario import Scenario, load_scenario, paper_scenario
 

@@ -18,7 +18,7 @@ from ppr_rs.compare_fronts import (
     ratio_curve,
     ratio_summary,
 )
-from ppr_rs.compare_report import compare_fronts, effort_claim, matched
+from ppr_rs.compare_verdicts import compare_pair, effort_claim, matched
 
 # PBC: effort 4, 2, 1 at errors 1, 2, 4; flatness: effort 6, 3, 1.5 at errors 0.5, 1, 3.
 PBC = ([4.0, 2.0, 1.0], [1.0, 2.0, 4.0])
@@ -72,7 +72,7 @@ def test_matched_with_an_empty_front_is_inconclusive() -> None:
     assert m["best_pbc"]["ratio"] is None and "empty" in m["best_pbc"]["reason"]
     claim = effort_claim(m)
     assert claim["verdict"] == INCONCLUSIVE and "empty" in claim["reason"]
-    assert compare_fronts({"pbc": PBC, "flatness": ([], [])})["answer"] == "inconclusive"
+    assert compare_pair({"pbc": PBC, "flatness": ([], [])})["answer"] == "inconclusive"
 
 
 def test_effort_claim_verdicts() -> None:
@@ -107,20 +107,20 @@ def test_envelope_intervals_known_answer() -> None:
     sh = env["shares"]
     assert sh["flatness"] == pytest.approx((math.log(2) + math.log(4 / 3)) / math.log(4))
     assert sh["pbc"] == pytest.approx(math.log(1.5) / math.log(4))
-    assert compare_fronts({"pbc": PBC, "flatness": FLAT})["answer"] == "mixed"
+    assert compare_pair({"pbc": PBC, "flatness": FLAT})["answer"] == "mixed"
 
 
 def test_envelope_one_front_lower_everywhere() -> None:
     better = ([3.0, 1.5, 0.5], [1.0, 2.0, 4.0])  # half PBC's effort at every error
     env = envelope_intervals({"pbc": PBC, "flatness": better})
     assert env["lower_everywhere"] == "flatness" and env["only"] is None
-    assert compare_fronts({"pbc": PBC, "flatness": better})["answer"] == "flatness"
+    assert compare_pair({"pbc": PBC, "flatness": better})["answer"] == "flatness"
     same = envelope_intervals({"pbc": PBC, "flatness": PBC})
     assert same["lower_everywhere"] == "tie"
     # PBC lower everywhere both reach, but flatness alone reaches lower errors: mixed.
     reach = ([9.0, 8.0, 4.0, 2.0], [0.1, 1.0, 2.0, 4.0])
     assert envelope_intervals({"pbc": PBC, "flatness": reach})["lower_everywhere"] == "pbc"
-    assert compare_fronts({"pbc": PBC, "flatness": reach})["answer"] == "mixed"
+    assert compare_pair({"pbc": PBC, "flatness": reach})["answer"] == "mixed"
 
 
 def test_dominance_counts_known_answer() -> None:
@@ -170,6 +170,6 @@ def test_ratio_summary_weights_by_log_width() -> None:
         "median": 1.25,
         "below_one": 0.0,
     }
-    c = compare_fronts({"pbc": PBC, "flatness": FLAT})
+    c = compare_pair({"pbc": PBC, "flatness": FLAT})
     # In the claim's band [1.5, 2.5] on [2, 3) only.
     assert c["ratio"] == {**rs, "in_band": pytest.approx(math.log(1.5) / math.log(4))}

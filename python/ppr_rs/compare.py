@@ -17,21 +17,19 @@ less effort, and whether the answer changes under uncertainty
 (:mod:`ppr_rs.compare_report`), with one figure per objective pair
 (:mod:`ppr_rs.compare_figures`).
 
-``ppr-rs compare [SCENARIO] --out DIR`` (:func:`main`) runs it. With ``--storage
-sqlite:///tune.db`` every one of the tuning studies is stored under its own name
-(:func:`study_name`) and a second run continues them.
+``ppr-rs compare [SCENARIO] --out DIR`` (:func:`main`, :mod:`ppr_rs.compare_cli`) runs it.
+With ``--storage sqlite:///tune.db`` every one of the tuning studies is stored under its own
+name (:func:`study_name`) and a second run continues them.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,19 +38,15 @@ from .compare_fronts import pareto_arrays
 from .control import FlatnessController, PassivityController
 from .monte_carlo import relative_ranges
 from .robustness import study_controllers
-from .scenario import Scenario, load_scenario, paper_scenario
+from .scenario import Scenario, paper_scenario
 from .study import (
     CONTROLLERS,
     LABELS,
     StudyConfigBase,
     StudyInputError,
-    StudyJob,
-    arg_positive_int,
-    arg_seed,
     check_count,
     check_positive,
     resolve_threads,
-    run_cli,
 )
 
 __all__ = [
@@ -63,10 +57,9 @@ __all__ = [
     "CompareConfig",
     "CompareResult",
     "FrontResult",
-    "build_parser",
-    "config_from_args",
     "figure_name",
     "main",
+    "objective_metrics",
     "objectives_for",
     "run_compare",
     "study_name",
@@ -96,14 +89,16 @@ OUTPUT_FILES: tuple[str, ...] = ("report.md", "report.json", *(figure_name(p) fo
 _NOT_OBJECTIVES = ("diverged", "t_diverged")
 
 
-def _metric_choices() -> list[str]:
+def objective_metrics() -> list[str]:
+    """The metrics an objective pair may name (``METRIC_NAMES`` but ``diverged`` and
+    ``t_diverged``)."""
     from .metrics import METRIC_NAMES
 
     return [m for m in METRIC_NAMES if m not in _NOT_OBJECTIVES]
 
 
 def _check_pairs(pairs: Any) -> tuple[tuple[str, str], ...]:
-    choices = _metric_choices()
+    choices = objective_metrics()
     if not isinstance(pairs, tuple) or not pairs:
         raise TypeError("pairs must be a non-empty tuple of (effort, performance) metric names")
     for i, pr in enumerate(pairs):
@@ -510,175 +505,12 @@ def run_compare(cfg: CompareConfig, log: Callable[[str], None] = print) -> Compa
 # ----------------------------------------------------------------------------- CLI
 
 
-def build_parser(prog: str = "ppr-rs compare") -> argparse.ArgumentParser:
-    """The argument parser of ``ppr-rs compare``."""
-    d = CompareConfig.__dataclass_fields__
-    p = argparse.ArgumentParser(
-        prog=prog,
-        description=(
-            "The fair comparison of PBC and flatness control: multi-objective tuning of both "
-            "controllers (effort_l2 against rms_error and against t_settle_theta2, nominal and "
-            "under ±20 % parametric uncertainty); writes the Pareto-front figures, report.md "
-            "and report.json into --out."
-        ),
-    )
-    p.add_argument(
-        "scenario",
-        nargs="?",
-        type=Path,
-        default=None,
-        metavar="SCENARIO",
-        help=(
-            "scenario file (TOML, as for 'ppr-rs simulate'): plan, model, plant, x0, t_final, "
-            "dt and the base gains of both controllers (default: the paper's Section 5)"
-        ),
-    )
-    p.add_argument(
-        "--out", required=True, type=Path, metavar="DIR", help="output directory (created)"
-    )
-    p.add_argument(
-        "--trials",
-        type=arg_positive_int,
-        default=None,
-        metavar="N",
-        help=(
-            f"trials per study, nominal and under uncertainty (default "
-            f"{d['trials'].default} nominal, {d['trials_uncertain'].default} under uncertainty)"
-        ),
-    )
-    p.add_argument(
-        "--samples",
-        type=arg_positive_int,
-        default=None,
-        metavar="N",
-        help=f"samples per trial under uncertainty ({d['n'].default})",
-    )
-    p.add_argument(
-        "--storage",
-        default=None,
-        metavar="URL",
-        help="Optuna storage (sqlite:///tune.db) keeping the studies; a second run continues them",
-    )
-    p.add_argument("--seed", type=arg_seed, default=None, metavar="S", help="root seed (0)")
-    p.add_argument(
-        "--threads", type=arg_positive_int, default=None, metavar="N", help="threads (all cores)"
-    )
-    p.add_argument(
-        "--performance",
-        type=_arg_performance,
-        default=None,
-        metavar="METRICS",
-        help=(
-            "performance metrics tuned against effort_l2, comma-separated, one figure each "
-            f"({','.join(p[1] for p in PAIRS)})"
-        ),
-    )
-    return p
-
-
-def _arg_performance(text: str) -> tuple[str, ...]:
-    names = tuple(dict.fromkeys(v for v in text.replace(" ", "").split(",") if v))
-    choices = [m for m in _metric_choices() if m != "effort_l2"]
-    bad = [v for v in names if v not in choices]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"expected metrics among {','.join(choices)}, got {text!r}"
-        )
-    return names
-
-
-def config_from_args(args: argparse.Namespace) -> CompareConfig:
-    """The ``CompareConfig`` for parsed arguments.
-
-    Raises
-    ------
-    ppr_rs.scenario.ScenarioError
-        The scenario file is missing or invalid.
-    StudyInputError
-        A setting is refused.
-    """
-    changes: dict[str, Any] = {}
-    if args.trials is not None:
-        changes["trials"] = args.trials
-        changes["trials_uncertain"] = args.trials
-    for opt, field in (("samples", "n"), ("seed", "seed"), ("threads", "threads")):
-        if getattr(args, opt) is not None:
-            changes[field] = getattr(args, opt)
-    if args.storage is not None:
-        changes["storage"] = args.storage
-    if args.performance is not None:
-        changes["pairs"] = tuple(("effort_l2", m) for m in args.performance)
-    if args.scenario is not None:
-        changes["scenario"] = load_scenario(args.scenario)
-    try:
-        return CompareConfig(**changes)
-    except (TypeError, ValueError) as exc:
-        raise StudyInputError(str(exc)) from None
-
-
-def _check_storage(url: str) -> None:
-    import optuna
-
-    try:
-        optuna.storages.get_storage(url)
-    except Exception as exc:  # sqlalchemy's errors for a bad URL or an unreachable database
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise StudyInputError(f"--storage {url}: cannot open it ({first})") from None
-
-
-def _job(args: argparse.Namespace, command: str) -> StudyJob:
-    from .compare_figures import write_figures
-    from .compare_report import report_data, summary_lines, write_report
-
-    cfg = config_from_args(args)
-    try:
-        import optuna  # noqa: F401
-    except ImportError:
-        raise StudyInputError("the tuning needs optuna: pip install 'ppr_rs[tune]'") from None
-    scen = cfg.scenario
-    where = f"scenario {scen.name!r} ({scen.source})" if scen.source else "the paper's scenario"
-    n_st = len(cfg.pairs) * 2
-    announce = (
-        f"comparison on {where}: {n_st} nominal studies x {cfg.trials} trials, {n_st} under "
-        f"±{100 * cfg.uncertainty:g} % uncertainty x {cfg.trials_uncertain} trials x {cfg.n} "
-        f"samples ({scen.t_final:g} s, dt {scen.dt:g} s), seed {cfg.seed}"
-        + (f", storage {cfg.storage}" if cfg.storage else "")
-    )
-    if cfg.storage is not None:
-        _check_storage(cfg.storage)
-    state = {"interrupted": False}
-    outputs = ("report.md", "report.json", *(figure_name(p) for p in cfg.pairs))
-
-    def produce(outdir: Path, log: Callable[[str], None]) -> list[str]:
-        def progress(line: str) -> None:
-            print(line, file=sys.stderr, flush=True)
-
-        result = run_compare(cfg, log=progress)
-        state["interrupted"] = result.interrupted
-        data = report_data(result, command)
-        write_figures(result, outdir)
-        write_report(data, outdir)
-        return summary_lines(data)
-
-    return StudyJob(
-        announce=announce,
-        produce=produce,
-        outputs=outputs,
-        interrupted=lambda: state["interrupted"],
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
-    """``ppr-rs compare``: run the comparison and write its outputs into ``--out``.
+    """``ppr-rs compare``: run the comparison and write its outputs into ``--out`` (see
+    :func:`ppr_rs.compare_cli.main`)."""
+    from .compare_cli import main as cli_main
 
-    Returns 0 on success, 2 for bad arguments, a bad ``--out``, scenario file or storage URL or
-    a missing extra (one line on stderr), 1 on an unexpected failure and 130 when interrupted
-    (a Ctrl-C during a tuning study still writes the outputs, from the trials done, marked as
-    interrupted; a second Ctrl-C, or one outside the studies, writes nothing).
-    """
-    argv_list = list(sys.argv[1:] if argv is None else argv)
-    command = " ".join(["ppr-rs compare", *argv_list])
-    return run_cli("ppr-rs compare", build_parser(), argv_list, lambda a: _job(a, command))
+    return cli_main(argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

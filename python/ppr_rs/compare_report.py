@@ -1,16 +1,15 @@
-"""The report of the fair comparison: the effort claim at matched performance, dominance, gains.
+"""The report of the fair comparison: ``report.json`` and ``report.md``.
 
 :func:`report_data` turns a :class:`ppr_rs.compare.CompareResult` into the JSON-ready data of
-``report.json``; :func:`write_report` writes it and ``report.md``; :func:`summary_lines` gives
-the lines ``ppr-rs compare`` prints at the end. The computations on fronts are
-:mod:`ppr_rs.compare_fronts`; :func:`matched` and :func:`compare_fronts` apply them to the two
-controllers' fronts of one objective pair and condition.
+``report.json`` (the verdicts of :mod:`ppr_rs.compare_verdicts` per objective pair and
+condition, the fronts with the gains of every point from :mod:`ppr_rs.compare_gains`);
+:func:`write_report` writes it and ``report.md`` (:func:`markdown`); :func:`summary_lines` gives
+the lines ``ppr-rs compare`` prints at the end.
 """
 
 from __future__ import annotations
 
 import datetime
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,17 +17,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._format import METRIC_UNITS
-from .claims import DEFAULT_THRESHOLDS, FAILS, HOLDS, INCONCLUSIVE, ON_OTHER, ON_PAPER
-from .compare_fronts import (
-    dominance_counts,
-    envelope_intervals,
-    front_summary,
-    least_effort_at,
-    ratio_curve,
-    ratio_summary,
-)
-from .control import FlatnessController, PassivityController
-from .scenario import FlatnessSpec, PassivitySpec
+from .claims import ON_OTHER, ON_PAPER
+from .compare_fronts import front_summary
+from .compare_gains import at_bounds, controller_toml, short_gains
+from .compare_verdicts import compare_pair, effort_claim, matched
 from .study import LABELS, fmt, pct, write_json, write_text
 
 if TYPE_CHECKING:
@@ -37,16 +29,12 @@ if TYPE_CHECKING:
 __all__ = [
     "CLAIM_QUOTE",
     "UNITS",
-    "compare_fronts",
-    "controller_toml",
-    "effort_claim",
-    "matched",
+    "markdown",
     "report_data",
     "summary_lines",
     "write_report",
 ]
 
-Controller = PassivityController | FlatnessController
 Points = tuple[Sequence[float], Sequence[float]]
 
 CLAIM_QUOTE = (
@@ -62,268 +50,6 @@ def _unit(metric: str) -> str:
     return UNITS.get(metric, "")
 
 
-# ----------------------------------------------------------------------------- gains as TOML
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"no TOML form for {type(v).__name__}")
-
-
-def controller_spec(ctrl: Controller, label: str) -> PassivitySpec | FlatnessSpec:
-    """The scenario table (``[controllers.<label>]``) of a controller's gains."""
-    if isinstance(ctrl, PassivityController):
-        lam, kv = (float(v) for v in ctrl.lam), (float(v) for v in ctrl.kv)
-        la, kb = tuple(lam), tuple(kv)
-        return PassivitySpec(
-            label=label, lam=(la[0], la[1], la[2], la[3]), kv=(kb[0], kb[1], kb[2])
-        )
-    ext = tuple(float(v) for v in ctrl.extension0)
-    ext4 = (ext[0], ext[1], ext[2], ext[3])
-    if ctrl.poles is not None:
-        poles = tuple(
-            tuple(complex(z) if z.imag else float(z.real) for z in row) for row in ctrl.poles
-        )
-        if all(row == poles[0] for row in poles):
-            poles = (poles[0],)
-        return FlatnessSpec(label=label, poles=poles, extension0=ext4)
-    beta = tuple(tuple(float(v) for v in row) for row in ctrl.beta)
-    if all(row == beta[0] for row in beta):
-        beta = (beta[0],)
-    return FlatnessSpec(label=label, poles=None, beta=beta, extension0=ext4)
-
-
-def controller_toml(ctrl: Controller, label: str) -> str:
-    """One line for a scenario's ``[controllers]`` table: ``label = { kind = ..., ... }``.
-
-    The numbers are written exactly (``repr``), complex poles as strings (``"-1.0+0.5j"``), so
-    that the scenario builds the same controller.
-    """
-    spec = controller_spec(ctrl, label)
-    body = {"kind": spec.kind, **spec.gains()}
-    return f"{label} = {{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in body.items()) + " }"
-
-
-def _short_gains(ctrl: Controller) -> str:
-    def vec(a: Any) -> str:
-        return "[" + ", ".join(fmt(float(v)) for v in a) + "]"
-
-    if isinstance(ctrl, PassivityController):
-        return f"lam {vec(ctrl.lam)}, kv {vec(ctrl.kv)}"
-    if ctrl.poles is not None:
-        rows = []
-        for out, row in zip(("xB", "yB", "theta2"), ctrl.poles, strict=True):
-            uniq = sorted({complex(z) for z in row}, key=lambda z: (z.real, z.imag))
-            txt = ", ".join(
-                fmt(z.real)
-                if z.imag == 0
-                else f"{fmt(z.real)}{'+' if z.imag > 0 else '-'}{fmt(abs(z.imag))}j"
-                for z in uniq
-            )
-            rows.append(f"{out} {txt}")
-        return "poles " + "; ".join(rows)
-    return "beta " + "; ".join(vec(r) for r in ctrl.beta)
-
-
-def space_values(ctrl: Controller) -> dict[str, float]:
-    """The tuner's search-space parameters of a controller's gains (``lam0``, ``kv2``, ``p_xB``,
-    ...); empty for flatness gains not of the form of the default space (one real pole of
-    multiplicity 4 per flat output)."""
-    if isinstance(ctrl, PassivityController):
-        return {
-            **{f"lam{i}": float(v) for i, v in enumerate(ctrl.lam)},
-            **{f"kv{i}": float(v) for i, v in enumerate(ctrl.kv)},
-        }
-    if ctrl.poles is None:
-        return {}
-    out = {}
-    for o, row in zip(("xB", "yB", "theta2"), ctrl.poles, strict=True):
-        if np.any(row.imag != 0) or np.any(row != row[0]):
-            return {}
-        out[f"p_{o}"] = -float(row[0].real)
-    return out
-
-
-def at_bounds(
-    ctrl: Controller, params: Mapping[str, Sequence[float]], rtol: float = 1e-6
-) -> list[str]:
-    """The search-space parameters of ``ctrl`` at a bound of their range (``params``: name to
-    ``[low, high]``), as ``"kv0 = 200.0 (upper bound)"``."""
-    out = []
-    for name, v in space_values(ctrl).items():
-        if name not in params:
-            continue
-        lo, hi = (float(b) for b in params[name])
-        if v <= lo * (1 + rtol):
-            out.append(f"{name} = {fmt(v)} (lower bound)")
-        elif v >= hi * (1 - rtol):
-            out.append(f"{name} = {fmt(v)} (upper bound)")
-    return out
-
-
-# ----------------------------------------------------------------------------- matched performance
-
-
-def _at(front: Points, target: float) -> dict[str, Any] | None:
-    hit = least_effort_at(front[0], front[1], target)
-    if hit is None:
-        return None
-    effort, j = hit
-    return {"effort": effort, "perf": float(front[1][j]), "index": j}
-
-
-def matched(
-    fronts: Mapping[str, Points],
-    defaults: Mapping[str, tuple[float, float] | None] | None = None,
-) -> dict[str, dict[str, Any]]:
-    """Each controller's least effort at the performance of a reference point of one of them.
-
-    The fronts are read as step functions (:func:`ppr_rs.compare_fronts.least_effort_at`: the
-    least effort among the points whose performance is at most the target).
-
-    Parameters
-    ----------
-    fronts : mapping
-        ``{"pbc": (effort, perf), "flatness": (effort, perf)}``.
-    defaults : mapping, optional
-        ``{kind: (effort, perf)}`` of each controller's default gains (or None), for the
-        targets ``default_<kind>``.
-
-    Returns
-    -------
-    dict
-        By target, ``best_pbc`` and ``best_flatness`` (the least performance value on that
-        front) then ``default_pbc`` and ``default_flatness``: ``target`` (None when the
-        reference point does not exist), ``pbc`` and ``flatness`` (``effort``, ``perf`` and
-        ``index`` of the point giving the least effort, or None when that front does not reach
-        the target), ``ratio`` = flatness / PBC effort (None when either is missing or PBC's
-        effort is 0) and ``reason`` (why there is no ratio; ``""`` otherwise).
-    """
-    out: dict[str, dict[str, Any]] = {}
-    refs: list[tuple[str, str, float | None]] = []
-    for kind in _KINDS:
-        p = np.asarray(fronts[kind][1], dtype=np.float64)
-        e = np.asarray(fronts[kind][0], dtype=np.float64)
-        fin = np.isfinite(p) & np.isfinite(e)
-        refs.append((f"best_{kind}", kind, float(np.min(p[fin])) if np.any(fin) else None))
-    for kind in _KINDS:
-        d = None if defaults is None else defaults.get(kind)
-        ok = d is not None and math.isfinite(d[0]) and math.isfinite(d[1])
-        refs.append((f"default_{kind}", kind, float(d[1]) if ok and d is not None else None))
-    for name, ref_kind, target in refs:
-        entry: dict[str, Any] = {"target": target, "reference": ref_kind}
-        if target is None:
-            what = "front is empty" if name.startswith("best") else "default gains have no value"
-            entry.update(pbc=None, flatness=None, ratio=None)
-            entry["reason"] = f"the {LABELS[ref_kind]} {what}"
-            out[name] = entry
-            continue
-        got = {k: _at(fronts[k], target) for k in _KINDS}
-        entry.update(got)
-        entry["ratio"] = None
-        entry["reason"] = ""
-        missing = [k for k in _KINDS if got[k] is None]
-        if missing:
-            k = missing[0]
-            reach = [float(v) for v in fronts[k][1] if math.isfinite(float(v))]
-            entry["reason"] = (
-                f"the {LABELS[k]} front is empty"
-                if not reach
-                else f"the {LABELS[k]} front does not reach {fmt(target)} (its best is "
-                f"{fmt(min(reach))}): the target is out of its range"
-            )
-        else:
-            gp, gf = got["pbc"], got["flatness"]
-            assert gp is not None and gf is not None
-            if gp["effort"] > 0:
-                entry["ratio"] = gf["effort"] / gp["effort"]
-            else:
-                entry["reason"] = "the PBC's effort there is 0: no ratio"
-        out[name] = entry
-    return out
-
-
-def compare_fronts(fronts: Mapping[str, Points]) -> dict[str, Any]:
-    """Where each front needs less effort, and point-by-point dominance.
-
-    Returns
-    -------
-    dict
-        ``envelope`` (:func:`ppr_rs.compare_fronts.envelope_intervals`), ``dominance``
-        (:func:`ppr_rs.compare_fronts.dominance_counts`) and ``answer``: ``"pbc"`` or
-        ``"flatness"`` (that front needs less effort at every performance both reach and reaches
-        at least as far), ``"mixed"``, ``"tie"`` or ``"inconclusive"`` (a front is empty);
-        ``ratio``: the flatness / PBC least-effort ratio over the common range
-        (:func:`ppr_rs.compare_fronts.ratio_summary`; None when a front is empty).
-    """
-    fr = {k: fronts[k] for k in _KINDS}
-    env = envelope_intervals(fr)
-    dom = dominance_counts(fr)
-    ratio = ratio_summary(
-        *ratio_curve(fr["flatness"], fr["pbc"]), band=DEFAULT_THRESHOLDS.effort_ratio_band
-    )
-    low = env["lower_everywhere"]
-    if env["common_from"] is None:
-        answer = "inconclusive"
-    elif low in _KINDS and (env["only"] is None or env["only"]["name"] == low):
-        answer = low
-    elif low == "tie" and env["only"] is None:
-        answer = "tie"
-    else:
-        answer = "mixed"
-    return {"envelope": env, "dominance": dom, "answer": answer, "ratio": ratio}
-
-
-def effort_claim(
-    matches: Mapping[str, Mapping[str, Any]], over_range: Mapping[str, Any] | None = None
-) -> dict[str, Any]:
-    """The paper's claim checked on the two matched-performance ratios of the tracking fronts.
-
-    ``holds`` when both ratios (at the best PBC error and at the best flatness error) lie in
-    the claims' band (``ppr_rs.claims.Thresholds.effort_ratio_band``), ``does not hold`` when
-    none of those available does, ``inconclusive`` when neither ratio exists or they disagree.
-    ``over_range`` (the ``ratio`` of :func:`compare_fronts`, the ratio over every error both
-    fronts reach) is reported beside the verdict as ``over_range``.
-    """
-    lo, hi = DEFAULT_THRESHOLDS.effort_ratio_band
-    ratios = {t: matches[t]["ratio"] for t in ("best_pbc", "best_flatness")}
-    have = {t: r for t, r in ratios.items() if r is not None}
-    inside = {t: lo <= r <= hi for t, r in have.items()}
-    crit = (
-        f"effort_l2(flatness) / effort_l2(PBC) at matched rms_error lies in [{lo:g}, {hi:g}] "
-        "(at the best PBC error and at the best flatness error)"
-    )
-    reasons = [f"{t}: {matches[t]['reason']}" for t in ratios if ratios[t] is None]
-    if not have:
-        verdict, why = INCONCLUSIVE, "; ".join(reasons)
-    elif all(inside.values()) and len(have) == 2:
-        verdict, why = HOLDS, ""
-    elif not any(inside.values()):
-        verdict, why = FAILS, "; ".join(reasons)
-    else:
-        verdict = INCONCLUSIVE
-        why = "the ratio is in the band at one matched error and not at the other" + (
-            "; " + "; ".join(reasons) if reasons else ""
-        )
-    return {
-        "criterion": crit,
-        "band": [lo, hi],
-        "verdict": verdict,
-        "ratios": ratios,
-        "reason": why,
-        "over_range": None if over_range is None else dict(over_range),
-    }
-
-
 # ----------------------------------------------------------------------------- report data
 
 
@@ -336,7 +62,7 @@ def _point_data(
         "effort": p["effort"],
         "perf": p["perf"],
         "gains": ctrl.describe(),
-        "short": _short_gains(ctrl),
+        "short": short_gains(ctrl),
         "toml": controller_toml(ctrl, label),
         "at_bounds": at_bounds(ctrl, space),
     }
@@ -410,7 +136,7 @@ def report_data(result: CompareResult, command: str) -> dict[str, Any]:
                     "condition": cond,
                     "objectives": list(fr["pbc"].objectives),
                     "matched": m,
-                    **compare_fronts(pts),
+                    **compare_pair(pts),
                 }
             )
     claim: dict[str, Any] = {
