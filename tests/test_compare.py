@@ -275,6 +275,7 @@ def test_report_fields(small: CompareResult) -> None:
     assert data["uncertainty_changes"][0]["changes"] in (True, False)
     md = markdown(data)
     assert "matched performance" in md and "[controllers]" in md and "Interrupted" not in md
+    assert "continuous-time control; no input disturbance" in md
 
 
 def test_an_empty_front_gives_inconclusive_verdicts(small: CompareResult) -> None:

@@ -380,6 +380,30 @@ def _md_front(f: dict[str, Any], data: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _x0_text(x0: Any) -> str:
+    if isinstance(x0, str):
+        return f'"{x0}"'
+    return "(" + ", ".join(f"{v:g}" for v in x0) + ")"
+
+
+def _setup_text(scen: Mapping[str, Any]) -> str:
+    parts = []
+    if "sampling" in scen:
+        smp = scen["sampling"]
+        hw = [t for t in ("sensor", "actuator") if t in scen]
+        parts.append(
+            f"sampled-data control at {smp['control_rate']:g} Hz, delay "
+            f"{smp.get('control_delay', 0)} period(s)"
+            + (f", the scenario's [{'], ['.join(hw)}]" if hw else "")
+        )
+    else:
+        parts.append("continuous-time control")
+    parts.append(
+        "the scenario's input disturbance" if "disturbance" in scen else "no input disturbance"
+    )
+    return "; ".join(parts)
+
+
 def markdown(data: dict[str, Any]) -> str:
     """The text of ``report.md``."""
     s = data["settings"]
@@ -409,6 +433,8 @@ def markdown(data: dict[str, Any]) -> str:
         "",
         f"- scenario: {s['scenario']['name']!s} from {src}; horizon {s['t_final']:g} s, "
         f"step {s['dt']:g} s",
+        f"- initial state {_x0_text(s['scenario']['x0'])} for every trial and sample; "
+        + _setup_text(s["scenario"]),
         f"- trials per study: {s['trials']} nominal, {s['trials_uncertain']} under uncertainty "
         f"(NSGA-II; trial 0 is the scenario's gains); seed {s['seed']}; population "
         f"{s['population'] if s['population'] is not None else 'default'}",
