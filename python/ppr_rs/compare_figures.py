@@ -4,10 +4,10 @@ One figure per objective pair, three panels sharing the performance axis: the no
 (left) and the 95th percentile under parametric uncertainty (middle), each with the Pareto
 fronts of both controllers, performance on the x axis and effort on the y axis, drawn as the
 step functions the report reads them as (the least effort reaching a performance), the points
-marked, the default gains (the scenario's gains, trial 0) as a star, hollow when a sample
-diverged with them; and (right) the ratio flatness / PBC of those least efforts at matched
-performance, nominal solid and under uncertainty dashed, with the band of the paper's claim
-("almost twice") shaded.
+marked, the default gains (the scenario's gains, trial 0) as a star (hollow when they break
+the constraint; the legend says when their value is not finite); and (right) the ratio
+flatness / PBC of those least efforts at matched performance, nominal solid and under
+uncertainty dashed, with the band of the paper's claim ("almost twice") shaded.
 """
 
 from __future__ import annotations
