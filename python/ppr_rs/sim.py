@@ -224,7 +224,9 @@ def simulate(
             exc.result = finish(partial, cfg.dt, cfg.record_every, False, meta)  # type: ignore[attr-defined]
             del exc.partial  # type: ignore[attr-defined]
         raise
-    return finish(out, cfg.dt, cfg.record_every, strict, meta)
+    # The continuous loop keeps finite points only (state, inputs and reference, each checked
+    # before it is recorded): its arrays need no second look.
+    return finish(out, cfg.dt, cfg.record_every, strict, meta, checked=sc is None)
 
 
 def check_noise_sample(noise_sample: Any) -> int:
@@ -255,12 +257,20 @@ def _first_non_finite(arrays: list[Any]) -> int | None:
 
 
 def finish(
-    out: dict[str, Any], dt: float, record_every: int, strict: bool, meta: dict[str, Any]
+    out: dict[str, Any],
+    dt: float,
+    record_every: int,
+    strict: bool,
+    meta: dict[str, Any],
+    *,
+    checked: bool = False,
 ) -> SimResult:
-    """Build the ``SimResult`` from the core's arrays and apply ``strict``.
+    """Build the ``SimResult`` from the core's arrays (no copies) and apply ``strict``.
 
     Non-finite always means diverged: a record holding a non-finite value (state, input or
-    reference) ends the kept prefix there, whatever the core's bound check said.
+    reference) ends the kept prefix there, whatever the core's bound check said. With
+    ``checked``, the core has already guaranteed every record finite and the arrays are not
+    scanned again.
     """
     names = ["t", "q", "qdot", "u", "q_ref"] + [
         name for name in ("extension", "u_cmd", "q_meas", "qdot_meas") if out.get(name) is not None
@@ -268,7 +278,7 @@ def finish(
     arrays = {name: out[name] for name in names}
     status = str(out["status"])
     t_div = None if out.get("t_diverged") is None else float(out["t_diverged"])
-    cut = _first_non_finite(list(arrays.values()))
+    cut = None if checked else _first_non_finite(list(arrays.values()))
     if cut is not None:
         t_cut = float(out["t"][cut])
         arrays = {name: a[:cut] for name, a in arrays.items()}

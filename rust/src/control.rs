@@ -4,10 +4,12 @@
 use nalgebra::{SVector, Vector3, Vector4};
 
 use crate::error::{Error, Result};
-use crate::flatness::{desired_q, extension_inverse_g, flat_from_state_g};
+use crate::flatness::{
+    desired_q, desired_q_th, extension_inverse_g, flat_from_state_g, theta_d_g, ThetaConsts,
+};
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::{sin_cos, Real};
+use crate::real::{sin_cos, Real, F4, LANES};
 use crate::trajectory::{Flat, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
@@ -112,6 +114,14 @@ pub trait Controller: Sync {
     fn initial(&self, x0: &[f64; 8]) -> Self::State;
     /// The time-only part of the law at `t`.
     fn reference(&self, t: f64) -> Self::Ref;
+    /// [`Controller::reference`] at every time of `ts` into `out` (as long as `ts`), bitwise
+    /// the same; a law may evaluate several times at once (SIMD lanes across time).
+    #[inline(always)]
+    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+        for (r, &t) in out.iter_mut().zip(ts) {
+            *r = self.reference(t);
+        }
+    }
     /// The desired q in a reference.
     fn q_ref(r: &Self::Ref) -> Vector4<f64>;
     /// The law with the packed gains `g` (see [`GAIN_LEN`]) at closed-loop state
@@ -159,6 +169,54 @@ pub trait Controller: Sync {
     fn eval(&self, t: f64, z: &Self::State) -> ControlEval {
         let (s, c) = sin_cos(z.q()[3]);
         self.eval_ref(&self.reference(t), z, s, c)
+    }
+}
+
+/// The plan's flat derivatives and theta_d (4.2) with its two derivatives at four times `tt`,
+/// the four evaluations of (4.2) sharing SIMD lanes (the same IEEE operations per time as
+/// [`desired_q`]); `None` when no time is in motion (`t0 <= t < t1`). Entries of held times are
+/// meaningless.
+#[inline(always)]
+fn flat4(
+    traj: &Trajectory,
+    k: &ThetaConsts<f64>,
+    tt: &[f64; LANES],
+) -> Option<([Flat; LANES], [[f64; 3]; LANES])> {
+    let (t0, t1) = traj.bounds();
+    if !tt.iter().any(|&t| t >= t0 && t < t1) {
+        return None;
+    }
+    let mut f = [[[0.0; 3]; 5]; LANES];
+    for j in 0..LANES {
+        f[j] = traj.eval(tt[j]);
+    }
+    let mut fl = [[F4::default(); 3]; 5];
+    for d in 0..5 {
+        for o in 0..3 {
+            for (j, fj) in f.iter().enumerate() {
+                fl[d][o].0[j] = fj[d][o];
+            }
+        }
+    }
+    let (s, c) = fl[0][2].sin_cos();
+    let th = theta_d_g(&k.splat::<F4>(), &fl, s, c);
+    let mut out = [[0.0; 3]; LANES];
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = [th[0].0[j], th[1].0[j], th[2].0[j]];
+    }
+    Some((f, out))
+}
+
+/// The held reference of a time outside the motion, `None` in motion.
+#[inline(always)]
+fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
+    let (t0, t1) = traj.bounds();
+    if t < t0 {
+        Some(held[0])
+    } else if t >= t1 {
+        Some(held[1])
+    } else {
+        None
     }
 }
 
@@ -311,6 +369,28 @@ impl Controller for Passivity {
         }
     }
 
+    #[inline(always)]
+    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+        let k = ThetaConsts::new(&self.params);
+        let n = ts.len().min(out.len());
+        let mut i = 0;
+        while i + LANES <= n {
+            let tt = [ts[i], ts[i + 1], ts[i + 2], ts[i + 3]];
+            let moving = flat4(&self.traj, &k, &tt);
+            for j in 0..LANES {
+                out[i + j] = match (held_of(&self.traj, &self.held, tt[j]), &moving) {
+                    (Some(h), _) => h,
+                    (None, Some((f, th))) => desired_q_th(&f[j], &th[j]),
+                    (None, None) => self.reference(tt[j]),
+                };
+            }
+            i += LANES;
+        }
+        for j in i..n {
+            out[j] = self.reference(ts[j]);
+        }
+    }
+
     #[inline]
     fn q_ref(r: &Self::Ref) -> Vector4<f64> {
         r[0]
@@ -435,6 +515,31 @@ impl Controller for Flatness {
         }
     }
 
+    #[inline(always)]
+    fn reference_block(&self, ts: &[f64], out: &mut [FlatRef]) {
+        let k = ThetaConsts::new(&self.params);
+        let n = ts.len().min(out.len());
+        let mut i = 0;
+        while i + LANES <= n {
+            let tt = [ts[i], ts[i + 1], ts[i + 2], ts[i + 3]];
+            let moving = flat4(&self.traj, &k, &tt);
+            for j in 0..LANES {
+                out[i + j] = match (held_of(&self.traj, &self.held, tt[j]), &moving) {
+                    (Some(h), _) => h,
+                    (None, Some((f, th))) => FlatRef {
+                        star: f[j],
+                        q_ref: desired_q_th(&f[j], &th[j])[0],
+                    },
+                    (None, None) => self.reference(tt[j]),
+                };
+            }
+            i += LANES;
+        }
+        for j in i..n {
+            out[j] = self.reference(ts[j]);
+        }
+    }
+
     #[inline]
     fn q_ref(r: &FlatRef) -> Vector4<f64> {
         r.q_ref
@@ -506,6 +611,69 @@ mod tests {
         let z = c.initial(&[0.5, 0.5, 0.7, 0.7, 0.0, 0.0, 0.0, 0.0]);
         let ev = c.eval(3.0, &z);
         assert!(ev.u.amax() < 1e-15);
+    }
+
+    /// Every number of a reference, as bits.
+    fn bits_pbc(r: &[Vector4<f64>; 3]) -> Vec<u64> {
+        r.iter().flat_map(|v| v.iter().map(|x| x.to_bits())).collect()
+    }
+
+    fn bits_flat(r: &FlatRef) -> Vec<u64> {
+        let star = r.star.iter().flat_map(|row| row.iter().map(|x| x.to_bits()));
+        star.chain(r.q_ref.iter().map(|x| x.to_bits())).collect()
+    }
+
+    /// Times across a two-leg plan on [10, 30] s (breaks 10, 18, 30): held before and after,
+    /// both edges exactly, the inner break, just around them, and a dense run in motion, in
+    /// blocks of every length so that lanes mix held and moving times and segments.
+    fn block_times() -> Vec<f64> {
+        let mut ts = vec![0.0, 9.999, 10.0, 10.0 + 1e-12, 18.0 - 1e-12, 18.0, 29.9995, 30.0];
+        ts.extend([30.0 - 1e-13, 30.0005, 45.0, 10.0, 30.0]);
+        let h = 1e-3;
+        for k in 9_990..10_030_u64 {
+            ts.push(k as f64 * h);
+            ts.push(k as f64 * h + 0.5 * h);
+        }
+        for k in (10_000..30_010_u64).step_by(37) {
+            ts.push(k as f64 * h + 0.5 * h);
+            ts.push((k + 1) as f64 * h);
+        }
+        ts
+    }
+
+    fn two_leg_plan() -> Trajectory {
+        let pts = [[0.5, 0.5, 0.7], [1.1, 0.8, 0.2], [1.5, 1.5, 0.7]];
+        crate::trajectory::rest_to_rest_tour(&pts, &[10.0, 18.0, 30.0]).unwrap()
+    }
+
+    #[test]
+    fn block_references_equal_per_time_references_bitwise() {
+        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
+        let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let flat = Flatness::new(p, two_leg_plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]);
+        let flat = flat.unwrap();
+        let ts = block_times();
+        let mut moving = 0;
+        for start in 0..5 {
+            for len in [1, 3, 4, 5, 8, 13, ts.len() - start] {
+                let ts = &ts[start..(start + len).min(ts.len())];
+                let mut a = vec![pbc.held[0]; ts.len()];
+                pbc.reference_block(ts, &mut a);
+                let mut b = vec![flat.held[0]; ts.len()];
+                flat.reference_block(ts, &mut b);
+                for (i, &t) in ts.iter().enumerate() {
+                    assert_eq!(bits_pbc(&a[i]), bits_pbc(&pbc.reference(t)), "pbc t={t}");
+                    assert_eq!(bits_flat(&b[i]), bits_flat(&flat.reference(t)), "flat t={t}");
+                    moving += usize::from((10.0..30.0).contains(&t));
+                }
+            }
+        }
+        assert!(moving > 1000, "{moving} times in motion");
+        // Held times give the held references themselves.
+        let mut a = [pbc.held[1]; 2];
+        pbc.reference_block(&[0.0, 31.0], &mut a);
+        assert_eq!(bits_pbc(&a[0]), bits_pbc(&pbc.held[0]));
+        assert_eq!(bits_pbc(&a[1]), bits_pbc(&pbc.held[1]));
     }
 
     #[test]

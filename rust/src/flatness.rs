@@ -24,9 +24,45 @@ pub fn theta_d(p: &Params, f: &Flat) -> [f64; 3] {
 /// [`theta_d`] with `(sin theta2, cos theta2)` supplied.
 #[inline(always)]
 pub fn theta_d_sc(p: &Params, f: &Flat, s: f64, c: f64) -> [f64; 3] {
-    let ml = p.ml();
-    let ml2 = p.ml2();
-    let inv_k = 1.0 / p.stiffness;
+    theta_d_g(&ThetaConsts::new(p), f, s, c)
+}
+
+/// The model constants (4.2) takes: `ml`, `ml^2` and `1 / K`.
+#[derive(Clone, Copy, Debug)]
+pub struct ThetaConsts<T> {
+    ml: T,
+    ml2: T,
+    inv_k: T,
+}
+
+impl ThetaConsts<f64> {
+    /// The constants of `p`.
+    #[inline(always)]
+    pub fn new(p: &Params) -> Self {
+        ThetaConsts {
+            ml: p.ml(),
+            ml2: p.ml2(),
+            inv_k: 1.0 / p.stiffness,
+        }
+    }
+
+    /// The same constants in every lane of `T`.
+    #[inline(always)]
+    pub fn splat<T: Real>(&self) -> ThetaConsts<T> {
+        ThetaConsts {
+            ml: T::splat(self.ml),
+            ml2: T::splat(self.ml2),
+            inv_k: T::splat(self.inv_k),
+        }
+    }
+}
+
+/// [`theta_d_sc`] over any [`Real`] (one time, or one time per lane), with its constants
+/// precomputed: the same IEEE operations in the same order whatever `T`.
+#[inline(always)]
+pub fn theta_d_g<T: Real>(k: &ThetaConsts<T>, f: &[[T; 3]; 5], s: T, c: T) -> [T; 3] {
+    let (ml, ml2, inv_k) = (k.ml, k.ml2, k.inv_k);
+    let two = T::splat(2.0);
     let [x2, y2, w2] = [f[2][0], f[2][1], f[2][2]];
     let [x3, y3, w3] = [f[3][0], f[3][1], f[3][2]];
     let [x4, y4, w4] = [f[4][0], f[4][1], f[4][2]];
@@ -35,15 +71,20 @@ pub fn theta_d_sc(p: &Params, f: &Flat, s: f64, c: f64) -> [f64; 3] {
     let g = ml2 * w2 - ml * s * x2 + ml * c * y2;
     let gd = ml2 * w3 - ml * (c * w * x2 + s * x3) + ml * (-s * w * y2 + c * y3);
     let gdd = ml2 * w4
-        + ml * (s * w * w * x2 - c * w2 * x2 - 2.0 * c * w * x3 - s * x4)
-        + ml * (-c * w * w * y2 - s * w2 * y2 - 2.0 * s * w * y3 + c * y4);
+        + ml * (s * w * w * x2 - c * w2 * x2 - two * c * w * x3 - s * x4)
+        + ml * (-c * w * w * y2 - s * w2 * y2 - two * s * w * y3 + c * y4);
     [f[0][2] + g * inv_k, f[1][2] + gd * inv_k, w2 + gdd * inv_k]
 }
 
 /// Desired generalized coordinates (q_d, qd_d, qdd_d) from the flat plan (4.2).
 #[inline(always)]
 pub fn desired_q(p: &Params, f: &Flat) -> [Vector4<f64>; 3] {
-    let th = theta_d(p, f);
+    desired_q_th(f, &theta_d(p, f))
+}
+
+/// [`desired_q`] with theta_d and its two derivatives `th` already evaluated.
+#[inline(always)]
+pub fn desired_q_th(f: &Flat, th: &[f64; 3]) -> [Vector4<f64>; 3] {
     [
         Vector4::new(f[0][0], f[0][1], th[0], f[0][2]),
         Vector4::new(f[1][0], f[1][1], th[1], f[1][2]),

@@ -155,7 +155,7 @@ pub fn closed_loop<C: Controller>(
 
 /// [`closed_loop`] with the plant's constants and the controller's reference at `t` already
 /// evaluated; one sincos of theta2 serves both the law and the plant.
-#[inline]
+#[inline(always)]
 pub fn closed_loop_ref<C: Controller>(
     ctrl: &C,
     plant: &Consts<f64>,
@@ -216,6 +216,21 @@ unsafe fn run_avx2<C: Controller, O: Observer<C::State>>(
     run_impl(ctrl, plant, dist, x0, opts, obs)
 }
 
+/// Steps whose references are evaluated ahead, together, before the state loop consumes them.
+pub const REF_BLOCK: usize = 64;
+
+/// The stage times of steps `k0 .. k0 + m` (`m <= REF_BLOCK`), two per step: `t_k + h/2` at
+/// `2 j` and `t_{k+1}` at `2 j + 1`, computed exactly as the state loop computes them.
+#[inline(always)]
+fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f64) {
+    let half = 0.5 * h;
+    for j in 0..m {
+        let k = k0 + j as u64;
+        ts[2 * j] = k as f64 * h + half;
+        ts[2 * j + 1] = (k + 1) as f64 * h;
+    }
+}
+
 #[inline(always)]
 fn run_impl<C: Controller, O: Observer<C::State>>(
     ctrl: &C,
@@ -230,34 +245,46 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     let plant = &Consts::new(plant);
     let mut z = ctrl.initial(x0);
     let mut r_now = ctrl.reference(0.0);
-    for k in 0..opts.n_steps {
-        if opts.cancelled_at(k) {
-            return Outcome::Cancelled { step: k };
+    // The state-independent part of every stage (the reference at t + h/2 and t + h) is
+    // evaluated ahead for a block of steps, out of the RK4 dependency chain.
+    let mut ts = [0.0; 2 * REF_BLOCK];
+    let mut refs = [r_now; 2 * REF_BLOCK];
+    let mut k0 = 0;
+    while k0 < opts.n_steps {
+        let m = (opts.n_steps - k0).min(REF_BLOCK as u64) as usize;
+        stage_times(&mut ts, k0, m, h);
+        ctrl.reference_block(&ts[..2 * m], &mut refs[..2 * m]);
+        for j in 0..m {
+            let k = k0 + j as u64;
+            if opts.cancelled_at(k) {
+                return Outcome::Cancelled { step: k };
+            }
+            // Stage times t, t + h/2 (twice) and t + h; the reference at t + h is the next
+            // step's at t.
+            let t = k as f64 * h;
+            let t_mid = ts[2 * j];
+            let t_next = ts[2 * j + 1];
+            let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
+            if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
+                return Outcome::Diverged { step: k, t };
+            }
+            obs.observe(k, t, &z, &ev);
+            let r_mid = &refs[2 * j];
+            let r_next = refs[2 * j + 1];
+            let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k1 * half));
+            let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k2 * half));
+            let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
+            let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+            r_now = r_next;
+            if !next.within(opts.state_bound) {
+                return Outcome::Diverged {
+                    step: k + 1,
+                    t: (k + 1) as f64 * h,
+                };
+            }
+            z = next;
         }
-        // Stage times t, t + h/2 (twice) and t + h; the reference is evaluated once per
-        // distinct time and the last one is reused by the next step.
-        let t = k as f64 * h;
-        let t_mid = t + half;
-        let t_next = (k + 1) as f64 * h;
-        let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
-        if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
-            return Outcome::Diverged { step: k, t };
-        }
-        obs.observe(k, t, &z, &ev);
-        let r_mid = ctrl.reference(t_mid);
-        let r_next = ctrl.reference(t_next);
-        let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, &r_mid, &(z + k1 * half));
-        let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, &r_mid, &(z + k2 * half));
-        let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
-        let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-        r_now = r_next;
-        if !next.within(opts.state_bound) {
-            return Outcome::Diverged {
-                step: k + 1,
-                t: (k + 1) as f64 * h,
-            };
-        }
-        z = next;
+        k0 += m as u64;
     }
     let t = opts.n_steps as f64 * h;
     let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
@@ -588,6 +615,60 @@ mod tests {
         ) -> ([T; 3], [T; 4]) {
             ([T::splat(0.0); 3], [T::splat(0.0); 4])
         }
+    }
+
+    /// The loop as written before the references were evaluated ahead: one reference per
+    /// stage time, evaluated when the stage needs it.
+    fn run_per_stage<C: Controller>(c: &C, p: &Params, x0: &[f64; 8], opts: &Options) -> Recorder {
+        let mut rec = Recorder::new(opts, 1, C::State::DIM == 12).unwrap();
+        let (h, half) = (opts.dt, 0.5 * opts.dt);
+        let (k_p, none) = (Consts::new(p), Disturbance::none());
+        let mut z = c.initial(x0);
+        for k in 0..opts.n_steps {
+            let t = k as f64 * h;
+            let (t_mid, t_next) = (t + half, (k + 1) as f64 * h);
+            let (k1, ev) = closed_loop_ref(c, &k_p, &none, t, &c.reference(t), &z);
+            rec.observe(k, t, &z, &ev);
+            let r_mid = c.reference(t_mid);
+            let (k2, _) = closed_loop_ref(c, &k_p, &none, t_mid, &r_mid, &(z + k1 * half));
+            let (k3, _) = closed_loop_ref(c, &k_p, &none, t_mid, &r_mid, &(z + k2 * half));
+            let r_next = c.reference(t_next);
+            let (k4, _) = closed_loop_ref(c, &k_p, &none, t_next, &r_next, &(z + k3 * h));
+            z = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        }
+        let t = opts.n_steps as f64 * h;
+        let (_, ev) = closed_loop_ref(c, &k_p, &none, t, &c.reference(t), &z);
+        rec.observe(opts.n_steps, t, &z, &ev);
+        rec
+    }
+
+    fn same_bits(a: &Recorder, b: &Recorder) {
+        for (x, y) in [(&a.t, &b.t), (&a.q, &b.q), (&a.qd, &b.qd), (&a.u, &b.u)]
+            .into_iter()
+            .chain([(&a.q_ref, &b.q_ref), (&a.ext, &b.ext)])
+        {
+            assert_eq!(x.len(), y.len());
+            assert!(x.iter().zip(y).all(|(u, v)| u.to_bits() == v.to_bits()));
+        }
+    }
+
+    #[test]
+    fn references_evaluated_ahead_give_the_per_stage_loop_bitwise() {
+        let p = Params::default();
+        let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+        // Not a whole number of blocks; through the rest before, the motion and the rest after.
+        let opts = Options::new(2.5e-3, 13_001, 1e6).unwrap();
+        let pbc = Passivity::new(p, paper_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let mut rec = Recorder::new(&opts, 1, false).unwrap();
+        let out = run(&pbc, &p, &Disturbance::none(), &x0, &opts, &mut rec);
+        assert_eq!(out, Outcome::Completed);
+        same_bits(&rec, &run_per_stage(&pbc, &p, &x0, &opts));
+        let beta = [[16.0, 32.0, 24.0, 8.0]; 3];
+        let flat = Flatness::new(p, paper_plan(), beta, [0.0; 4]).unwrap();
+        let mut rec = Recorder::new(&opts, 1, true).unwrap();
+        let out = run(&flat, &p, &Disturbance::none(), &x0, &opts, &mut rec);
+        assert_eq!(out, Outcome::Completed);
+        same_bits(&rec, &run_per_stage(&flat, &p, &x0, &opts));
     }
 
     #[test]
