@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Instructions per RK4 step per trajectory, counted by callgrind (noise-free, repeatable).
 # Two fixed runs (N1 and N2 steps; 4 trajectories for the batch kernels) are counted; the
-# difference divided by trajectories x (N2 - N1) removes start-up. Usage: bash benches/callgrind.sh
+# difference divided by trajectories x (N2 - N1) removes start-up. The paper plan rests until
+# 10 s and moves from 10 s to 30 s: steps 2000..6000 count the loop at rest (the reference
+# held), steps 12000..16000 the loop in motion (the plan and (4.2) evaluated at every stage
+# time). Usage: bash benches/callgrind.sh (honours CARGO_TARGET_DIR).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --quiet --release --example paper_run
-bin=target/release/examples/paper_run
-n1=2000
-n2=6000
+bin=${CARGO_TARGET_DIR:-target}/release/examples/paper_run
 count() {
   local out
   out=$(mktemp)
@@ -15,19 +16,24 @@ count() {
   callgrind_annotate "$out" 2>/dev/null | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}'
   rm -f "$out"
 }
-echo "| controller | path | instructions per RK4 step per trajectory |"
-echo "|---|---|---:|"
+echo "| controller | path | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
+echo "|---|---|---:|---:|"
 for kind in pbc flatness; do
   for mode in record scalar lanes; do
-    a=$(count "$kind" "$n1" "$mode")
-    b=$(count "$kind" "$n2" "$mode")
     per=4
     [ "$mode" = record ] && per=1
+    row=""
+    for window in "2000 6000" "12000 16000"; do
+      read -r n1 n2 <<<"$window"
+      a=$(count "$kind" "$n1" "$mode")
+      b=$(count "$kind" "$n2" "$mode")
+      row="$row | $(( (b - a) / (per * (n2 - n1)) ))"
+    done
     case $mode in
       record) label="simulate (1 trajectory, recorded every step)" ;;
       scalar) label="batch, scalar kernel (metrics only)" ;;
       lanes) label="batch, SIMD lanes kernel (metrics only)" ;;
     esac
-    echo "| $kind | $label | $(( (b - a) / (per * (n2 - n1)) )) |"
+    echo "| $kind | $label$row |"
   done
 done

@@ -246,31 +246,60 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     let mut z = ctrl.initial(x0);
     let mut r_now = ctrl.reference(0.0);
     // The state-independent part of every stage (the reference at t + h/2 and t + h) is
-    // evaluated ahead for a block of steps, out of the RK4 dependency chain.
-    let mut ts = [0.0; 2 * REF_BLOCK];
-    let mut refs = [r_now; 2 * REF_BLOCK];
+    // evaluated ahead, out of the RK4 dependency chain: while the state loop runs through one
+    // block of steps, the references of the next block are evaluated four stage times every
+    // two steps (independent work the CPU overlaps with the chain), into the other buffer.
+    let n = opts.n_steps;
+    let block_len = |k0: u64| (n - k0).min(REF_BLOCK as u64) as usize;
+    let mut ts = [[0.0; 2 * REF_BLOCK]; 2];
+    let mut refs = [[r_now; 2 * REF_BLOCK]; 2];
+    let mut cur = 0;
+    stage_times(&mut ts[0], 0, block_len(0), h);
+    let m0 = 2 * block_len(0);
+    ctrl.reference_block(&ts[0][..m0], &mut refs[0][..m0]);
     let mut k0 = 0;
-    while k0 < opts.n_steps {
-        let m = (opts.n_steps - k0).min(REF_BLOCK as u64) as usize;
-        stage_times(&mut ts, k0, m, h);
-        ctrl.reference_block(&ts[..2 * m], &mut refs[..2 * m]);
+    while k0 < n {
+        let m = block_len(k0);
+        let k1 = k0 + m as u64;
+        let ahead = if k1 < n { 2 * block_len(k1) } else { 0 };
+        let (done, next_block) = refs.split_at_mut(1);
+        let (now_refs, next_refs) = if cur == 0 {
+            (&done[0], &mut next_block[0])
+        } else {
+            (&next_block[0], &mut done[0])
+        };
+        let (ts_a, ts_b) = ts.split_at_mut(1);
+        let (now_ts, next_ts) = if cur == 0 {
+            (&ts_a[0], &mut ts_b[0])
+        } else {
+            (&ts_b[0], &mut ts_a[0])
+        };
+        if ahead > 0 {
+            stage_times(next_ts, k1, ahead / 2, h);
+        }
         for j in 0..m {
             let k = k0 + j as u64;
             if opts.cancelled_at(k) {
                 return Outcome::Cancelled { step: k };
             }
+            // Four stage times of the next block every two steps.
+            let a = 2 * (j & !1);
+            if j & 1 == 0 && a < ahead {
+                let e = (a + 4).min(ahead);
+                ctrl.reference_block(&next_ts[a..e], &mut next_refs[a..e]);
+            }
             // Stage times t, t + h/2 (twice) and t + h; the reference at t + h is the next
             // step's at t.
             let t = k as f64 * h;
-            let t_mid = ts[2 * j];
-            let t_next = ts[2 * j + 1];
+            let t_mid = now_ts[2 * j];
+            let t_next = now_ts[2 * j + 1];
             let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
             if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
                 return Outcome::Diverged { step: k, t };
             }
             obs.observe(k, t, &z, &ev);
-            let r_mid = &refs[2 * j];
-            let r_next = refs[2 * j + 1];
+            let r_mid = &now_refs[2 * j];
+            let r_next = now_refs[2 * j + 1];
             let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k1 * half));
             let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k2 * half));
             let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
@@ -284,7 +313,13 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
             }
             z = next;
         }
-        k0 += m as u64;
+        // A short last block leaves references of the next block still to do.
+        let done_ahead = 2 * m.div_ceil(2) * 2;
+        if done_ahead < ahead {
+            ctrl.reference_block(&next_ts[done_ahead..ahead], &mut next_refs[done_ahead..ahead]);
+        }
+        cur ^= 1;
+        k0 = k1;
     }
     let t = opts.n_steps as f64 * h;
     let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
