@@ -615,11 +615,16 @@ mod tests {
 
     /// Every number of a reference, as bits.
     fn bits_pbc(r: &[Vector4<f64>; 3]) -> Vec<u64> {
-        r.iter().flat_map(|v| v.iter().map(|x| x.to_bits())).collect()
+        r.iter()
+            .flat_map(|v| v.iter().map(|x| x.to_bits()))
+            .collect()
     }
 
     fn bits_flat(r: &FlatRef) -> Vec<u64> {
-        let star = r.star.iter().flat_map(|row| row.iter().map(|x| x.to_bits()));
+        let star = r
+            .star
+            .iter()
+            .flat_map(|row| row.iter().map(|x| x.to_bits()));
         star.chain(r.q_ref.iter().map(|x| x.to_bits())).collect()
     }
 
@@ -627,7 +632,16 @@ mod tests {
     /// both edges exactly, the inner break, just around them, and a dense run in motion, in
     /// blocks of every length so that lanes mix held and moving times and segments.
     fn block_times() -> Vec<f64> {
-        let mut ts = vec![0.0, 9.999, 10.0, 10.0 + 1e-12, 18.0 - 1e-12, 18.0, 29.9995, 30.0];
+        let mut ts = vec![
+            0.0,
+            9.999,
+            10.0,
+            10.0 + 1e-12,
+            18.0 - 1e-12,
+            18.0,
+            29.9995,
+            30.0,
+        ];
         ts.extend([30.0 - 1e-13, 30.0005, 45.0, 10.0, 30.0]);
         let h = 1e-3;
         for k in 9_990..10_030_u64 {
@@ -663,7 +677,11 @@ mod tests {
                 flat.reference_block(ts, &mut b);
                 for (i, &t) in ts.iter().enumerate() {
                     assert_eq!(bits_pbc(&a[i]), bits_pbc(&pbc.reference(t)), "pbc t={t}");
-                    assert_eq!(bits_flat(&b[i]), bits_flat(&flat.reference(t)), "flat t={t}");
+                    assert_eq!(
+                        bits_flat(&b[i]),
+                        bits_flat(&flat.reference(t)),
+                        "flat t={t}"
+                    );
                     moving += usize::from((10.0..30.0).contains(&t));
                 }
             }

@@ -316,7 +316,10 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
         // A short last block leaves references of the next block still to do.
         let done_ahead = 2 * m.div_ceil(2) * 2;
         if done_ahead < ahead {
-            ctrl.reference_block(&next_ts[done_ahead..ahead], &mut next_refs[done_ahead..ahead]);
+            ctrl.reference_block(
+                &next_ts[done_ahead..ahead],
+                &mut next_refs[done_ahead..ahead],
+            );
         }
         cur ^= 1;
         k0 = k1;
