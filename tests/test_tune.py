@@ -122,8 +122,8 @@ def test_sqlite_study_resumes_and_reloads(tmp_path: Path) -> None:
     assert _params(again.study)[:10] == before
     assert again.values["rms_error"] <= first.values["rms_error"]
     assert sum(bool(t.user_attrs.get("base")) for t in again.study.trials) == 1
-    done = tune.tune(PBC, n_trials=18, storage=url, study_name="s", **SHORT)
-    assert done.n_trials == 18  # nothing missing: nothing run
+    done = tune.tune(PBC, n_trials=18, storage=url, study_name="s", threads=1, **SHORT)
+    assert done.n_trials == 18  # nothing missing: nothing run (the thread count changes no score)
     with pytest.raises(ValueError, match="other settings"):
         tune.tune(PBC, objectives=("effort_l2",), n_trials=4, storage=url, study_name="s", **SHORT)
 

@@ -13,11 +13,12 @@ from typing import Any
 import numpy as np
 
 from ._format import fmt
+from .compare_gains import controller_table
 from .monte_carlo import relative_ranges
 from .scenario import FlatnessSpec, PassivitySpec, Scenario, ScenarioError, load_scenario
 from .study import arg_positive_int, arg_seed
 
-__all__ = ["build_parser", "main", "toml_snippet"]
+__all__ = ["build_parser", "main"]
 
 PROG = "ppr-rs tune"
 
@@ -129,38 +130,6 @@ def _space(items: Sequence[str]) -> dict[str, Any] | None:
     return out or None
 
 
-def _num(v: float) -> str:
-    return repr(float(v))
-
-
-def _pole(z: complex) -> str:
-    z = complex(z)
-    if z.imag == 0.0:
-        return _num(z.real)
-    return f'"{z.real!r}{z.imag:+}j"'
-
-
-def toml_snippet(spec: PassivitySpec | FlatnessSpec, gains: dict[str, Any]) -> str:
-    """The ``[controllers.<label>]`` table of ``spec`` with ``gains`` (as ``TuneResult.gains``)."""
-    lines = [f"[controllers.{spec.label}]"]
-    if spec.label != spec.kind:
-        lines.append(f'kind = "{spec.kind}"')
-    if isinstance(spec, PassivitySpec):
-        lines.append("lam = [" + ", ".join(_num(v) for v in gains["lam"]) + "]")
-        lines.append("kv = [" + ", ".join(_num(v) for v in gains["kv"]) + "]")
-    else:
-        if gains.get("poles") is not None:
-            rows = ["[" + ", ".join(_pole(z) for z in row) + "]" for row in gains["poles"]]
-            lines.append("poles = [  # one row per flat output (xB, yB, theta2), 1/s")
-        else:
-            rows = ["[" + ", ".join(_num(v) for v in row) + "]" for row in gains["beta"]]
-            lines.append("beta = [  # one row (b0, b1, b2, b3) per flat output (xB, yB, theta2)")
-        lines.extend(f"    {r}," for r in rows)
-        lines.append("]")
-        lines.append("extension0 = [" + ", ".join(_num(v) for v in spec.extension0) + "]")
-    return "\n".join(lines)
-
-
 def _run(args: argparse.Namespace) -> int:
     from . import tune as tuning
 
@@ -205,7 +174,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"# the file's gains (trial 0): {base}")
     if len(res.objectives) > 1:
         print(f"# {len(res.pareto)} Pareto points; this one has the least {res.objectives[0]}")
-    print(toml_snippet(spec, res.gains))
+    print(controller_table(res.controller, spec.label))
     return 130 if res.interrupted else 0
 
 

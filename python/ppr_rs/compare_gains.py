@@ -17,12 +17,21 @@ from .control import FlatnessController, PassivityController
 from .scenario import FlatnessSpec, PassivitySpec
 from .study import fmt
 
-__all__ = ["at_bounds", "controller_spec", "controller_toml", "short_gains", "space_values"]
+__all__ = [
+    "at_bounds",
+    "controller_spec",
+    "controller_table",
+    "controller_toml",
+    "short_gains",
+    "space_values",
+    "toml_value",
+]
 
 Controller = PassivityController | FlatnessController
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A TOML literal for a bool, str, int, float (exact, ``repr``) or a (nested) list."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -32,7 +41,7 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, (float, np.floating)):
         return repr(float(v))
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"no TOML form for {type(v).__name__}")
 
 
@@ -67,7 +76,18 @@ def controller_toml(ctrl: Controller, label: str) -> str:
     """
     spec = controller_spec(ctrl, label)
     body = {"kind": spec.kind, **spec.gains()}
-    return f"{label} = {{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in body.items()) + " }"
+    return f"{label} = {{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in body.items()) + " }"
+
+
+def controller_table(ctrl: Controller, label: str) -> str:
+    """The ``[controllers.<label>]`` table of a controller's gains, one key per line (exact
+    numbers, as :func:`controller_toml`)."""
+    spec = controller_spec(ctrl, label)
+    lines = [f"[controllers.{label}]"]
+    if label != spec.kind:
+        lines.append(f"kind = {toml_value(spec.kind)}")
+    lines.extend(f"{k} = {toml_value(v)}" for k, v in spec.gains().items())
+    return "\n".join(lines)
 
 
 def short_gains(ctrl: Controller) -> str:

@@ -269,7 +269,9 @@ def _digest(bench: _Bench) -> str:
         h.update(name.encode())
         if t is not None:
             h.update(np.ascontiguousarray(t, dtype=np.float64).tobytes())
-    h.update(repr(sorted((k, repr(v)) for k, v in bench.kwargs.items())).encode())
+    # Everything that changes a score (the thread count does not).
+    kept = sorted((k, repr(v)) for k, v in bench.kwargs.items() if k != "threads")
+    h.update(repr(kept).encode())
     h.update(repr(bench.ctrl).encode())
     return h.hexdigest()
 
