@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 import ppr_rs
-from ppr_rs import cli
+from ppr_rs import cli, cli_run
 from ppr_rs._format import fmt
 from ppr_rs._io import MANIFEST
 from ppr_rs.cli import main
@@ -391,7 +391,7 @@ def test_table_has_units_and_one_number_format(capsys: pytest.CaptureFixture[str
     lines = stdout.splitlines()
     head = next(i for i, ln in enumerate(lines) if ln.startswith("metric "))
     rows = lines[head + 2 : head + 9]
-    assert [r.split()[0] for r in rows] == list(cli._TABLE_METRICS)
+    assert [r.split()[0] for r in rows] == list(cli_run.TABLE_METRICS)
     for r in rows:
         key = r.split()[0]
         assert r[len(key) :].lstrip().startswith(METRIC_UNITS[key]), r
