@@ -29,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import sys
 import warnings
 from collections.abc import Mapping
@@ -41,7 +40,14 @@ import numpy.typing as npt
 from ._checks import check_instance
 from ._mc_running import want_progress
 from ._tune_objectives import Objective, parse_constraints, parse_objectives
-from ._tune_space import Space, build_space
+from ._tune_results import (
+    TuneInfeasible,
+    TuneResult,
+    gains_jsonable,
+    make_controller,
+    read_result,
+)
+from ._tune_space import build_space
 from ._validate import PAPER_X0
 from .control import FlatnessController, PassivityController
 from .monte_carlo import MCResult, monte_carlo
@@ -69,6 +75,11 @@ PASSED_KWARGS: tuple[str, ...] = (
 )
 _META = "ppr_rs.tune"
 
+# Public objects say they live here (help, repr and pickles name the public module).
+for _obj in (TuneResult, TuneInfeasible, gains_jsonable):
+    _obj.__module__ = __name__
+del _obj
+
 
 def _optuna() -> Any:
     try:
@@ -79,103 +90,11 @@ def _optuna() -> Any:
     return optuna
 
 
-@dataclasses.dataclass(frozen=True)
-class TuneResult:
-    """The outcome of :func:`tune`.
-
-    Attributes
-    ----------
-    controller : PassivityController or FlatnessController
-        The base controller with the best gains (several objectives: the Pareto point with the
-        least first objective).
-    gains : dict
-        The best gains: ``lam`` (4,) and ``kv`` (3,) for a PBC; ``poles`` (3, 4) complex [1/s]
-        (None for the base trial of a controller given by ``beta``) and ``beta`` (3, 4) for a
-        flatness controller.
-    values : dict of str to float
-        The objectives (keys as given) at the best trial.
-    study : optuna.Study
-        The Optuna study (every trial, with its gains and values in ``user_attrs``).
-    pareto : list of dict
-        The feasible non-dominated trials with finite objectives, by increasing first objective,
-        each ``{"trial", "gains", "values", "controller"}`` (one objective: the best alone).
-    trials : list of dict
-        Every finished trial of the study, as ``pareto``'s entries plus ``"feasible"`` and
-        ``"constraints"`` (each constraint's value minus its bound; <= 0 is met).
-    objectives : tuple of str
-        The objectives as given.
-    samples : int
-        Samples per trial (0: the nominal plant).
-    n_trials : int
-        Finished trials in the study.
-    interrupted : bool
-        Ctrl-C ended the study before ``n_trials``.
-    base : dict
-        The first trial (the base controller's own gains), as a ``trials`` entry.
-    """
-
-    controller: Controller
-    gains: dict[str, Any]
-    values: dict[str, float]
-    study: Any
-    pareto: list[dict[str, Any]]
-    trials: list[dict[str, Any]]
-    objectives: tuple[str, ...]
-    samples: int
-    n_trials: int
-    interrupted: bool
-    base: dict[str, Any]
-
-
-class TuneInfeasible(ValueError):
-    """No finished trial met the constraints; ``study`` holds every trial."""
-
-    def __init__(self, message: str, study: Any) -> None:
-        super().__init__(message)
-        self.study = study
-
-
-def gains_jsonable(gains: Mapping[str, Any]) -> dict[str, Any]:
-    """``gains`` as JSON-able lists (a complex pole as ``[re, im]``)."""
-    out: dict[str, Any] = {}
-    for k, v in gains.items():
-        if v is None:
-            out[k] = None
-            continue
-        arr = np.asarray(v)
-        if np.iscomplexobj(arr):
-            out[k] = np.stack([arr.real, arr.imag], axis=-1).tolist()
-        else:
-            out[k] = arr.astype(np.float64).tolist()
-    return out
-
-
-def _gains_from_json(kind: str, data: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in data.items():
-        if v is None:
-            out[k] = None
-        elif k == "poles":
-            a = np.asarray(v, dtype=np.float64)
-            out[k] = a[..., 0] + 1j * a[..., 1]
-        else:
-            out[k] = np.asarray(v, dtype=np.float64)
-    return out
-
-
 def _own_gains(ctrl: Controller) -> dict[str, Any]:
     if isinstance(ctrl, PassivityController):
         return {"lam": np.array(ctrl.lam), "kv": np.array(ctrl.kv)}
     poles = None if ctrl.poles is None else np.array(ctrl.poles)
     return {"poles": poles, "beta": np.array(ctrl.beta)}
-
-
-def _controller(ctrl: Controller, gains: Mapping[str, Any]) -> Controller:
-    if isinstance(ctrl, PassivityController):
-        return ctrl.replace(lam=gains["lam"], kv=gains["kv"])
-    if gains.get("poles") is not None:
-        return ctrl.replace(poles=gains["poles"])
-    return ctrl.replace(beta=gains["beta"])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -343,47 +262,6 @@ def _constraint_values(trial: Any) -> list[float]:
     return list(trial.user_attrs.get("constraints", []))
 
 
-def _entry(ctrl: Controller, kind: str, t: Any, keys: tuple[str, ...]) -> dict[str, Any]:
-    gains = _gains_from_json(kind, t.user_attrs["gains"])
-    cons = list(t.user_attrs.get("constraints", []))
-    return {
-        "trial": t.number,
-        "gains": gains,
-        "values": dict(zip(keys, (float(v) for v in t.values), strict=True)),
-        "controller": _controller(ctrl, gains),
-        "feasible": all(c <= 0.0 for c in cons),
-        "constraints": cons,
-    }
-
-
-def _pareto(entries: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
-    cand = [
-        e for e in entries if e["feasible"] and all(math.isfinite(e["values"][k]) for k in keys)
-    ]
-    front = []
-    for e in cand:
-        v = [e["values"][k] for k in keys]
-        dominated = False
-        for o in cand:
-            w = [o["values"][k] for k in keys]
-            if all(a <= b for a, b in zip(w, v, strict=True)) and any(
-                a < b for a, b in zip(w, v, strict=True)
-            ):
-                dominated = True
-                break
-        if not dominated:
-            front.append(e)
-    # One entry per distinct point (a repeated point is kept once, the earliest trial).
-    seen: set[tuple[float, ...]] = set()
-    out = []
-    for e in sorted(front, key=lambda e: ([e["values"][k] for k in keys], e["trial"])):
-        key = tuple(e["values"][k] for k in keys)
-        if key not in seen:
-            seen.add(key)
-            out.append(e)
-    return out
-
-
 def tune(
     ctrl: Controller,
     objectives: Any = ("rms_error",),
@@ -529,7 +407,7 @@ def tune(
                         ctrls.append(ctrl)
                     else:
                         g = spc.gains(vals)
-                        c = _controller(ctrl, g)
+                        c = make_controller(ctrl, g)
                         if isinstance(c, FlatnessController):
                             g = {"poles": g["poles"], "beta": np.array(c.beta)}
                         ctrls.append(c)
@@ -553,7 +431,7 @@ def tune(
         warnings.warn("tune: interrupted; the trials done are kept", RuntimeWarning, stacklevel=2)
     finally:
         bar.close()
-    return _result(optuna, ctrl, spc, study, keys, n_samples, interrupted)
+    return read_result(optuna, ctrl, spc, study, keys, n_samples, interrupted)
 
 
 def _bar(show: bool, total: int, desc: str) -> Any:
@@ -570,52 +448,3 @@ def _bar(show: bool, total: int, desc: str) -> Any:
             pass
 
     return _No()
-
-
-def _result(
-    optuna: Any,
-    ctrl: Controller,
-    spc: Space,
-    study: Any,
-    keys: tuple[str, ...],
-    n_samples: int,
-    interrupted: bool,
-) -> TuneResult:
-    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    if not done:
-        raise KeyboardInterrupt if interrupted else RuntimeError("tune: no trial finished")
-    entries = [_entry(ctrl, spc.kind, t, keys) for t in done]
-    base = next(
-        (e for e, t in zip(entries, done, strict=True) if t.user_attrs.get("base")), entries[0]
-    )
-    feasible = [e for e in entries if e["feasible"]]
-    if not feasible:
-        closest = min(entries, key=lambda e: sum(max(c, 0.0) for c in e["constraints"]))
-        raise TuneInfeasible(
-            f"constraints: no trial of {len(entries)} met the constraints; the closest "
-            f"(trial {closest['trial']}) exceeds the bounds by {closest['constraints']} "
-            "(constraint value minus bound, in constraint order); loosen the bounds or widen "
-            "the search space",
-            study,
-        )
-    if len(keys) == 1:
-        best = min(feasible, key=lambda e: (e["values"][keys[0]], e["trial"]))
-        pareto = [best]
-    else:
-        pareto = _pareto(entries, keys)
-        best = (
-            pareto[0] if pareto else min(feasible, key=lambda e: (e["values"][keys[0]], e["trial"]))
-        )
-    return TuneResult(
-        controller=best["controller"],
-        gains=best["gains"],
-        values=best["values"],
-        study=study,
-        pareto=pareto,
-        trials=entries,
-        objectives=keys,
-        samples=n_samples,
-        n_trials=len(done),
-        interrupted=interrupted,
-        base=base,
-    )
