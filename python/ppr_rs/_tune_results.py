@@ -69,7 +69,7 @@ class TuneResult:
 class TuneInfeasible(ValueError):
     """No finished trial met the constraints; ``study`` holds every trial."""
 
-    def __init__(self, message: str, study: Any) -> None:
+    def __init__(self, message: str, study: Any = None) -> None:
         super().__init__(message)
         self.study = study
 
