@@ -16,7 +16,7 @@ from ppr_rs import plan
 pytest.importorskip("matplotlib")
 Image = pytest.importorskip("PIL.Image")
 
-from ppr_rs import animation, cli, plotting  # noqa: E402
+from ppr_rs import animation, cli, cli_run, plotting  # noqa: E402
 
 P = ppr_rs.RobotParams()
 X0 = (0.3, 0.2, 0.5, 0.9, 0.0, 0.0, 0.0, 0.0)
@@ -214,7 +214,7 @@ def test_cli_animate_errors_are_one_line_with_status_2(
 def test_paper_animate_writes_paper_gif_with_both_controllers(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setattr(cli, "PAPER_GIF_FPS", 0.25)  # a 40 s run at speed 4: 3 frames
+    monkeypatch.setattr(cli_run, "PAPER_GIF_FPS", 0.25)  # a 40 s run at speed 4: 3 frames
     out = tmp_path / "paper"
     assert cli.main(["paper", "--out", str(out), "--animate"]) == 0
     assert "paper.gif" in capsys.readouterr().out
