@@ -4,7 +4,9 @@ memory.
 Measures, side by side in one process with interleaved repetitions (medians reported):
 
 1. trajectories per second on the paper scenario (40 s, dt = 1 ms, metrics only, ±10 % uniform
-   parametric uncertainty) for both controllers with 1 and 2 threads, and ns per RK4 step;
+   parametric uncertainty) for both controllers with 1 and 2 threads, and ns per RK4 step; on
+   one thread also with distinct per-sample gains and sampled-data control at 1 kHz with
+   sensor noise;
 2. ``monte_carlo`` with 2 threads against a Python loop over ``ppr_rs.simulate`` +
    ``ppr_rs.metrics.compute`` for the same samples;
 3. peak memory of ``monte_carlo`` for many short runs (default n = 100,000, t_final = 0.05 s),
@@ -58,36 +60,58 @@ def timed(fn: Any) -> float:
     return time.perf_counter() - t0
 
 
+def variant_kwargs(name: str, variant: str, n: int) -> dict[str, Any]:
+    """Extra ``monte_carlo`` arguments of a throughput variant: ``""`` (none), ``"gains"``
+    (distinct per-sample gains) or ``"sampled"`` (1 kHz sampled-data control, sensor noise)."""
+    if variant == "sampled":
+        return {
+            "control_rate": 1000.0,
+            "sensor": ppr_rs.Sensor(noise_q=1e-4, noise_qdot=1e-3),
+        }
+    if variant != "gains":
+        return {}
+    i = np.arange(n, dtype=np.float64) / max(n - 1, 1)
+    if name == "pbc":
+        return {"gains": {"lam": 1.0 + 0.5 * np.outer(i, np.ones(4)), "kv": 8.0 + 4.0 * np.outer(i, np.ones(3))}}
+    poles = -(2.0 + np.outer(i, [0.0, 0.5, 1.0, 1.5]))
+    return {"gains": {"poles": poles}}
+
+
 def bench_throughput(n: int, reps: int, t_final: float) -> list[dict[str, Any]]:
     ctrls = controllers()
     plant = relative_ranges(ppr_rs.RobotParams(), 0.1)
-    configs = [(name, threads) for name in ctrls for threads in (1, 2)]
-    times: dict[tuple[str, int], list[float]] = {c: [] for c in configs}
+    configs = [(name, threads, "") for name in ctrls for threads in (1, 2)]
+    configs += [(name, 1, v) for name in ctrls for v in ("gains", "sampled")]
+    extra = {c: variant_kwargs(c[0], c[2], n) for c in configs}
+    times: dict[tuple[str, int, str], list[float]] = {c: [] for c in configs}
     for name in ctrls:  # warm-up: build the compiled controllers
         ppr_rs.monte_carlo(ctrls[name], n=2, t_final=0.1, progress=False)
     for _ in range(reps):
-        for name, threads in configs:
-            times[(name, threads)].append(
+        for c in configs:
+            times[c].append(
                 timed(
-                    lambda name=name, threads=threads: ppr_rs.monte_carlo(
-                        ctrls[name],
+                    lambda c=c: ppr_rs.monte_carlo(
+                        ctrls[c[0]],
                         n=n,
                         seed=1,
                         plant=plant,
                         t_final=t_final,
                         dt=DT,
-                        threads=threads,
+                        threads=c[1],
                         progress=False,
+                        **extra[c],
                     )
                 )
             )
     steps = round(t_final / DT)
     rows = []
-    for name, threads in configs:
-        med = statistics.median(times[(name, threads)])
+    labels = {"": "", "gains": ", per-sample gains", "sampled": ", sampled 1 kHz + noise"}
+    for name, threads, variant in configs:
+        med = statistics.median(times[(name, threads, variant)])
         rows.append(
             {
-                "what": f"monte_carlo {name}, {threads} thread(s), n={n}, {t_final:g} s",
+                "what": f"monte_carlo {name}{labels[variant]}, {threads} thread(s), n={n}, "
+                f"{t_final:g} s",
                 "median_s": med,
                 "traj_per_s": n / med,
                 "ns_per_step": med / (n * steps) * 1e9 * threads,

@@ -198,8 +198,8 @@ def test_thread_count_stays_bounded_over_many_thread_counts() -> None:
     base = os_threads() - pool_threads()
     bound = base + max(25, os.cpu_count() or 1)
     for threads in range(2, 26):
-        # 4 samples per SIMD group: every one of the `threads` workers gets work.
-        mc = ppr_rs.monte_carlo(ctrl, n=4 * threads, t_final=0.02, threads=threads, progress=False)
+        # Up to 8 samples per SIMD group: every one of the `threads` workers gets work.
+        mc = ppr_rs.monte_carlo(ctrl, n=8 * threads, t_final=0.02, threads=threads, progress=False)
         assert not mc.diverged.any()
         ppr_rs.simulate(ctrl, t_final=0.02)
     # Replaced pools end their threads asynchronously: wait for them to go (a bound, not a time).

@@ -57,7 +57,7 @@ _TASK_S = 1.0
 _MIN_TASKS = 16
 # Samples the core's batch kernel integrates together (SIMD lanes); chunks are sized in
 # multiples of it. Results do not depend on it.
-_LANES = 4
+_LANES = 8
 #: Largest ``threads`` accepted (more threads than cores only adds overhead).
 MAX_THREADS = 1024
 #: Largest number of recorded values one ``monte_carlo(record_every=...)`` call may hold

@@ -14,7 +14,7 @@ use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::{Real, F4, LANES};
+use crate::real::{array_of, Pack, Real, F4, F8, LANES, LANES8};
 use crate::sampled::{
     compatible, run_sampled, run_sampled_lanes_best, LaneSample, SampledObserver, Sampling,
     HARDWARE_LEN,
@@ -87,21 +87,32 @@ impl<C: Controller> Controller for Gained<'_, C> {
     }
 }
 
-/// The gains of four lanes: lane `i` has those of `gains(i)`, or the controller's own.
+/// The gains of `N` lanes: lane `i` has those of `gains(i)`, or the controller's own.
 #[inline(always)]
-fn lane_gains<C: Controller>(
+pub(crate) fn lane_gains<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     gains: impl Fn(usize) -> Option<[f64; GAIN_LEN]>,
-) -> [F4; GAIN_LEN] {
+) -> [L; GAIN_LEN] {
     let own = ctrl.gains();
-    let per: [[f64; GAIN_LEN]; LANES] = std::array::from_fn(|i| gains(i).unwrap_or(own));
-    std::array::from_fn(|j| {
-        let mut v = F4::splat(0.0);
-        for (i, g) in per.iter().enumerate() {
-            v.set_lane(i, g[j]);
-        }
-        v
-    })
+    let per: [[f64; GAIN_LEN]; N] = std::array::from_fn(|i| gains(i).unwrap_or(own));
+    array_of(|j| L::from_fn(|i| per[i][j]))
+}
+
+/// `N` parameter sets side by side, lane `i` holding `c[i]`.
+#[inline(always)]
+pub(crate) fn consts_lanes<L: Pack<N>, const N: usize>(c: &[Consts<f64>; N]) -> Consts<L> {
+    let g = |f: fn(&Consts<f64>) -> f64| L::from_fn(|i| f(&c[i]));
+    Consts {
+        a: g(|c| c.a),
+        ml: g(|c| c.ml),
+        ml2: g(|c| c.ml2),
+        inv_a: g(|c| c.inv_a),
+        inv_schur: g(|c| c.inv_schur),
+        k: g(|c| c.k),
+        inertia: g(|c| c.inertia),
+        mli_over_k: g(|c| c.mli_over_k),
+        length: g(|c| c.length),
+    }
 }
 
 /// Validate arrays of plants `(n, 5)`, initial states `(n, 8)` and disturbances `(n, 18)` (or none),
@@ -281,31 +292,68 @@ pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Result<Me
     Ok(acc.finish(out))
 }
 
-/// Which integration kernel a batch uses.
+/// Which integration kernel a batch uses. All give bitwise-identical results.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {
     /// One sample at a time.
     Scalar,
-    /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
-    /// chosen at run time), in continuous and in sampled-data mode. Bitwise identical to
-    /// [`Kernel::Scalar`].
+    /// The faster lanes kernel on this CPU: [`Kernel::Lanes8`] where it has AVX-512F,
+    /// [`Kernel::Lanes4`] otherwise.
     Lanes,
+    /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
+    /// chosen at run time), in continuous and in sampled-data mode.
+    Lanes4,
+    /// Eight samples in SIMD lanes (AVX-512F when the CPU has it, else AVX2 or plain code,
+    /// chosen at run time).
+    Lanes8,
 }
 
-/// Closed-loop derivative of four lanes and the commanded inputs (a function rather than a
-/// closure so that it is always inlined into the AVX2 build of the caller).
+impl Kernel {
+    /// The kernel [`Kernel::Lanes`] stands for on this CPU (the others stand for themselves).
+    pub fn resolve(self) -> Kernel {
+        match self {
+            Kernel::Lanes if has_wide_lanes() => Kernel::Lanes8,
+            Kernel::Lanes => Kernel::Lanes4,
+            k => k,
+        }
+    }
+
+    /// Samples per group of the kernel (1 for [`Kernel::Scalar`]).
+    pub fn width(self) -> usize {
+        match self.resolve() {
+            Kernel::Scalar => 1,
+            Kernel::Lanes8 => LANES8,
+            _ => LANES,
+        }
+    }
+}
+
+/// Whether this CPU runs eight lanes in one register (AVX-512F).
+fn has_wide_lanes() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        crate::real::has_avx512f()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Closed-loop derivative of `N` lanes and the commanded inputs (a function rather than a
+/// closure so that it is always inlined into the SIMD build of the caller).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn lane_deriv<C: Controller>(
+fn lane_deriv<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
-    gains: &[F4; GAIN_LEN],
-    plant: &Consts<F4>,
-    dists: &[Disturbance; LANES],
+    gains: &[L; GAIN_LEN],
+    plant: &Consts<L>,
+    dists: &[Disturbance; N],
     any_dist: bool,
     t: f64,
     r: &C::Ref,
-    z: &[F4; 12],
-) -> ([F4; 12], [F4; 3]) {
+    z: &[L; 12],
+) -> ([L; 12], [L; 3]) {
     let (s, c) = z[3].sin_cos();
     let (u, ext_dot) = ctrl.law_with(gains, r, z, s, c);
     let mut up = u;
@@ -313,7 +361,7 @@ fn lane_deriv<C: Controller>(
         for (i, d) in dists.iter().enumerate() {
             let dv = d.eval(t);
             for j in 0..3 {
-                up[j].0[i] = u[j].0[i] + dv[j];
+                up[j].lanes_mut()[i] = u[j].lanes()[i] + dv[j];
             }
         }
     }
@@ -324,7 +372,7 @@ fn lane_deriv<C: Controller>(
         s,
         c,
     );
-    let zero = F4::splat(0.0);
+    let zero = L::splat(0.0);
     let mut zd = [zero; 12];
     zd[..4].copy_from_slice(&z[4..8]);
     zd[4..8].copy_from_slice(&qdd);
@@ -332,52 +380,62 @@ fn lane_deriv<C: Controller>(
     (zd, u)
 }
 
-/// Metrics of up to four samples advanced together, lane `i` holding `group[i]` (the last
+/// Metrics of up to `N` samples advanced together, lane `i` holding `group[i]` (the last
 /// sample fills unused lanes, whose results are dropped).
 #[inline(always)]
-fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<Metrics> {
+fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
+    ctrl: &C,
+    group: &[Sample],
+    opts: &Options,
+) -> Vec<Metrics> {
     let n = group.len();
-    debug_assert!((1..=LANES).contains(&n));
+    debug_assert!((1..=N).contains(&n) && L::WIDTH == N);
     let lane = |i: usize| &group[i.min(n - 1)];
     let dim = <C::State as LoopState>::DIM;
-    let plant = Consts::<F4>::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
-    let dists: [Disturbance; LANES] = std::array::from_fn(|i| lane(i).dist);
+    let plant: Consts<L> = consts_lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
+    let dists: [Disturbance; N] = std::array::from_fn(|i| lane(i).dist);
     let any_dist = dists.iter().any(Disturbance::is_active);
-    let gains = lane_gains(ctrl, |i| lane(i).gains);
-    let zero = F4::splat(0.0);
+    let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);
+    let zero = L::splat(0.0);
     let mut z = [zero; 12];
-    for i in 0..LANES {
+    for i in 0..N {
         let z0 = ctrl.initial(&lane(i).x0);
         for (j, v) in z0.as_slice().iter().enumerate() {
-            z[j].0[i] = *v;
+            z[j].lanes_mut()[i] = *v;
         }
     }
-    let deriv = |t: f64, r: &C::Ref, z: &[F4; 12]| {
+    let deriv = |t: f64, r: &C::Ref, z: &[L; 12]| {
         lane_deriv(ctrl, &gains, &plant, &dists, any_dist, t, r, z)
     };
-    let axpy = |z: &[F4; 12], k: &[F4; 12], h: f64| -> [F4; 12] {
-        let h = F4::splat(h);
-        std::array::from_fn(|j| z[j] + k[j] * h)
+    let axpy = |z: &[L; 12], k: &[L; 12], h: f64| -> [L; 12] {
+        let h = L::splat(h);
+        array_of(|j| z[j] + k[j] * h)
     };
-    let mut acc = [MetricsAcc::new(opts.dt, opts.settle_band); LANES];
-    let mut outcome = [Outcome::Completed; LANES];
-    let mut alive = [true; LANES];
-    let observe = |acc: &mut [MetricsAcc; LANES], alive: &[bool; LANES], p: &LanePoint| {
+    let mut acc = [MetricsAcc::new(opts.dt, opts.settle_band); N];
+    let mut outcome = [Outcome::Completed; N];
+    let mut alive = [true; N];
+    let observe = |acc: &mut [MetricsAcc; N], alive: &[bool; N], p: &LanePoint<L>| {
         for i in (0..n).filter(|&i| alive[i]) {
-            let u = [p.u[0].0[i], p.u[1].0[i], p.u[2].0[i]];
-            acc[i].push_squared(p.e2.0[i], p.e_theta2.0[i], u, p.u2.0[i], p.phi.0[i]);
+            let u = [p.u[0].lane(i), p.u[1].lane(i), p.u[2].lane(i)];
+            acc[i].push_squared(
+                p.e2.lane(i),
+                p.e_theta2.lane(i),
+                u,
+                p.u2.lane(i),
+                p.phi.lane(i),
+            );
         }
     };
     let h = opts.dt;
     let half = 0.5 * h;
     // Capped at the largest float: an infinite bound admits no infinity (see `within`).
     let bound = opts.state_bound.min(f64::MAX);
-    let two = F4::splat(2.0);
-    let h6 = F4::splat(h / 6.0);
+    let two = L::splat(2.0);
+    let h6 = L::splat(h / 6.0);
     let mut r_now = ctrl.reference(0.0);
     for k in 0..opts.n_steps {
         if opts.cancelled_at(k) {
-            outcome = [Outcome::Cancelled { step: k }; LANES];
+            outcome = [Outcome::Cancelled { step: k }; N];
             return (0..n).map(|i| acc[i].finish(outcome[i])).collect();
         }
         let t = k as f64 * h;
@@ -385,7 +443,7 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         let t_next = (k + 1) as f64 * h;
         let (k1, u) = deriv(t, &r_now, &z);
         let point = LanePoint::new::<C>(&z, &r_now, u);
-        let mut park = [false; LANES];
+        let mut park = [false; N];
         point.refuse(&mut alive, &mut outcome, &mut park, n, k, t);
         observe(&mut acc, &alive, &point);
         let r_mid = ctrl.reference(t_mid);
@@ -393,10 +451,17 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         let (k2, _) = deriv(t_mid, &r_mid, &axpy(&z, &k1, half));
         let (k3, _) = deriv(t_mid, &r_mid, &axpy(&z, &k2, half));
         let (k4, _) = deriv(t_next, &r_next, &axpy(&z, &k3, h));
-        z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
+        z = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         r_now = r_next;
-        for i in 0..LANES {
-            let bad = !z[..dim].iter().all(|v| v.0[i].abs() <= bound);
+        // Coordinate-major, so that the comparisons run on all lanes at once.
+        let mut within = [true; N];
+        for v in &z[..dim] {
+            for (w, x) in within.iter_mut().zip(v.lanes()) {
+                *w &= x.abs() <= bound;
+            }
+        }
+        for i in 0..N {
+            let bad = !within[i];
             if alive[i] && bad {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged {
@@ -408,7 +473,7 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
             if park[i] {
                 // Park the lane on a harmless state so it costs nothing more.
                 for v in z.iter_mut() {
-                    v.0[i] = 0.0;
+                    v.set_lane(i, 0.0);
                 }
             }
         }
@@ -423,7 +488,7 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
         point.refuse(
             &mut alive,
             &mut outcome,
-            &mut [false; LANES],
+            &mut [false; N],
             n,
             opts.n_steps,
             t,
@@ -433,32 +498,32 @@ fn run_lanes<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<M
     (0..n).map(|i| acc[i].finish(outcome[i])).collect()
 }
 
-/// What the metrics take of one grid point of four lanes, computed on all lanes at once with
+/// What the metrics take of one grid point of `N` lanes, computed on all lanes at once with
 /// the scalar kernel's operations in the scalar kernel's order ([`MetricsAcc::push`],
 /// [`crate::sim::point_ok`]), so that both kernels agree bitwise.
-struct LanePoint {
+struct LanePoint<L> {
     /// Inputs (F1, F2, T).
-    u: [F4; 3],
+    u: [L; 3],
     /// |e|^2, the squared flat-output error.
-    e2: F4,
+    e2: L,
     /// theta2 - theta2*, the last entry of the error.
-    e_theta2: F4,
+    e_theta2: L,
     /// |u|^2.
-    u2: F4,
+    u2: L,
     /// Deflection theta2 - theta.
-    phi: F4,
+    phi: L,
     /// The desired theta is finite (the rest of the reference enters `e2`).
     ref_ok: bool,
 }
 
-impl LanePoint {
+impl<L: Real> LanePoint<L> {
     #[inline(always)]
-    fn new<C: Controller>(z: &[F4; 12], r: &C::Ref, u: [F4; 3]) -> Self {
+    fn new<C: Controller>(z: &[L; 12], r: &C::Ref, u: [L; 3]) -> Self {
         let qr = C::q_ref(r);
         let e = [
-            z[0] - F4::splat(qr[0]),
-            z[1] - F4::splat(qr[1]),
-            z[3] - F4::splat(qr[3]),
+            z[0] - L::splat(qr[0]),
+            z[1] - L::splat(qr[1]),
+            z[3] - L::splat(qr[3]),
         ];
         LanePoint {
             e2: e[0] * e[0] + e[1] * e[1] + e[2] * e[2],
@@ -473,11 +538,11 @@ impl LanePoint {
     /// Mark the live lanes whose point may not be kept as diverged at grid point `k` (time
     /// `t`), as the scalar kernel does, and flag them for parking.
     #[inline(always)]
-    fn refuse(
+    fn refuse<const N: usize>(
         &self,
-        alive: &mut [bool; LANES],
-        outcome: &mut [Outcome; LANES],
-        park: &mut [bool; LANES],
+        alive: &mut [bool; N],
+        outcome: &mut [Outcome; N],
+        park: &mut [bool; N],
         n: usize,
         k: u64,
         t: f64,
@@ -485,9 +550,9 @@ impl LanePoint {
         const MAX: f64 = f64::MAX;
         for i in 0..n {
             let ok = self.ref_ok
-                && self.e2.0[i] <= MAX
-                && self.u2.0[i] <= MAX
-                && self.phi.0[i].abs() <= MAX;
+                && self.e2.lane(i) <= MAX
+                && self.u2.lane(i) <= MAX
+                && self.phi.lane(i).abs() <= MAX;
             if alive[i] && !ok {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged { step: k, t };
@@ -503,24 +568,47 @@ impl LanePoint {
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_lanes_avx2<C: Controller>(
+unsafe fn run_lanes_avx2<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     group: &[Sample],
     opts: &Options,
 ) -> Vec<Metrics> {
-    run_lanes(ctrl, group, opts)
+    run_lanes::<C, L, N>(ctrl, group, opts)
 }
 
-/// The lanes kernel for the best instruction set this CPU has.
-fn run_lanes_best<C: Controller>(ctrl: &C, group: &[Sample], opts: &Options) -> Vec<Metrics> {
+/// [`run_lanes`] compiled for AVX-512F.
+///
+/// # Safety
+/// The CPU must support AVX-512F, AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn run_lanes_avx512<C: Controller, L: Pack<N>, const N: usize>(
+    ctrl: &C,
+    group: &[Sample],
+    opts: &Options,
+) -> Vec<Metrics> {
+    run_lanes::<C, L, N>(ctrl, group, opts)
+}
+
+/// The `N`-lane kernel for the best instruction set this CPU has (AVX-512F only for eight
+/// lanes: four fill an AVX2 register).
+fn run_lanes_best<C: Controller, L: Pack<N>, const N: usize>(
+    ctrl: &C,
+    group: &[Sample],
+    opts: &Options,
+) -> Vec<Metrics> {
     #[cfg(target_arch = "x86_64")]
     {
+        if N > LANES && crate::real::has_avx512f() {
+            // SAFETY: the features were just detected on this CPU.
+            return unsafe { run_lanes_avx512::<C, L, N>(ctrl, group, opts) };
+        }
         if crate::real::has_avx2_fma() {
             // SAFETY: both features were just detected on this CPU.
-            return unsafe { run_lanes_avx2(ctrl, group, opts) };
+            return unsafe { run_lanes_avx2::<C, L, N>(ctrl, group, opts) };
         }
     }
-    run_lanes(ctrl, group, opts)
+    run_lanes::<C, L, N>(ctrl, group, opts)
 }
 
 /// Metrics of every sample, computed on up to `threads` workers of the shared pool.
@@ -544,14 +632,21 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     kernel: Kernel,
     poll: P,
 ) -> Result<Vec<Metrics>> {
+    let kernel = kernel.resolve();
+    let width = kernel.width();
     let work = |s: &[Sample]| -> Result<Vec<Metrics>> {
         let scalar = || s.iter().map(|x| run_one(ctrl, x, opts)).collect();
         // A lone sample gains nothing from lanes (the unused lanes would still be computed).
-        if kernel != Kernel::Lanes || s.len() < 2 {
+        if kernel == Kernel::Scalar || s.len() < 2 {
             return scalar();
         }
+        let wide = kernel == Kernel::Lanes8;
         if s.iter().all(|x| x.sampled.is_none()) {
-            return Ok(run_lanes_best(ctrl, s, opts));
+            return Ok(if wide {
+                run_lanes_best::<C, F8, LANES8>(ctrl, s, opts)
+            } else {
+                run_lanes_best::<C, F4, LANES>(ctrl, s, opts)
+            });
         }
         // Sampled-data lanes share the sampling instants and the delay line; a group that
         // mixes modes or timings, or whose delay lines cannot be allocated, runs alone.
@@ -568,16 +663,23 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
                 })
             })
             .collect();
+        let run = |l: &[LaneSample<'_>]| {
+            if wide {
+                run_sampled_lanes_best::<C, F8, LANES8>(ctrl, l, opts)
+            } else {
+                run_sampled_lanes_best::<C, F4, LANES>(ctrl, l, opts)
+            }
+        };
         match lanes.filter(|l| compatible(l)) {
-            Some(l) => run_sampled_lanes_best(ctrl, &l, opts).map_or_else(scalar, Ok),
+            Some(l) => run(&l).map_or_else(scalar, Ok),
             None => scalar(),
         }
     };
-    let groups = samples.len().div_ceil(LANES);
+    let groups = samples.len().div_ceil(width);
     let per_group = workers::map(
         threads,
         groups,
-        |g| work(&samples[g * LANES..((g + 1) * LANES).min(samples.len())]),
+        |g| work(&samples[g * width..((g + 1) * width).min(samples.len())]),
         poll,
     )?;
     let mut out = try_vec("metrics", samples.len())?;
@@ -1234,3 +1336,7 @@ mod tests {
         assert_eq!(samples(&[], &[], None).unwrap_err().field(), "n");
     }
 }
+
+#[cfg(test)]
+#[path = "batch_kernels_test.rs"]
+mod kernels_test;

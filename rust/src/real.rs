@@ -1,5 +1,5 @@
-//! Scalars the model and control laws are written over: `f64` for one trajectory, [`F4`] for
-//! four trajectories in SIMD lanes. Every operation is lane-wise IEEE arithmetic in the same
+//! Scalars the model and control laws are written over: `f64` for one trajectory, [`F4`] and
+//! [`F8`] for four or eight trajectories in SIMD lanes. Every operation is lane-wise IEEE arithmetic in the same
 //! order as the scalar code, so both paths give bitwise-identical results.
 
 // The sin/cos constants are kept at the precision they are published with (Cephes).
@@ -133,70 +133,133 @@ pub fn has_avx2_fma() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
-/// Number of lanes in [`F4`].
-pub const LANES: usize = 4;
+/// Whether this x86-64 CPU has AVX-512F besides AVX2 and FMA, so that the builds compiled for
+/// 512-bit vectors may run.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub fn has_avx512f() -> bool {
+    has_avx2_fma() && std::is_x86_feature_detected!("avx512f")
+}
 
-/// Four f64 lanes (structure-of-arrays batch element).
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-#[repr(C, align(32))]
-pub struct F4(pub [f64; LANES]);
+/// A fixed number `N` of f64 lanes, operated on lane-wise ([`F4`], [`F8`]): what the lane
+/// kernels are written over, whatever their width.
+pub trait Pack<const N: usize>: Real + Default + PartialEq + std::fmt::Debug {
+    /// The lanes as an array.
+    fn lanes(&self) -> &[f64; N];
+    /// The lanes as a mutable array.
+    fn lanes_mut(&mut self) -> &mut [f64; N];
+    /// Lane `i` of the result is `f(i)`.
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        let mut v = Self::default();
+        *v.lanes_mut() = array_of(f);
+        v
+    }
+}
 
-macro_rules! lanewise {
-    ($tr:ident, $f:ident, $op:tt) => {
-        impl $tr for F4 {
-            type Output = F4;
+/// `[f(0), f(1), ...]`, like `std::array::from_fn` but always inlined, so that it takes the
+/// instruction set of the SIMD build it is called from (an out-of-line copy would not).
+#[inline(always)]
+pub fn array_of<T: Copy + Default, const M: usize>(mut f: impl FnMut(usize) -> T) -> [T; M] {
+    let mut a = [T::default(); M];
+    for (i, v) in a.iter_mut().enumerate() {
+        *v = f(i);
+    }
+    a
+}
+
+/// Defines a lane type of `$n` f64 lanes aligned to `$align` bytes (one AVX2 or AVX-512
+/// register).
+macro_rules! lane_type {
+    ($name:ident, $n:expr, $align:literal, $doc:literal) => {
+        #[doc = $doc]
+        #[derive(Clone, Copy, Debug, PartialEq, Default)]
+        #[repr(C, align($align))]
+        pub struct $name(pub [f64; $n]);
+
+        lane_type!(@op $name, Add, add, +);
+        lane_type!(@op $name, Sub, sub, -);
+        lane_type!(@op $name, Mul, mul, *);
+        lane_type!(@op $name, Div, div, /);
+
+        impl Neg for $name {
+            type Output = $name;
             #[inline(always)]
-            fn $f(self, o: F4) -> F4 {
-                let (a, b) = (self.0, o.0);
-                F4([a[0] $op b[0], a[1] $op b[1], a[2] $op b[2], a[3] $op b[3]])
+            fn neg(self) -> $name {
+                let mut r = self.0;
+                for v in r.iter_mut() {
+                    *v = -*v;
+                }
+                $name(r)
+            }
+        }
+
+        impl Real for $name {
+            #[inline(always)]
+            fn splat(v: f64) -> $name {
+                $name([v; $n])
+            }
+            const WIDTH: usize = $n;
+            #[inline(always)]
+            fn lane(&self, i: usize) -> f64 {
+                self.0[i]
+            }
+            #[inline(always)]
+            fn set_lane(&mut self, i: usize, v: f64) {
+                self.0[i] = v;
+            }
+            #[inline(always)]
+            fn sin_cos(self) -> ($name, $name) {
+                let mut s = [0.0; $n];
+                let mut c = [0.0; $n];
+                // Branch-free over all lanes (so it vectorizes); rare out-of-range lanes
+                // fixed after.
+                for i in 0..$n {
+                    (s[i], c[i]) = sin_cos_direct(self.0[i]);
+                }
+                if !self.0.iter().all(|x| in_direct_range(*x)) {
+                    for i in 0..$n {
+                        (s[i], c[i]) = sin_cos(self.0[i]);
+                    }
+                }
+                ($name(s), $name(c))
+            }
+        }
+
+        impl Pack<$n> for $name {
+            #[inline(always)]
+            fn lanes(&self) -> &[f64; $n] {
+                &self.0
+            }
+            #[inline(always)]
+            fn lanes_mut(&mut self) -> &mut [f64; $n] {
+                &mut self.0
+            }
+        }
+    };
+    (@op $name:ident, $tr:ident, $f:ident, $op:tt) => {
+        impl $tr for $name {
+            type Output = $name;
+            #[inline(always)]
+            #[allow(clippy::assign_op_pattern)] // `$op` is the operator being defined
+            fn $f(self, o: $name) -> $name {
+                let mut r = self.0;
+                for (a, b) in r.iter_mut().zip(o.0) {
+                    *a = *a $op b;
+                }
+                $name(r)
             }
         }
     };
 }
-lanewise!(Add, add, +);
-lanewise!(Sub, sub, -);
-lanewise!(Mul, mul, *);
-lanewise!(Div, div, /);
 
-impl Neg for F4 {
-    type Output = F4;
-    #[inline(always)]
-    fn neg(self) -> F4 {
-        let a = self.0;
-        F4([-a[0], -a[1], -a[2], -a[3]])
-    }
-}
+/// Number of lanes in [`F4`].
+pub const LANES: usize = 4;
+/// Number of lanes in [`F8`].
+pub const LANES8: usize = 8;
 
-impl Real for F4 {
-    #[inline(always)]
-    fn splat(v: f64) -> F4 {
-        F4([v; LANES])
-    }
-    const WIDTH: usize = LANES;
-    #[inline(always)]
-    fn lane(&self, i: usize) -> f64 {
-        self.0[i]
-    }
-    #[inline(always)]
-    fn set_lane(&mut self, i: usize, v: f64) {
-        self.0[i] = v;
-    }
-    #[inline(always)]
-    fn sin_cos(self) -> (F4, F4) {
-        let mut s = [0.0; LANES];
-        let mut c = [0.0; LANES];
-        // Branch-free over all lanes (so it vectorizes); rare out-of-range lanes fixed after.
-        for i in 0..LANES {
-            (s[i], c[i]) = sin_cos_direct(self.0[i]);
-        }
-        if !self.0.iter().all(|x| in_direct_range(*x)) {
-            for i in 0..LANES {
-                (s[i], c[i]) = sin_cos(self.0[i]);
-            }
-        }
-        (F4(s), F4(c))
-    }
-}
+lane_type!(F4, LANES, 32, "Four f64 lanes (one AVX2 register).");
+lane_type!(F8, LANES8, 64, "Eight f64 lanes (one AVX-512 register).");
 
 #[cfg(test)]
 mod tests {
@@ -210,6 +273,37 @@ mod tests {
         for i in 0..LANES {
             let (x, y) = (a.0[i], b.0[i]);
             assert_eq!(r.0[i].to_bits(), sin_cos(x * y + x / y - -x).0.to_bits());
+        }
+    }
+
+    #[test]
+    fn eight_lanes_match_scalars_bitwise() {
+        // Quadrant edges, both signs, tiny, huge (library fallback) and non-finite lanes.
+        let xs = [
+            std::f64::consts::FRAC_PI_4,
+            -3.0 * std::f64::consts::FRAC_PI_4,
+            1e-300,
+            -0.0,
+            123_456.789,
+            -9.9e7,
+            3.0,
+            -5.5,
+        ];
+        let ys = [1.0, -1.0, 2.0, 0.5, 1e3, 3.0, f64::INFINITY, f64::NAN];
+        for v in [F8(xs), F8(ys), F8(xs) * F8(ys) - F8(xs) / F8(ys)] {
+            let (s, c) = (-v).sin_cos();
+            for i in 0..LANES8 {
+                let (se, ce) = sin_cos(-v.0[i]);
+                assert_eq!(s.0[i].to_bits(), se.to_bits(), "{}", v.0[i]);
+                assert_eq!(c.0[i].to_bits(), ce.to_bits(), "{}", v.0[i]);
+            }
+            let lo = F4(std::array::from_fn(|i| v.0[i]));
+            let hi = F4(std::array::from_fn(|i| v.0[4 + i]));
+            let (l, h) = ((-lo).sin_cos(), (-hi).sin_cos());
+            let four = [l.0 .0, l.1 .0, h.0 .0, h.1 .0].concat();
+            let eight = [&s.0[..4], &c.0[..4], &s.0[4..], &c.0[4..]].concat();
+            let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&four), bits(&eight));
         }
     }
 

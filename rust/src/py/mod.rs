@@ -873,8 +873,10 @@ impl CoreController {
     /// Metrics of many runs, (n, 9): rms_error, max_error, final_error, effort_l2, effort_peak,
     /// max_deflection, diverged (0/1), t_diverged, t_settle_theta2 (band `settle_band` [rad]).
     /// `plants` (n, 5), `x0` (n, 8), `disturbance` (n, 18) or None.
-    /// `kernel` is `"lanes"` (four samples per SIMD group, the default) or `"scalar"`; both give
-    /// bitwise-identical results.
+    /// `kernel` is `"lanes"` (the faster SIMD kernel on this CPU, the default: eight samples
+    /// per group with AVX-512F, four otherwise), `"lanes8"`, `"lanes4"` or `"scalar"`; all give
+    /// bitwise-identical results (`"lanes8"` runs on any CPU, compiled for the widest
+    /// instruction set it has).
     ///
     /// Sampled-data mode when `hardware` (n, 17) is given (see `simulate_sampled`): sample `i`
     /// runs with row `i` of `hardware`, `steps_per_period`, `rate`, `delay` and the noise stream
@@ -909,10 +911,13 @@ impl CoreController {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let kernel = match kernel {
             "lanes" => batch::Kernel::Lanes,
+            "lanes4" => batch::Kernel::Lanes4,
+            "lanes8" => batch::Kernel::Lanes8,
             "scalar" => batch::Kernel::Scalar,
             other => {
                 return Err(PyValueError::new_err(format!(
-                    "kernel: expected \"lanes\" or \"scalar\", got {other:?}"
+                    "kernel: expected \"lanes\", \"lanes8\", \"lanes4\" or \"scalar\", \
+                     got {other:?}"
                 )))
             }
         };

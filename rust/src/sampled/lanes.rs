@@ -1,4 +1,4 @@
-//! The sampled-data loop of four Monte-Carlo samples in SIMD lanes: the plant's RK4 stages
+//! The sampled-data loop of four or eight Monte-Carlo samples in SIMD lanes: the plant's RK4 stages
 //! and the law at each sampling instant evaluated on all lanes at once, everything else (the
 //! measurement, the delay line, the clip, the metrics) per lane with the scalar loop's
 //! operations in the scalar loop's order, so that each lane is bitwise the scalar run of its
@@ -10,12 +10,13 @@
 use nalgebra::Vector4;
 
 use super::{clip, Command, DelayLine, Sampling};
+use crate::batch::{consts_lanes, lane_gains};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
 use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
-use crate::real::{Real, F4, LANES};
+use crate::real::{array_of, Pack, LANES};
 use crate::sim::{point_ok, Metrics, MetricsAcc, Options, Outcome};
 
 /// What one lane of the sampled lanes kernel needs of its sample.
@@ -46,38 +47,44 @@ pub fn compatible(group: &[LaneSample<'_>]) -> bool {
     })
 }
 
-type Z = [F4; 11];
+/// The plant state of the lanes and the three lagged inputs.
+type Z<L> = [L; 11];
 
-/// What the plant derivative of four lanes needs besides the state: the held (clipped)
+/// What the plant derivative of `N` lanes needs besides the state: the held (clipped)
 /// commands, the lags and the disturbances.
-struct Held<'a> {
+struct Held<'a, L, const N: usize> {
     /// The commands, lane-wise (constant over a step).
-    target: [F4; 3],
-    lag: [bool; LANES],
+    target: [L; 3],
+    lag: [bool; N],
     any_lag: bool,
-    inv_tau: [f64; LANES],
-    dists: [&'a Disturbance; LANES],
+    inv_tau: [f64; N],
+    dists: [&'a Disturbance; N],
     any_dist: bool,
 }
 
-/// Plant derivative of four lanes with the held commands (the scalar `plant_deriv`, lane by
+/// Plant derivative of `N` lanes with the held commands (the scalar `plant_deriv`, lane by
 /// lane, in the same order of operations).
 #[inline(always)]
-fn deriv(plant: &Consts<F4>, held: &Held<'_>, t: f64, z: &Z) -> Z {
-    let zero = F4::splat(0.0);
+fn deriv<L: Pack<N>, const N: usize>(
+    plant: &Consts<L>,
+    held: &Held<'_, L, N>,
+    t: f64,
+    z: &Z<L>,
+) -> Z<L> {
+    let zero = L::splat(0.0);
     let mut u = held.target;
     if held.any_lag {
-        for i in (0..LANES).filter(|&i| held.lag[i]) {
+        for i in (0..N).filter(|&i| held.lag[i]) {
             for j in 0..3 {
-                u[j].0[i] = z[8 + j].0[i];
+                u[j].lanes_mut()[i] = z[8 + j].lanes()[i];
             }
         }
     }
     if held.any_dist {
-        for i in (0..LANES).filter(|&i| held.dists[i].is_active()) {
+        for i in (0..N).filter(|&i| held.dists[i].is_active()) {
             let d = held.dists[i].eval(t);
             for j in 0..3 {
-                u[j].0[i] += d[j];
+                u[j].lanes_mut()[i] += d[j];
             }
         }
     }
@@ -93,56 +100,55 @@ fn deriv(plant: &Consts<F4>, held: &Held<'_>, t: f64, z: &Z) -> Z {
     out[..4].copy_from_slice(&z[4..8]);
     out[4..8].copy_from_slice(&qdd);
     if held.any_lag {
-        for i in (0..LANES).filter(|&i| held.lag[i]) {
+        for i in (0..N).filter(|&i| held.lag[i]) {
             for j in 0..3 {
-                out[8 + j].0[i] = (held.target[j].0[i] - z[8 + j].0[i]) * held.inv_tau[i];
+                out[8 + j].lanes_mut()[i] =
+                    (held.target[j].lanes()[i] - z[8 + j].lanes()[i]) * held.inv_tau[i];
             }
         }
     }
     out
 }
 
-/// Metrics of up to four sampled-data samples advanced together (lane `i` holds `group[i]`;
+/// Metrics of up to `N` sampled-data samples advanced together (lane `i` holds `group[i]`;
 /// the last sample fills unused lanes, whose results are dropped). `None` when a delay line
 /// cannot be allocated (the caller then runs the samples alone, which reports it).
-pub fn run_sampled_lanes<C: Controller>(
+pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     group: &[LaneSample<'_>],
     opts: &Options,
 ) -> Option<Vec<Metrics>> {
     let n = group.len();
-    debug_assert!((1..=LANES).contains(&n) && compatible(group));
+    debug_assert!((1..=N).contains(&n) && compatible(group) && L::WIDTH == N);
     let lane = |i: usize| &group[i.min(n - 1)];
     let h = opts.dt;
     let first = lane(0).smp;
     let n_per = first.steps_per_period;
     let period = n_per as f64 * h;
     let delay = first.delay;
-    let plant = Consts::<F4>::lanes(&std::array::from_fn(|i| Consts::new(lane(i).plant)));
-    let smp: [&Sampling; LANES] = std::array::from_fn(|i| lane(i).smp);
-    let lag: [bool; LANES] = std::array::from_fn(|i| smp[i].tau > 0.0);
+    let plant: Consts<L> = consts_lanes(&std::array::from_fn(|i| Consts::new(lane(i).plant)));
+    let smp: [&Sampling; N] = std::array::from_fn(|i| lane(i).smp);
+    let lag: [bool; N] = std::array::from_fn(|i| smp[i].tau > 0.0);
     let mut held = Held {
-        target: [F4::splat(0.0); 3],
+        target: [L::splat(0.0); 3],
         lag,
         any_lag: lag.iter().any(|l| *l),
         inv_tau: std::array::from_fn(|i| if lag[i] { 1.0 / smp[i].tau } else { 0.0 }),
         dists: std::array::from_fn(|i| lane(i).dist),
-        any_dist: (0..LANES).any(|i| lane(i).dist.is_active()),
+        any_dist: (0..N).any(|i| lane(i).dist.is_active()),
     };
-    let noisy: [bool; LANES] = std::array::from_fn(|i| smp[i].noisy());
-    let own = ctrl.gains();
-    let gains: [F4; GAIN_LEN] =
-        std::array::from_fn(|j| F4(std::array::from_fn(|i| lane(i).gains.unwrap_or(own)[j])));
+    let noisy: [bool; N] = std::array::from_fn(|i| smp[i].noisy());
+    let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);
 
-    let zero = F4::splat(0.0);
-    let mut z: Z = [zero; 11];
-    let mut ext = [Vector4::<f64>::zeros(); LANES];
-    let mut in_force = Vec::with_capacity(LANES);
-    let mut lines = Vec::with_capacity(LANES);
-    for i in 0..LANES {
+    let zero = L::splat(0.0);
+    let mut z: Z<L> = [zero; 11];
+    let mut ext = [Vector4::<f64>::zeros(); N];
+    let mut in_force = Vec::with_capacity(N);
+    let mut lines = Vec::with_capacity(N);
+    for i in 0..N {
         let x0 = lane(i).x0;
         for (j, v) in x0.iter().enumerate() {
-            z[j].0[i] = *v;
+            z[j].lanes_mut()[i] = *v;
         }
         ext[i] = ctrl.initial(x0).ext();
         let first_cmd = Command {
@@ -154,12 +160,12 @@ pub fn run_sampled_lanes<C: Controller>(
         lines.push(DelayLine::new(delay, first_cmd).ok()?);
         in_force.push(first_cmd);
     }
-    let mut target = [[0.0; 3]; LANES];
-    let mut q_prev: [Option<[f64; 4]>; LANES] = [None; LANES];
-    let mut acc = [MetricsAcc::new(h, opts.settle_band); LANES];
-    let mut outcome = [Outcome::Completed; LANES];
-    let mut alive = [true; LANES];
-    let finish = |acc: &[MetricsAcc; LANES], outcome: &[Outcome; LANES]| {
+    let mut target = [[0.0; 3]; N];
+    let mut q_prev: [Option<[f64; 4]>; N] = [None; N];
+    let mut acc = [MetricsAcc::new(h, opts.settle_band); N];
+    let mut outcome = [Outcome::Completed; N];
+    let mut alive = [true; N];
+    let finish = |acc: &[MetricsAcc; N], outcome: &[Outcome; N]| {
         (0..n)
             .map(|i| acc[i].finish(outcome[i]))
             .collect::<Vec<_>>()
@@ -167,19 +173,19 @@ pub fn run_sampled_lanes<C: Controller>(
 
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
-            return Some(finish(&acc, &[Outcome::Cancelled { step: k }; LANES]));
+            return Some(finish(&acc, &[Outcome::Cancelled { step: k }; N]));
         }
         let t = k as f64 * h;
         let r = ctrl.reference(t);
-        let mut park = [false; LANES];
+        let mut park = [false; N];
         if k % n_per == 0 {
             let j = k / n_per;
             let mut zz = [zero; 12];
-            let mut meas = [([0.0; 4], [0.0; 4]); LANES];
-            for i in 0..LANES {
+            let mut meas = [([0.0; 4], [0.0; 4]); N];
+            for i in 0..N {
                 let s = smp[i];
-                let mut qm: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
-                let mut qdm: [f64; 4] = std::array::from_fn(|c| z[4 + c].0[i]);
+                let mut qm: [f64; 4] = array_of(|c| z[c].lanes()[i]);
+                let mut qdm: [f64; 4] = array_of(|c| z[4 + c].lanes()[i]);
                 if noisy[i] {
                     let w = noise::normals(s.seed, lane(i).index, j);
                     for c in 0..4 {
@@ -195,28 +201,28 @@ pub fn run_sampled_lanes<C: Controller>(
                 if s.difference {
                     qdm = match q_prev[i] {
                         None => [0.0; 4],
-                        Some(p) => std::array::from_fn(|c| (qm[c] - p[c]) * s.rate),
+                        Some(p) => array_of(|c| (qm[c] - p[c]) * s.rate),
                     };
                 }
                 q_prev[i] = Some(qm);
                 for c in 0..4 {
-                    zz[c].0[i] = qm[c];
-                    zz[4 + c].0[i] = qdm[c];
-                    zz[8 + c].0[i] = ext[i][c];
+                    zz[c].lanes_mut()[i] = qm[c];
+                    zz[4 + c].lanes_mut()[i] = qdm[c];
+                    zz[8 + c].lanes_mut()[i] = ext[i][c];
                 }
                 meas[i] = (qm, qdm);
             }
             let (s, c) = zz[3].sin_cos();
             let (u, ed) = ctrl.law_with(&gains, &r, &zz, s, c);
-            for i in 0..LANES {
+            for i in 0..N {
                 let cmd = Command {
-                    u: [u[0].0[i], u[1].0[i], u[2].0[i]],
+                    u: [u[0].lanes()[i], u[1].lanes()[i], u[2].lanes()[i]],
                     q_meas: meas[i].0,
                     qd_meas: meas[i].1,
                     ext: ext[i],
                 };
                 let e = ext[i];
-                let (f1, f2) = (ed[1].0[i], ed[3].0[i]);
+                let (f1, f2) = (ed[1].lanes()[i], ed[3].lanes()[i]);
                 ext[i] = Vector4::new(
                     e[0] + e[1] * period + 0.5 * f1 * period * period,
                     e[1] + f1 * period,
@@ -240,11 +246,11 @@ pub fn run_sampled_lanes<C: Controller>(
                 continue;
             }
             let applied: [f64; 3] = if lag[i] {
-                std::array::from_fn(|j| z[8 + j].0[i])
+                array_of(|j| z[8 + j].lanes()[i])
             } else {
                 target[i]
             };
-            let q: [f64; 4] = std::array::from_fn(|c| z[c].0[i]);
+            let q: [f64; 4] = array_of(|c| z[c].lanes()[i]);
             // The continuous loop's rule for a kept point, plus a finite command in force.
             let finite = point_ok(&q, &applied, &q_ref.into())
                 && in_force[i].u.iter().all(|v| v.is_finite());
@@ -266,29 +272,34 @@ pub fn run_sampled_lanes<C: Controller>(
         if park_lanes(&mut z, &mut target, &mut park, n) {
             held.target = lanewise(&target);
         }
-        for i in n..LANES {
+        for i in n..N {
             alive[i] &= !park[i];
         }
         if !alive[..n].iter().any(|a| *a) {
             break;
         }
         let half = 0.5 * h;
-        let f = |tt: f64, zz: &Z| deriv(&plant, &held, tt, zz);
-        let axpy = |a: &Z, b: &Z, s: f64| -> Z {
-            let s = F4::splat(s);
-            std::array::from_fn(|j| a[j] + b[j] * s)
+        let f = |tt: f64, zz: &Z<L>| deriv(&plant, &held, tt, zz);
+        let axpy = |a: &Z<L>, b: &Z<L>, s: f64| -> Z<L> {
+            let s = L::splat(s);
+            array_of(|j| a[j] + b[j] * s)
         };
         let k1 = f(t, &z);
         let k2 = f(t + half, &axpy(&z, &k1, half));
         let k3 = f(t + half, &axpy(&z, &k2, half));
         let k4 = f((k + 1) as f64 * h, &axpy(&z, &k3, h));
-        let (two, h6) = (F4::splat(2.0), F4::splat(h / 6.0));
-        let next: Z = std::array::from_fn(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
-        let mut park = [false; LANES];
+        let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
+        let next: Z<L> = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
+        let mut park = [false; N];
+        // Coordinate-major, so that the comparisons run on all lanes at once.
+        let mut within = [true; N];
+        for v in &next {
+            for (w, x) in within.iter_mut().zip(v.lanes()) {
+                *w &= x.is_finite() && x.abs() <= opts.state_bound;
+            }
+        }
         for i in 0..n {
-            let ok = next
-                .iter()
-                .all(|v| v.0[i].is_finite() && v.0[i].abs() <= opts.state_bound);
+            let ok = within[i];
             if alive[i] && !ok {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged {
@@ -302,7 +313,7 @@ pub fn run_sampled_lanes<C: Controller>(
         if park_lanes(&mut z, &mut target, &mut park, n) {
             held.target = lanewise(&target);
         }
-        for i in n..LANES {
+        for i in n..N {
             alive[i] &= !park[i];
         }
         if !alive[..n].iter().any(|a| *a) {
@@ -314,27 +325,27 @@ pub fn run_sampled_lanes<C: Controller>(
 
 /// The per-lane commands as lanes.
 #[inline(always)]
-fn lanewise(target: &[[f64; 3]; LANES]) -> [F4; 3] {
-    std::array::from_fn(|j| F4(std::array::from_fn(|i| target[i][j])))
+fn lanewise<L: Pack<N>, const N: usize>(target: &[[f64; 3]; N]) -> [L; 3] {
+    array_of(|j| L::from_fn(|i| target[i][j]))
 }
 
 /// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
 /// more and cannot overflow; whether any was.
 #[inline(always)]
-fn park_lanes(
-    z: &mut Z,
-    target: &mut [[f64; 3]; LANES],
-    park: &mut [bool; LANES],
+fn park_lanes<L: Pack<N>, const N: usize>(
+    z: &mut Z<L>,
+    target: &mut [[f64; 3]; N],
+    park: &mut [bool; N],
     n: usize,
 ) -> bool {
     // Lanes past `n` mirror the last sample: they follow it.
-    for i in n..LANES {
+    for i in n..N {
         park[i] = park[n - 1];
     }
-    for i in 0..LANES {
+    for i in 0..N {
         if park[i] {
             for v in z.iter_mut() {
-                v.0[i] = 0.0;
+                v.lanes_mut()[i] = 0.0;
             }
             target[i] = [0.0; 3];
         }
@@ -348,26 +359,45 @@ fn park_lanes(
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_sampled_lanes_avx2<C: Controller>(
+unsafe fn run_sampled_lanes_avx2<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     group: &[LaneSample<'_>],
     opts: &Options,
 ) -> Option<Vec<Metrics>> {
-    run_sampled_lanes(ctrl, group, opts)
+    run_sampled_lanes::<C, L, N>(ctrl, group, opts)
 }
 
-/// The sampled lanes kernel for the best instruction set this CPU has.
-pub fn run_sampled_lanes_best<C: Controller>(
+/// [`run_sampled_lanes`] compiled for AVX-512F.
+///
+/// # Safety
+/// The CPU must support AVX-512F, AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn run_sampled_lanes_avx512<C: Controller, L: Pack<N>, const N: usize>(
+    ctrl: &C,
+    group: &[LaneSample<'_>],
+    opts: &Options,
+) -> Option<Vec<Metrics>> {
+    run_sampled_lanes::<C, L, N>(ctrl, group, opts)
+}
+
+/// The `N`-lane sampled kernel for the best instruction set this CPU has (AVX-512F only for
+/// eight lanes: four fill an AVX2 register).
+pub fn run_sampled_lanes_best<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     group: &[LaneSample<'_>],
     opts: &Options,
 ) -> Option<Vec<Metrics>> {
     #[cfg(target_arch = "x86_64")]
     {
+        if N > LANES && crate::real::has_avx512f() {
+            // SAFETY: the features were just detected on this CPU.
+            return unsafe { run_sampled_lanes_avx512::<C, L, N>(ctrl, group, opts) };
+        }
         if crate::real::has_avx2_fma() {
             // SAFETY: both features were just detected on this CPU.
-            return unsafe { run_sampled_lanes_avx2(ctrl, group, opts) };
+            return unsafe { run_sampled_lanes_avx2::<C, L, N>(ctrl, group, opts) };
         }
     }
-    run_sampled_lanes(ctrl, group, opts)
+    run_sampled_lanes::<C, L, N>(ctrl, group, opts)
 }
