@@ -51,6 +51,7 @@ struct Gained<'a, C> {
 impl<C: Controller> Controller for Gained<'_, C> {
     type State = C::State;
     type Ref = C::Ref;
+    const WIDE_LANES: bool = C::WIDE_LANES;
     fn params(&self) -> &Params {
         self.ctrl.params()
     }
@@ -297,8 +298,9 @@ pub fn run_one<C: Controller>(ctrl: &C, s: &Sample, opts: &Options) -> Result<Me
 pub enum Kernel {
     /// One sample at a time.
     Scalar,
-    /// The faster lanes kernel on this CPU: [`Kernel::Lanes8`] where it has AVX-512F,
-    /// [`Kernel::Lanes4`] otherwise.
+    /// The faster lanes kernel for the law on this CPU: [`Kernel::Lanes8`] where it has
+    /// AVX-512F and the law asks for it ([`Controller::WIDE_LANES`]), [`Kernel::Lanes4`]
+    /// otherwise.
     Lanes,
     /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
     /// chosen at run time), in continuous and in sampled-data mode.
@@ -309,18 +311,19 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    /// The kernel [`Kernel::Lanes`] stands for on this CPU (the others stand for themselves).
-    pub fn resolve(self) -> Kernel {
+    /// The kernel [`Kernel::Lanes`] stands for with the law `C` on this CPU (the others stand
+    /// for themselves).
+    pub fn resolve<C: Controller>(self) -> Kernel {
         match self {
-            Kernel::Lanes if has_wide_lanes() => Kernel::Lanes8,
+            Kernel::Lanes if C::WIDE_LANES && has_wide_lanes() => Kernel::Lanes8,
             Kernel::Lanes => Kernel::Lanes4,
             k => k,
         }
     }
 
-    /// Samples per group of the kernel (1 for [`Kernel::Scalar`]).
-    pub fn width(self) -> usize {
-        match self.resolve() {
+    /// Samples per group of the kernel with the law `C` (1 for [`Kernel::Scalar`]).
+    pub fn width<C: Controller>(self) -> usize {
+        match self.resolve::<C>() {
             Kernel::Scalar => 1,
             Kernel::Lanes8 => LANES8,
             _ => LANES,
@@ -632,8 +635,8 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     kernel: Kernel,
     poll: P,
 ) -> Result<Vec<Metrics>> {
-    let kernel = kernel.resolve();
-    let width = kernel.width();
+    let kernel = kernel.resolve::<C>();
+    let width = kernel.width::<C>();
     let work = |s: &[Sample]| -> Result<Vec<Metrics>> {
         let scalar = || s.iter().map(|x| run_one(ctrl, x, opts)).collect();
         // A lone sample gains nothing from lanes (the unused lanes would still be computed).

@@ -140,13 +140,17 @@ fn every_kernel_gives_the_scalar_runs_bitwise() {
 }
 
 #[test]
-fn lanes_stand_for_the_wider_kernel_on_avx512() {
-    assert_eq!(Kernel::Scalar.width(), 1);
-    assert_eq!(Kernel::Lanes4.width(), LANES);
-    assert_eq!(Kernel::Lanes8.width(), LANES8);
-    let wide = has_wide_lanes();
-    assert_eq!(
-        Kernel::Lanes.resolve(),
-        if wide { Kernel::Lanes8 } else { Kernel::Lanes4 }
-    );
+fn lanes_stand_for_the_faster_kernel_of_the_law() {
+    type P = Passivity;
+    assert_eq!(Kernel::Scalar.width::<P>(), 1);
+    assert_eq!(Kernel::Lanes4.width::<P>(), LANES);
+    assert_eq!(Kernel::Lanes8.width::<P>(), LANES8);
+    assert_eq!(Kernel::Lanes.resolve::<P>(), Kernel::Lanes4);
+    let wide = if has_wide_lanes() {
+        Kernel::Lanes8
+    } else {
+        Kernel::Lanes4
+    };
+    assert_eq!(Kernel::Lanes.resolve::<Flatness>(), wide);
+    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, Flatness>>(), wide);
 }

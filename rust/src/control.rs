@@ -106,6 +106,9 @@ pub trait Controller: Sync {
     type State: LoopState;
     /// What the law needs from the plan at one time.
     type Ref: Copy;
+    /// Whether the batch's default lanes kernel runs eight lanes for this law on CPUs with
+    /// AVX-512F (measured faster when the law and its reference dominate), four otherwise.
+    const WIDE_LANES: bool = false;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The closed-loop initial state from the plant's `x0 = [q, qd]`.
@@ -411,6 +414,7 @@ impl FlatRef {
 impl Controller for Flatness {
     type State = SVector<f64, 12>;
     type Ref = FlatRef;
+    const WIDE_LANES: bool = true;
 
     fn params(&self) -> &Params {
         &self.params

@@ -186,11 +186,8 @@ macro_rules! lane_type {
             type Output = $name;
             #[inline(always)]
             fn neg(self) -> $name {
-                let mut r = self.0;
-                for v in r.iter_mut() {
-                    *v = -*v;
-                }
-                $name(r)
+                let a = &self.0;
+                $name(array_of(|i| -a[i]))
             }
         }
 
@@ -241,13 +238,9 @@ macro_rules! lane_type {
         impl $tr for $name {
             type Output = $name;
             #[inline(always)]
-            #[allow(clippy::assign_op_pattern)] // `$op` is the operator being defined
             fn $f(self, o: $name) -> $name {
-                let mut r = self.0;
-                for (a, b) in r.iter_mut().zip(o.0) {
-                    *a = *a $op b;
-                }
-                $name(r)
+                let (a, b) = (&self.0, &o.0);
+                $name(array_of(|i| a[i] $op b[i]))
             }
         }
     };
