@@ -72,7 +72,8 @@ def variant_kwargs(name: str, variant: str, n: int) -> dict[str, Any]:
         return {}
     i = np.arange(n, dtype=np.float64) / max(n - 1, 1)
     if name == "pbc":
-        return {"gains": {"lam": 1.0 + 0.5 * np.outer(i, np.ones(4)), "kv": 8.0 + 4.0 * np.outer(i, np.ones(3))}}
+        lam = 1.0 + 0.5 * np.outer(i, np.ones(4))
+        return {"gains": {"lam": lam, "kv": 8.0 + 4.0 * np.outer(i, np.ones(3))}}
     poles = -(2.0 + np.outer(i, [0.0, 0.5, 1.0, 1.5]))
     return {"gains": {"poles": poles}}
 
