@@ -3,9 +3,13 @@ law written in Python per call.
 
 Paper Section 5 scenario (40 s at dt = 1 ms). For each controller: the continuous loop and the
 sampled loop at 1000, 100 and 20 Hz (the law once per period, the plant still RK4 at dt), every
-step recorded and metrics only (``record_every`` = 1000); then a ``PythonController`` whose law
-returns a constant array, continuous (4 calls per step) and at 1000 and 100 Hz, and the bare
-Python call it makes. Repetitions are interleaved and medians reported (the machine is shared).
+step recorded and metrics only (``record_every`` = 1000), ideal hardware ("ideal") and with
+the full hardware model ("hw": sensor noise on all eight channels, quantised positions, a
+one-period delay, input limits and a 20 ms actuator lag, :data:`SENSOR` and :data:`ACTUATOR`);
+then a ``PythonController`` whose law returns a constant array, continuous (4 calls per step)
+and at 1000 and 100 Hz, and a bare Python loop making the same number of calls of the same law
+(40 000 and 4 000): the difference is what the core adds per call. Repetitions are interleaved
+and medians reported (the machine is shared).
 
 Run:  python benches/bench_sampled.py [--reps 7]
 """
@@ -24,12 +28,30 @@ import numpy as np
 import ppr_rs
 
 N_STEPS = 40_000
+#: The "hw" cases' sensor: noise on every channel and quantised positions.
+SENSOR = ppr_rs.Sensor(
+    noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
+    noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
+    resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
+)
+#: The "hw" cases' actuator: limits and a 20 ms lag.
+ACTUATOR = ppr_rs.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02)
 
 
 def _time(fn: Callable[[], object]) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
+
+
+def _sim(ctrl: Any, rate: float | None, every: int, kw: dict[str, Any]) -> Callable[[], Any]:
+    """The paper run of ``ctrl`` at ``rate`` (None: continuous), recording every ``every``."""
+    return lambda: ppr_rs.simulate(ctrl, t_final=40.0, control_rate=rate, record_every=every, **kw)
+
+
+def _calls(law: Callable[..., Any], q: np.ndarray, m: int) -> Callable[[], Any]:
+    """``m`` bare calls of ``law`` with fresh arrays, as the core makes them."""
+    return lambda: [law(0.0, q.copy(), q.copy()) for _ in range(m)]
 
 
 def main() -> None:
@@ -49,37 +71,52 @@ def main() -> None:
         ("flatness", ppr_rs.FlatnessController(params, traj)),
     ):
         for rec in (1, 1000):
-            for rate in (None, 1000.0, 100.0, 20.0):
-                label = f"{name:8s} {'continuous' if rate is None else f'{rate:g} Hz':>10s} "
-                label += "recorded" if rec == 1 else "metrics "
-                cases.append(
-                    (
-                        label,
-                        lambda c=ctrl, r=rate, e=rec: ppr_rs.simulate(
-                            c, t_final=40.0, control_rate=r, record_every=e
-                        ),
-                    )
+            for rate, hw in (
+                (None, False),
+                (1000.0, False),
+                (1000.0, True),
+                (100.0, False),
+                (100.0, True),
+                (20.0, False),
+            ):
+                mode = "continuous" if rate is None else f"{rate:g} Hz {'hw' if hw else 'ideal'}"
+                label = f"{name:8s} {mode:>16s} " + ("recorded" if rec == 1 else "metrics ")
+                kw: dict[str, Any] = (
+                    {"sensor": SENSOR, "actuator": ACTUATOR, "control_delay": 1, "seed": 3}
+                    if hw
+                    else {}
                 )
+                cases.append((label, _sim(ctrl, rate, rec, kw)))
     py = ppr_rs.PythonController(params, law)
     for rate in (None, 1000.0, 100.0):
-        label = f"{'Python':8s} {'continuous' if rate is None else f'{rate:g} Hz':>10s} recorded"
-        cases.append((label, lambda r=rate: ppr_rs.simulate(py, t_final=40.0, control_rate=r)))
+        mode = "continuous" if rate is None else f"{rate:g} Hz"
+        label = f"{'Python':8s} {mode:>16s} recorded"
+        cases.append((label, _sim(py, rate, 1, {})))
     q = np.zeros(4)
-    cases.append(
-        (
-            "bare law call, x40000 (per step)",
-            lambda: [law(0.0, q.copy(), q.copy()) for _ in range(N_STEPS)],
-        )
-    )
+    for calls in (N_STEPS, N_STEPS // 10):
+        cases.append((f"bare law calls, x{calls} (per step)", _calls(law, q, calls)))
     times: dict[str, list[float]] = {label: [] for label, _ in cases}
     for _ in range(args.reps):
         for label, fn in cases:
             times[label].append(_time(fn))
     print(f"{platform.processor() or platform.machine()}, {args.reps} interleaved repetitions")
     print(f"{'case':42s} {'ns/step (median)':>18s}")
-    for label, ts in times.items():
-        print(f"{label:42s} {statistics.median(ts) / N_STEPS * 1e9:18.0f}")
-
-
-if __name__ == "__main__":
-    main()
+    med = {label: statistics.median(ts) / N_STEPS * 1e9 for label, ts in times.items()}
+    for label, ns in med.items():
+        print(f"{label:42s} {ns:18.0f}")
+    # Per call: the 1 kHz and 100 Hz runs take the same steps and records and differ only in
+    # the number of law calls (40 000 against 4 000), so their difference is the cost of a call
+    # inside the run; the bare loops' difference is the Python call alone.
+    calls = N_STEPS - N_STEPS // 10
+    run = (
+        med[f"{'Python':8s} {'1000 Hz':>16s} recorded"]
+        - med[f"{'Python':8s} {'100 Hz':>16s} recorded"]
+    ) * (N_STEPS / calls)
+    bare = (
+        med[f"bare law calls, x{N_STEPS} (per step)"]
+        - med[f"bare law calls, x{N_STEPS // 10} (per step)"]
+    ) * (N_STEPS / calls)
+    print(
+        f"PythonController: {run:.0f} ns per law call inside a run, {bare:.0f} ns per bare "
+        f"Python call, {run - bare:.0f} ns added by the core per call"
+    )

@@ -31,3 +31,14 @@ for kind in pbc flatness; do
     echo "| $kind | $label | $(( (b - a) / (per * (n2 - n1)) )) |"
   done
 done
+for kind in pbc flatness; do
+  for mode in sampled sampled_metrics; do
+    a=$(count "$kind" "$n1" "$mode")
+    b=$(count "$kind" "$n2" "$mode")
+    case $mode in
+      sampled) label="simulate, sampled 1 kHz, noise, delay, limits, lag (recorded every step)" ;;
+      sampled_metrics) label="sampled 1 kHz, noise, delay, limits, lag (one sample, metrics only)" ;;
+    esac
+    echo "| $kind | $label | $(( (b - a) / (n2 - n1) )) |"
+  done
+done

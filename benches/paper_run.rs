@@ -1,6 +1,9 @@
 //! A fixed run of the paper scenario for instruction counting:
-//! `paper_run <pbc|flatness> <steps> [scalar|lanes|record]` (`record`: one trajectory recorded
-//! at every step, as `ppr_rs.simulate` does). Prints the metrics so the work cannot be
+//! `paper_run <pbc|flatness> <steps> [scalar|lanes|record|sampled|sampled_metrics]` (`record`:
+//! one trajectory recorded at every step, as `ppr_rs.simulate` does; `sampled`: the same through
+//! the sampled-data loop at 1 kHz with sensor noise, a one-period delay, input limits and an
+//! actuator lag, its command and measurement recorded too; `sampled_metrics`: that loop with
+//! metrics only, as one Monte-Carlo sample runs it). Prints the metrics so the work cannot be
 //! optimised away. Used by `benches/callgrind.sh`.
 
 use std::f64::consts::FRAC_PI_4;
@@ -8,7 +11,8 @@ use std::f64::consts::FRAC_PI_4;
 use _core::batch::{run_batch, samples, Kernel};
 use _core::control::{Flatness, Passivity};
 use _core::disturbance::Disturbance;
-use _core::sim::{run, Options, Recorder};
+use _core::sampled::{run_sampled, IoRecorder, Sampling, HARDWARE_LEN};
+use _core::sim::{run, MetricsAcc, Options, Recorder};
 use _core::trajectory::rest_to_rest_tour;
 use _core::Params;
 
@@ -32,6 +36,10 @@ fn main() {
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
+    if mode == "sampled" || mode == "sampled_metrics" {
+        sampled(kind, mode == "sampled", traj, &opts);
+        return;
+    }
     if mode == "record" {
         let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
         let none = Disturbance::none();
@@ -66,4 +74,43 @@ fn main() {
     }
     .expect("batch");
     println!("{:?}", m[0].to_array());
+}
+
+/// The sampled-data loop at 1 kHz with noise on every channel, a one-period delay, limits and a
+/// 20 ms lag; `record`: every step kept with its command and measurement.
+fn sampled(kind: &str, record: bool, traj: _core::trajectory::Trajectory, opts: &Options) {
+    let p = Params::default();
+    let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+    let none = Disturbance::none();
+    let mut hw = [0.0; HARDWARE_LEN];
+    hw[..4].copy_from_slice(&[1e-3, 1e-3, 2e-3, 2e-3]);
+    hw[4..8].copy_from_slice(&[1e-2, 1e-2, 2e-2, 2e-2]);
+    hw[8..12].copy_from_slice(&[1e-4, 1e-4, 1e-3, 1e-3]);
+    hw[13..16].copy_from_slice(&[5.0, 5.0, 2.0]);
+    hw[16] = 0.02;
+    let smp = Sampling::from_slice(1, 1000.0, 1, &hw, 3).expect("valid sampling");
+    macro_rules! go {
+        ($ctl:expr, $ext:expr) => {{
+            let ctl = $ctl;
+            if record {
+                let mut rec = IoRecorder::new(opts, 1, $ext).expect("recorder");
+                run_sampled(&ctl, &p, &none, &x0, opts, &smp, 0, &mut rec).expect("run");
+                println!("{} {}", rec.rec.q[rec.rec.q.len() - 1], rec.u_cmd[rec.u_cmd.len() - 1]);
+            } else {
+                let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
+                let out = run_sampled(&ctl, &p, &none, &x0, opts, &smp, 0, &mut acc).expect("run");
+                println!("{:?}", acc.finish(out).to_array());
+            }
+        }};
+    }
+    match kind {
+        "flatness" => go!(
+            Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).expect("gains"),
+            true
+        ),
+        _ => go!(
+            Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).expect("gains"),
+            false
+        ),
+    }
 }
