@@ -120,3 +120,7 @@ def main() -> None:
         f"PythonController: {run:.0f} ns per law call inside a run, {bare:.0f} ns per bare "
         f"Python call, {run - bare:.0f} ns added by the core per call"
     )
+
+
+if __name__ == "__main__":
+    main()
