@@ -31,14 +31,25 @@ for kind in pbc flatness; do
     echo "| $kind | $label | $(( (b - a) / (per * (n2 - n1)) )) |"
   done
 done
+# The sampled-data loop, one trajectory: 1 kHz, noise on all eight channels, quantised positions,
+# a one-period delay, input limits and a 20 ms lag (the law once per step), at rest and in
+# motion (the paper plan rests until 10 s and moves from 10 s to 30 s).
+echo
+echo "| controller | sampled-data path (1 trajectory) | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
+echo "|---|---|---:|---:|"
 for kind in pbc flatness; do
   for mode in sampled sampled_metrics; do
-    a=$(count "$kind" "$n1" "$mode")
-    b=$(count "$kind" "$n2" "$mode")
+    row=""
+    for window in "2000 6000" "12000 16000"; do
+      read -r s1 s2 <<<"$window"
+      a=$(count "$kind" "$s1" "$mode")
+      b=$(count "$kind" "$s2" "$mode")
+      row="$row | $(( (b - a) / (s2 - s1) ))"
+    done
     case $mode in
-      sampled) label="simulate, sampled 1 kHz, noise, delay, limits, lag (recorded every step)" ;;
-      sampled_metrics) label="sampled 1 kHz, noise, delay, limits, lag (one sample, metrics only)" ;;
+      sampled) label="simulate, 1 kHz, noise, delay, limits, lag (recorded every step)" ;;
+      sampled_metrics) label="1 kHz, noise, delay, limits, lag (metrics only, one Monte-Carlo sample)" ;;
     esac
-    echo "| $kind | $label | $(( (b - a) / (n2 - n1) )) |"
+    echo "| $kind | $label$row |"
   done
 done

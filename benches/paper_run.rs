@@ -3,8 +3,10 @@
 //! one trajectory recorded at every step, as `ppr_rs.simulate` does; `sampled`: the same through
 //! the sampled-data loop at 1 kHz with sensor noise, a one-period delay, input limits and an
 //! actuator lag, its command and measurement recorded too; `sampled_metrics`: that loop with
-//! metrics only, as one Monte-Carlo sample runs it). Prints the metrics so the work cannot be
-//! optimised away. Used by `benches/callgrind.sh`.
+//! metrics only, as one Monte-Carlo sample runs it; a `_qnoise` or `_quiet` suffix (before
+//! `_metrics`) keeps the noise on the positions only, or none). Prints the metrics so the work cannot be
+//! optimised away. Used by `benches/callgrind.sh`. A fourth argument `reps` repeats the run and
+//! prints the median wall time per RK4 step (per trajectory) to stderr.
 
 use std::f64::consts::FRAC_PI_4;
 
@@ -21,6 +23,31 @@ fn main() {
     let kind = args.get(1).map(String::as_str).unwrap_or("pbc");
     let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(40_000);
     let mode = args.get(3).map(String::as_str).unwrap_or("scalar");
+    let reps: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let mut times: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            once(kind, steps, mode);
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    if reps > 1 {
+        times.sort_by(f64::total_cmp);
+        let per = if matches!(mode, "scalar" | "lanes") {
+            4.0
+        } else {
+            1.0
+        };
+        let ns = |t: f64| t / (per * steps as f64) * 1e9;
+        eprintln!(
+            "{kind} {mode}: {:.0} ns per RK4 step (median of {reps}), min {:.0}",
+            ns(times[reps / 2]),
+            ns(times[0])
+        );
+    }
+}
+
+fn once(kind: &str, steps: u64, mode: &str) {
     let kernel = if mode == "lanes" {
         Kernel::Lanes
     } else {
@@ -36,8 +63,15 @@ fn main() {
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
-    if mode == "sampled" || mode == "sampled_metrics" {
-        sampled(kind, mode == "sampled", traj, &opts);
+    if let Some(rest) = mode.strip_prefix("sampled") {
+        let noise = if rest.starts_with("_quiet") {
+            0
+        } else if rest.starts_with("_qnoise") {
+            4
+        } else {
+            8
+        };
+        sampled(kind, !rest.ends_with("_metrics"), noise, traj, &opts);
         return;
     }
     if mode == "record" {
@@ -78,13 +112,20 @@ fn main() {
 
 /// The sampled-data loop at 1 kHz with noise on every channel, a one-period delay, limits and a
 /// 20 ms lag; `record`: every step kept with its command and measurement.
-fn sampled(kind: &str, record: bool, traj: _core::trajectory::Trajectory, opts: &Options) {
+fn sampled(
+    kind: &str,
+    record: bool,
+    channels: usize,
+    traj: _core::trajectory::Trajectory,
+    opts: &Options,
+) {
     let p = Params::default();
     let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
     let none = Disturbance::none();
     let mut hw = [0.0; HARDWARE_LEN];
     hw[..4].copy_from_slice(&[1e-3, 1e-3, 2e-3, 2e-3]);
     hw[4..8].copy_from_slice(&[1e-2, 1e-2, 2e-2, 2e-2]);
+    hw[channels..8].fill(0.0);
     hw[8..12].copy_from_slice(&[1e-4, 1e-4, 1e-3, 1e-3]);
     hw[13..16].copy_from_slice(&[5.0, 5.0, 2.0]);
     hw[16] = 0.02;
@@ -95,7 +136,12 @@ fn sampled(kind: &str, record: bool, traj: _core::trajectory::Trajectory, opts: 
             if record {
                 let mut rec = IoRecorder::new(opts, 1, $ext).expect("recorder");
                 run_sampled(&ctl, &p, &none, &x0, opts, &smp, 0, &mut rec).expect("run");
-                println!("{} {}", rec.rec.q[rec.rec.q.len() - 1], rec.u_cmd[rec.u_cmd.len() - 1]);
+                let (u_cmd, _, _) = rec.take_io();
+                println!(
+                    "{} {}",
+                    rec.rec.q[rec.rec.q.len() - 1],
+                    u_cmd[u_cmd.len() - 1]
+                );
             } else {
                 let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
                 let out = run_sampled(&ctl, &p, &none, &x0, opts, &smp, 0, &mut acc).expect("run");

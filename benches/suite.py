@@ -61,6 +61,7 @@ import numpy.typing as npt
 
 import peers_numba
 import ppr_rs
+import suite_modes
 from ppr_rs import plan, reference
 from ppr_rs.sim import core_controller
 
@@ -820,6 +821,9 @@ def run(cfg: Config) -> Report:
         batch[kind] = batch_section(kind, cfg, rep, jax_mod)
     rep.data["batch"] = batch
 
+    modes = suite_modes.modes_section(cfg, rep, make_controller, interleaved, fmt_int)
+    rep.data["modes"] = modes
+
     rep.add("## Compile times (excluded from the timings)", "")
     rows = []
     for kind in ("pbc", "flatness"):
@@ -829,7 +833,7 @@ def run(cfg: Config) -> Report:
             rows.append([kind, "JAX jit(vmap) lower + compile", str(n), f"{sec:.2f}"])
     rep.table(["controller", "peer", "batch size", "seconds"], rows, "llrr")
 
-    targets_section(cfg, rep, single, batch)
+    targets_section(cfg, rep, single, batch, modes)
 
     rep.add("## Agreement", "")
     bad = [c for c in rep.checks if not c.ok]
@@ -850,7 +854,11 @@ def run(cfg: Config) -> Report:
 
 
 def targets_section(
-    cfg: Config, rep: Report, single: dict[str, Any], batch: dict[str, Any]
+    cfg: Config,
+    rep: Report,
+    single: dict[str, Any],
+    batch: dict[str, Any],
+    modes: dict[str, Any] | None = None,
 ) -> None:
     """The project's performance targets, reported (never asserted)."""
     rep.add("## Targets (reported, not asserted)", "")
@@ -900,6 +908,17 @@ def targets_section(
             f"n = {n}, {cfg.threads} threads / {cfg.threads}",
         )
         add(f"{cfg.threads} threads vs 1", kind, pt["ppr1"] / pt["ppr2"], 1.8, f"n = {n}")
+        if modes is not None:
+            ns = modes[kind]["ns_per_step"]
+            for call in ("simulate", "monte_carlo"):
+                for rate in suite_modes.RATES:
+                    add(
+                        "sampled-data (hw) at least as fast per RK4 step as continuous",
+                        kind,
+                        ns[f"{call}, continuous"] / ns[f"{call}, {rate:g} Hz hw"],
+                        1.0,
+                        f"{call}, {rate:g} Hz: continuous time / sampled time",
+                    )
     rep.table(["target", "controller", "measured", "goal", "status", "how"], rows, "llrrll")
     if cfg.mode == "smoke":
         rep.add("Smoke mode: horizons and batches too small for the targets to mean anything.", "")

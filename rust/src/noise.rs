@@ -26,29 +26,67 @@ fn mulhilo(a: u64, b: u64) -> (u64, u64) {
     ((p >> 64) as u64, p as u64)
 }
 
+/// One Philox round on `c` with the round key `k`.
+#[inline(always)]
+fn round(c: [u64; 4], k: [u64; 2]) -> [u64; 4] {
+    let (hi0, lo0) = mulhilo(M0, c[0]);
+    let (hi1, lo1) = mulhilo(M1, c[2]);
+    [hi1 ^ c[1] ^ k[0], lo1, hi0 ^ c[3] ^ k[1], lo0]
+}
+
+/// The key of round `i + 1` from that of round `i` (the Weyl sequence).
+#[inline(always)]
+fn bump(k: [u64; 2]) -> [u64; 2] {
+    [k[0].wrapping_add(W0), k[1].wrapping_add(W1)]
+}
+
 /// One Philox4x64-10 block: four 64-bit outputs for `counter` under `key`.
-#[inline]
+#[inline(always)]
 pub fn philox4x64_10(counter: [u64; 4], key: [u64; 2]) -> [u64; 4] {
-    let mut c = counter;
+    let mut c = round(counter, key);
     let mut k = key;
-    for round in 0..10 {
-        if round > 0 {
-            k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
-        }
-        let (hi0, lo0) = mulhilo(M0, c[0]);
-        let (hi1, lo1) = mulhilo(M1, c[2]);
-        c = [hi1 ^ c[1] ^ k[0], lo1, hi0 ^ c[3] ^ k[1], lo0];
+    for _ in 1..10 {
+        k = bump(k);
+        c = round(c, k);
     }
     c
+}
+
+/// Two Philox4x64-10 blocks under one key, round by round side by side: the two chains of
+/// multiplications are independent, so the core overlaps them (the same bits as two calls of
+/// [`philox4x64_10`]).
+#[inline(always)]
+fn philox_two(a: [u64; 4], b: [u64; 4], key: [u64; 2]) -> ([u64; 4], [u64; 4]) {
+    let (mut a, mut b) = (round(a, key), round(b, key));
+    let mut k = key;
+    for _ in 1..10 {
+        k = bump(k);
+        a = round(a, k);
+        b = round(b, k);
+    }
+    (a, b)
 }
 
 /// The eight raw 64-bit words behind the normals of `(seed, sample, period)`.
 #[inline]
 pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
-    let key = [seed, sample];
-    let a = philox4x64_10([1, period, SENSOR_STREAM, 0], key);
-    let b = philox4x64_10([2, period, SENSOR_STREAM, 0], key);
-    [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]]
+    words_of(seed, sample, period, ALL_PAIRS)
+}
+
+/// Box–Muller on one pair of words (see [`normals`]).
+#[inline(always)]
+fn box_muller(w0: u64, w1: u64) -> (f64, f64) {
+    // 2^-53.
+    const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
+    // Both integers are below 2^53 + 1 and so fit an i64 exactly: the signed conversion (one
+    // instruction) gives the same double as the unsigned one.
+    let u1 = (((w0 >> 11) + 1) as i64) as f64 * SCALE;
+    let u2 = ((w1 >> 11) as i64) as f64 * SCALE;
+    // `ln` is a pure intrinsic that the optimiser may hoist out of a caller's `if`: the opaque
+    // copy keeps a pair that is not drawn from costing its logarithm anyway.
+    let r = (-2.0 * std::hint::black_box(u1).ln()).sqrt();
+    let a = std::f64::consts::TAU * u2;
+    (r * a.cos(), r * a.sin())
 }
 
 /// Eight independent standard normals for `(seed, sample, period)`, channel `j` at index `j`.
@@ -56,17 +94,59 @@ pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
 /// Pairs of words `(w[2i], w[2i+1])` become `u1 = ((w >> 11) + 1) 2^-53` in (0, 1] and
 /// `u2 = (w >> 11) 2^-53` in [0, 1), then `r = sqrt(-2 ln u1)`, `z[2i] = r cos(2 pi u2)`,
 /// `z[2i+1] = r sin(2 pi u2)` (Box–Muller), in exactly this order of IEEE operations.
+#[inline]
 pub fn normals(seed: u64, sample: u64, period: u64) -> [f64; CHANNELS] {
-    const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0; // 2^-53
-    let w = raw_words(seed, sample, period);
+    normals_of(seed, sample, period, ALL_PAIRS)
+}
+
+/// Every pair of channels (see [`normals_of`]).
+pub const ALL_PAIRS: u8 = 0b1111;
+
+/// The pairs of channels `(2i, 2i+1)` that [`normals_of`] must compute for standard deviations
+/// `sigma` (channel order of [`normals`]): bit `i` is set when either channel's is non-zero.
+pub fn pairs_needed(sigma: &[f64; CHANNELS]) -> u8 {
+    (0..CHANNELS / 2)
+        .filter(|&i| sigma[2 * i] != 0.0 || sigma[2 * i + 1] != 0.0)
+        .fold(0, |m, i| m | 1 << i)
+}
+
+/// The raw words of [`raw_words`] that the pairs of channels set in `pairs` use (bit `i`:
+/// words `2i` and `2i + 1`), the others 0: the second Philox block is generated only when pair
+/// 2 or 3 is asked for, the first only for pair 0 or 1.
+#[inline(always)]
+pub fn words_of(seed: u64, sample: u64, period: u64, pairs: u8) -> [u64; CHANNELS] {
+    let key = [seed, sample];
+    let ca = [1, period, SENSOR_STREAM, 0];
+    let cb = [2, period, SENSOR_STREAM, 0];
+    if pairs & 0b1100 == 0 {
+        let a = philox4x64_10(ca, key);
+        [a[0], a[1], a[2], a[3], 0, 0, 0, 0]
+    } else if pairs & 0b0011 == 0 {
+        let b = philox4x64_10(cb, key);
+        [0, 0, 0, 0, b[0], b[1], b[2], b[3]]
+    } else {
+        let (a, b) = philox_two(ca, cb, key);
+        [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]]
+    }
+}
+
+/// The normals of pair `i` (channels `2i` and `2i + 1`) into `z`, from the words `w` of
+/// [`raw_words`] (or [`words_of`] with pair `i` asked for).
+#[inline(always)]
+pub fn draw_pair(w: &[u64; CHANNELS], i: usize, z: &mut [f64; CHANNELS]) {
+    (z[2 * i], z[2 * i + 1]) = box_muller(w[2 * i], w[2 * i + 1]);
+}
+
+/// [`normals`] for the pairs of channels whose bit is set in `pairs` (bit `i`: channels `2i`
+/// and `2i + 1`), bitwise the same values there; the other channels are 0.
+#[inline(always)]
+pub fn normals_of(seed: u64, sample: u64, period: u64, pairs: u8) -> [f64; CHANNELS] {
+    let w = words_of(seed, sample, period, pairs);
     let mut z = [0.0; CHANNELS];
     for i in 0..CHANNELS / 2 {
-        let u1 = ((w[2 * i] >> 11) + 1) as f64 * SCALE;
-        let u2 = (w[2 * i + 1] >> 11) as f64 * SCALE;
-        let r = (-2.0 * u1.ln()).sqrt();
-        let a = std::f64::consts::TAU * u2;
-        z[2 * i] = r * a.cos();
-        z[2 * i + 1] = r * a.sin();
+        if pairs & (1 << i) != 0 {
+            draw_pair(&w, i, &mut z);
+        }
     }
     z
 }
@@ -129,6 +209,105 @@ mod tests {
         .map(|z: &f64| z.to_bits())
         .collect();
         assert_eq!(bits, want);
+    }
+
+    #[test]
+    fn partial_pairs_are_the_full_stream_there() {
+        for (seed, sample, period) in [(7, 3, 11), (0, 0, 0), (u64::MAX, 5, 1 << 40)] {
+            let full = normals(seed, sample, period);
+            assert_eq!(
+                raw_words(seed, sample, period)[..4],
+                philox4x64_10([1, period, SENSOR_STREAM, 0], [seed, sample])
+            );
+            assert_eq!(
+                raw_words(seed, sample, period)[4..],
+                philox4x64_10([2, period, SENSOR_STREAM, 0], [seed, sample])
+            );
+            for pairs in 0..=ALL_PAIRS {
+                let part = normals_of(seed, sample, period, pairs);
+                for j in 0..CHANNELS {
+                    let want = if pairs & (1 << (j / 2)) != 0 {
+                        full[j]
+                    } else {
+                        0.0
+                    };
+                    assert_eq!(
+                        part[j].to_bits(),
+                        want.to_bits(),
+                        "pairs {pairs:04b} channel {j}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The generator as first written: one block at a time, a loop over the rounds with the
+    /// key bumped inside it, unsigned conversions.
+    fn normals_plain(seed: u64, sample: u64, period: u64) -> [f64; CHANNELS] {
+        let block = |counter: [u64; 4]| {
+            let (mut c, mut k) = (counter, [seed, sample]);
+            for round in 0..10 {
+                if round > 0 {
+                    k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
+                }
+                let (hi0, lo0) = mulhilo(M0, c[0]);
+                let (hi1, lo1) = mulhilo(M1, c[2]);
+                c = [hi1 ^ c[1] ^ k[0], lo1, hi0 ^ c[3] ^ k[1], lo0];
+            }
+            c
+        };
+        let a = block([1, period, SENSOR_STREAM, 0]);
+        let b = block([2, period, SENSOR_STREAM, 0]);
+        let w = [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]];
+        let mut z = [0.0; CHANNELS];
+        for i in 0..CHANNELS / 2 {
+            let u1 = ((w[2 * i] >> 11) + 1) as f64 * (1.0 / 9_007_199_254_740_992.0);
+            let u2 = (w[2 * i + 1] >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0);
+            let r = (-2.0 * u1.ln()).sqrt();
+            let a = std::f64::consts::TAU * u2;
+            z[2 * i] = r * a.cos();
+            z[2 * i + 1] = r * a.sin();
+        }
+        z
+    }
+
+    #[test]
+    fn the_fast_generator_is_bitwise_the_plain_one() {
+        let bits = |z: [f64; CHANNELS]| z.map(f64::to_bits);
+        for (seed, sample) in [(0, 0), (7, 3), (u64::MAX, u64::MAX), (1 << 63, 12345)] {
+            for period in (0..20_000).chain([u64::MAX - 1, u64::MAX]) {
+                let want = bits(normals_plain(seed, sample, period));
+                assert_eq!(
+                    bits(normals(seed, sample, period)),
+                    want,
+                    "{seed} {sample} {period}"
+                );
+            }
+        }
+        // The extremes of the uniform variates: u1 = 2^-53 and 1, u2 = 0 and 1 - 2^-53.
+        for w in [0u64, u64::MAX, 1 << 11, (1 << 11) - 1] {
+            let (z0, z1) = box_muller(w, w);
+            let u1 = ((w >> 11) + 1) as f64 * (1.0 / 9_007_199_254_740_992.0);
+            let u2 = (w >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0);
+            let r = (-2.0 * u1.ln()).sqrt();
+            let a = std::f64::consts::TAU * u2;
+            assert_eq!(z0.to_bits(), (r * a.cos()).to_bits());
+            assert_eq!(z1.to_bits(), (r * a.sin()).to_bits());
+        }
+    }
+
+    #[test]
+    fn pairs_follow_the_non_zero_deviations() {
+        assert_eq!(pairs_needed(&[0.0; CHANNELS]), 0);
+        assert_eq!(pairs_needed(&[1.0; CHANNELS]), ALL_PAIRS);
+        assert_eq!(
+            pairs_needed(&[0.0, 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0]),
+            0b1001
+        );
+        assert_eq!(
+            pairs_needed(&[0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
+            0b0110
+        );
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! the plant integrated by RK4 at `dt` between switches (which fall on the grid, so the hold is
 //! integrated exactly). Semantics: `docs/sampled_data.md`.
 
-use nalgebra::{SVector, Vector3, Vector4};
+use nalgebra::{Vector3, Vector4};
 
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
@@ -130,10 +130,100 @@ impl Sampling {
     fn noisy(&self) -> bool {
         self.noise_q.iter().chain(&self.noise_qd).any(|v| *v != 0.0)
     }
+
+    /// The noise standard deviations in the channel order of [`noise::normals`].
+    fn sigma(&self) -> [f64; noise::CHANNELS] {
+        let (q, qd) = (self.noise_q, self.noise_qd);
+        [q[0], q[1], q[2], q[3], qd[0], qd[1], qd[2], qd[3]]
+    }
 }
 
-/// Plant state of the sampled loop: `[q, qd, u_a]` (u_a: the lagged inputs, zero without lag).
-type PlantState = SVector<f64, 11>;
+/// The sensor noise of one period, drawing only the normals that a non-zero standard deviation
+/// uses.
+///
+/// A channel of zero deviation would add `0 * w`, a zero whose sign is that of `w`: it leaves
+/// every value unchanged except a zero (`-0 + 0 = +0`). So the normals of a skipped pair are
+/// drawn after all, in full, in the rare period where one of its channels reads exactly zero
+/// ([`NoiseAdder::needs_all`]): the sums are bitwise those of adding all eight terms.
+#[derive(Clone, Copy, Debug)]
+struct NoiseAdder {
+    sigma: [f64; noise::CHANNELS],
+    pairs: u8,
+    seed: u64,
+    sample: u64,
+}
+
+impl NoiseAdder {
+    /// The noise of `smp` for the stream of sample `sample`.
+    fn new(smp: &Sampling, sample: u64) -> Self {
+        let sigma = smp.sigma();
+        NoiseAdder {
+            sigma,
+            pairs: noise::pairs_needed(&sigma),
+            seed: smp.seed,
+            sample,
+        }
+    }
+
+    /// The normals of period `j`: those of the pairs drawn, or all of them.
+    #[inline(always)]
+    fn normals(&self, j: u64, all: bool) -> [f64; noise::CHANNELS] {
+        let pairs = if all { noise::ALL_PAIRS } else { self.pairs };
+        noise::normals_of(self.seed, self.sample, j, pairs)
+    }
+
+    /// Whether pair `i` is drawn.
+    #[inline(always)]
+    fn draws(&self, i: usize) -> bool {
+        self.pairs & (1 << i) != 0
+    }
+
+    /// Whether the measurement `v = [q, qd]` has a zero on a channel whose pair is not drawn.
+    #[inline(always)]
+    fn needs_all(&self, v: &[f64; noise::CHANNELS]) -> bool {
+        (0..noise::CHANNELS).any(|i| !self.draws(i / 2) && v[i] == 0.0)
+    }
+
+    /// `v += sigma w`, channel by channel.
+    #[inline(always)]
+    fn add(&self, w: &[f64; noise::CHANNELS], v: &mut [f64; noise::CHANNELS]) {
+        for i in 0..noise::CHANNELS {
+            v[i] += self.sigma[i] * w[i];
+        }
+    }
+}
+
+/// The normals of the next sampling instant, drawn during the step before it, a pair after
+/// each RK4 stage: the generator does not depend on the state, so the core overlaps it with
+/// the stages' chain of dependent operations instead of running it on that chain.
+struct NoiseAhead {
+    words: [u64; noise::CHANNELS],
+    z: [f64; noise::CHANNELS],
+    active: bool,
+}
+
+impl NoiseAhead {
+    /// Start the draw for `period` (a no-op unless `active`).
+    #[inline(always)]
+    fn start(noise: &NoiseAdder, active: bool, period: u64, z: [f64; noise::CHANNELS]) -> Self {
+        let words = if active {
+            noise::words_of(noise.seed, noise.sample, period, noise.pairs)
+        } else {
+            [0; noise::CHANNELS]
+        };
+        // Without a draw the normals stay those of the period in force.
+        let z = if active { [0.0; noise::CHANNELS] } else { z };
+        NoiseAhead { words, z, active }
+    }
+
+    /// Draw pair `i` if it is used.
+    #[inline(always)]
+    fn pair(&mut self, noise: &NoiseAdder, i: usize) {
+        if self.active && noise.draws(i) {
+            noise::draw_pair(&self.words, i, &mut self.z);
+        }
+    }
+}
 
 /// What one sampling instant produced: the command and what it was computed from.
 #[derive(Clone, Copy, Debug)]
@@ -144,7 +234,7 @@ struct Command {
     ext: Vector4<f64>,
 }
 
-/// A fixed-size ring of commands in flight (the delay line).
+/// A fixed-size ring of commands in flight (the delay line): `delay` slots, none without delay.
 struct DelayLine {
     buf: Vec<Command>,
     head: usize,
@@ -154,9 +244,9 @@ struct DelayLine {
 impl DelayLine {
     fn new(delay: usize, fill: Command) -> Result<Self> {
         let mut buf = Vec::new();
-        buf.try_reserve_exact(delay + 1)
+        buf.try_reserve_exact(delay)
             .map_err(|_| Error::invalid("control_delay", "cannot allocate the delay line"))?;
-        buf.resize(delay + 1, fill);
+        buf.resize(delay, fill);
         Ok(DelayLine {
             buf,
             head: 0,
@@ -164,41 +254,59 @@ impl DelayLine {
         })
     }
 
-    /// Push the newest command; returns the one that now comes into force, if any.
+    /// Push the newest command; returns the one that now comes into force, if any: the
+    /// command pushed `delay` pushes earlier (`delay` is the one the line was made with).
+    #[inline(always)]
     fn push(&mut self, c: Command, delay: usize) -> Option<Command> {
-        let cap = self.buf.len();
-        self.buf[(self.head + self.len) % cap] = c;
-        self.len += 1;
-        if self.len > delay {
-            let out = self.buf[self.head];
-            self.head = (self.head + 1) % cap;
-            self.len -= 1;
-            Some(out)
-        } else {
+        debug_assert_eq!(delay, self.buf.len());
+        if self.len < delay {
+            let mut tail = self.head + self.len;
+            if tail >= delay {
+                tail -= delay;
+            }
+            self.buf[tail] = c;
+            self.len += 1;
             None
+        } else if delay == 0 {
+            Some(c)
+        } else {
+            // Full: the oldest leaves from the head and the newest takes its slot.
+            let out = std::mem::replace(&mut self.buf[self.head], c);
+            self.head += 1;
+            if self.head == delay {
+                self.head = 0;
+            }
+            Some(out)
         }
     }
 }
 
-/// Receives, besides the grid points, the command in force and its measurement there.
+/// Receives, besides the grid points, the command in force and its measurement.
 pub trait SampledObserver<S: LoopState>: Observer<S> {
-    /// Called before [`Observer::observe`] at every grid point.
+    /// Called when a command comes into force (at the first grid point, and then where the
+    /// delay line releases one: at most once per control period), before [`Observer::observe`]
+    /// at that grid point: the values hold at every grid point until the next call.
     fn observe_io(&mut self, u_cmd: &[f64; 3], q_meas: &[f64; 4], qd_meas: &[f64; 4]);
 }
 
+/// The command in force and the measurement it was computed from.
+type Io = ([f64; 3], [f64; 4], [f64; 4]);
+
 /// Records every `every`-th grid point like [`Recorder`], plus the command in force and its
 /// measurement there.
+///
+/// The command changes at most once per control period, so its rows are written a period at
+/// a time, when the next command comes into force, straight into the output arrays
+/// ([`IoRecorder::take_io`] writes the last ones): nothing is copied at the steps between.
 #[derive(Debug)]
 pub struct IoRecorder {
     /// The state, input and reference records.
     pub rec: Recorder,
-    /// Command in force, row-major (n, 3).
-    pub u_cmd: Vec<f64>,
-    /// Measured q the command was computed from, row-major (n, 4).
-    pub q_meas: Vec<f64>,
-    /// Measured rates the command was computed from, row-major (n, 4).
-    pub qd_meas: Vec<f64>,
-    pending: ([f64; 3], [f64; 4], [f64; 4]),
+    u_cmd: Vec<f64>,
+    q_meas: Vec<f64>,
+    qd_meas: Vec<f64>,
+    /// The command in force since the last call of `observe_io`.
+    io: Io,
 }
 
 impl IoRecorder {
@@ -213,8 +321,30 @@ impl IoRecorder {
             u_cmd: try_vec("u_cmd", 3 * n)?,
             q_meas: try_vec("q_meas", 4 * n)?,
             qd_meas: try_vec("qdot_meas", 4 * n)?,
-            pending: ([0.0; 3], [0.0; 4], [0.0; 4]),
+            io: ([0.0; 3], [0.0; 4], [0.0; 4]),
         })
+    }
+
+    /// Give the rows recorded since the last change the command in force there.
+    #[inline]
+    fn fill(&mut self) {
+        let (u, q, qd) = self.io;
+        for _ in self.u_cmd.len() / 3..self.rec.len() {
+            self.u_cmd.extend_from_slice(&u);
+            self.q_meas.extend_from_slice(&q);
+            self.qd_meas.extend_from_slice(&qd);
+        }
+    }
+
+    /// The commands in force and their measurements at the recorded points, row-major
+    /// `(n, 3)`, `(n, 4)` and `(n, 4)` with `n = rec.len()`: `(u_cmd, q_meas, qdot_meas)`.
+    pub fn take_io(&mut self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        self.fill();
+        (
+            std::mem::take(&mut self.u_cmd),
+            std::mem::take(&mut self.q_meas),
+            std::mem::take(&mut self.qd_meas),
+        )
     }
 }
 
@@ -228,21 +358,15 @@ fn try_vec(field: &'static str, n: usize) -> Result<Vec<f64>> {
 impl<S: LoopState> Observer<S> for IoRecorder {
     #[inline]
     fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval) {
-        let before = self.rec.len();
         self.rec.observe(k, t, z, ev);
-        if self.rec.len() > before {
-            let (u, q, qd) = &self.pending;
-            self.u_cmd.extend_from_slice(u);
-            self.q_meas.extend_from_slice(q);
-            self.qd_meas.extend_from_slice(qd);
-        }
     }
 }
 
 impl<S: LoopState> SampledObserver<S> for IoRecorder {
     #[inline]
     fn observe_io(&mut self, u_cmd: &[f64; 3], q_meas: &[f64; 4], qd_meas: &[f64; 4]) {
-        self.pending = (*u_cmd, *q_meas, *qd_meas);
+        self.fill();
+        self.io = (*u_cmd, *q_meas, *qd_meas);
     }
 }
 
@@ -256,22 +380,18 @@ fn clip(u: &[f64; 3], limit: &[f64; 3]) -> [f64; 3] {
     std::array::from_fn(|i| u[i].clamp(-limit[i], limit[i]))
 }
 
-/// Plant derivative with the held (clipped) command `target`.
+/// Plant derivative `(qd, qdd)` of `x = [q, qd]` with the input `u` (the held command, or the
+/// lagged input), the disturbance added.
 #[inline(always)]
 fn plant_deriv(
     plant: &Consts<f64>,
     dist: &Disturbance,
     t: f64,
-    z: &PlantState,
-    target: &[f64; 3],
-    inv_tau: Option<f64>,
-) -> PlantState {
-    let q = [z[0], z[1], z[2], z[3]];
-    let qd = [z[4], z[5], z[6], z[7]];
-    let mut u = match inv_tau {
-        Some(_) => [z[8], z[9], z[10]],
-        None => *target,
-    };
+    x: &[f64; 8],
+    mut u: [f64; 3],
+) -> [f64; 8] {
+    let q = [x[0], x[1], x[2], x[3]];
+    let qd = [x[4], x[5], x[6], x[7]];
     if dist.is_active() {
         let d = dist.eval(t);
         for i in 0..3 {
@@ -280,17 +400,33 @@ fn plant_deriv(
     }
     let (s, c) = sin_cos(q[3]);
     let qdd = plant.accel(&q, &qd, &u, s, c);
-    let mut out = PlantState::zeros();
-    for i in 0..4 {
-        out[i] = qd[i];
-        out[4 + i] = qdd[i];
-    }
-    if let Some(k) = inv_tau {
-        for i in 0..3 {
-            out[8 + i] = (target[i] - z[8 + i]) * k;
-        }
-    }
-    out
+    [qd[0], qd[1], qd[2], qd[3], qdd[0], qdd[1], qdd[2], qdd[3]]
+}
+
+/// The lag's derivative `(target - u_a) / tau`, with `k = 1 / tau`.
+#[inline(always)]
+fn lag_deriv(target: &[f64; 3], ua: &[f64; 3], k: f64) -> [f64; 3] {
+    std::array::from_fn(|i| (target[i] - ua[i]) * k)
+}
+
+/// `z + d * a`, entry by entry.
+#[inline(always)]
+fn stage<const N: usize>(z: &[f64; N], d: &[f64; N], a: f64) -> [f64; N] {
+    std::array::from_fn(|i| z[i] + d[i] * a)
+}
+
+/// RK4's combination `z + (k1 + (k2 + k3) 2 + k4) h6`, entry by entry.
+#[inline(always)]
+fn combine<const N: usize>(z: &[f64; N], k: [&[f64; N]; 4], h6: f64) -> [f64; N] {
+    std::array::from_fn(|i| z[i] + (k[0][i] + (k[1][i] + k[2][i]) * 2.0 + k[3][i]) * h6)
+}
+
+/// Every entry of magnitude at most `bound` (NaN and infinities fail whatever the bound), one
+/// comparison per entry and no early exit.
+#[inline(always)]
+fn within<const N: usize>(z: &[f64; N], bound: f64) -> bool {
+    let bound = bound.min(f64::MAX);
+    z.iter().fold(true, |ok, v| ok & (v.abs() <= bound))
 }
 
 /// Integrate the sampled-data loop from `x0`, feeding every grid point to `obs`.
@@ -315,20 +451,41 @@ pub fn run_sampled<C: Controller, O: SampledObserver<C::State>>(
 ) -> Result<Outcome> {
     #[cfg(target_arch = "x86_64")]
     {
-        if crate::real::has_avx2_fma() {
-            // SAFETY: both features were just detected on this CPU.
+        if crate::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
+            // SAFETY: the three features were just detected on this CPU.
             return unsafe { run_sampled_avx2(ctrl, plant, dist, x0, opts, smp, sample, obs) };
         }
     }
-    run_sampled_impl(ctrl, plant, dist, x0, opts, smp, sample, obs)
+    run_sampled_any(ctrl, plant, dist, x0, opts, smp, sample, obs)
 }
 
-/// [`run_sampled_impl`] compiled for AVX2.
+/// [`run_sampled_impl`] with or without the actuator lag's states.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn run_sampled_any<C: Controller, O: SampledObserver<C::State>>(
+    ctrl: &C,
+    plant: &Params,
+    dist: &Disturbance,
+    x0: &[f64; 8],
+    opts: &Options,
+    smp: &Sampling,
+    sample: u64,
+    obs: &mut O,
+) -> Result<Outcome> {
+    if smp.tau > 0.0 {
+        run_sampled_impl::<C, O, true>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+    } else {
+        run_sampled_impl::<C, O, false>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+    }
+}
+
+/// [`run_sampled_impl`] compiled for AVX2 (and BMI2, whose flag-free 64-bit multiply serves the
+/// noise generator).
 ///
 /// # Safety
-/// The CPU must support AVX2 and FMA.
+/// The CPU must support AVX2, FMA and BMI2.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2,fma,bmi2")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn run_sampled_avx2<C: Controller, O: SampledObserver<C::State>>(
     ctrl: &C,
@@ -340,12 +497,12 @@ unsafe fn run_sampled_avx2<C: Controller, O: SampledObserver<C::State>>(
     sample: u64,
     obs: &mut O,
 ) -> Result<Outcome> {
-    run_sampled_impl(ctrl, plant, dist, x0, opts, smp, sample, obs)
+    run_sampled_any(ctrl, plant, dist, x0, opts, smp, sample, obs)
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
+fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,
@@ -359,14 +516,14 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
     let plant = &Consts::new(plant);
     let n_per = smp.steps_per_period;
     let period = n_per as f64 * h;
-    let lag = smp.tau > 0.0;
-    let inv_tau = if lag { Some(1.0 / smp.tau) } else { None };
+    // LAG is `smp.tau > 0`: the plant then receives the lagged input `ua`.
+    let inv_tau = 1.0 / smp.tau;
     let noisy = smp.noisy();
 
-    let mut z = PlantState::zeros();
-    z.fixed_rows_mut::<8>(0).copy_from_slice(x0);
-    let z_ctrl0 = ctrl.initial(x0);
-    let mut ext = z_ctrl0.ext();
+    // Plant state [q, qd] and the lagged inputs (zero, and not integrated, without a lag).
+    let mut x = *x0;
+    let mut ua = [0.0; 3];
+    let mut ext = ctrl.initial(x0).ext();
     let first = Command {
         u: [0.0; 3],
         q_meas: [x0[0], x0[1], x0[2], x0[3]],
@@ -375,25 +532,38 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
     };
     let mut line = DelayLine::new(smp.delay, first)?;
     let mut in_force = first;
+    let mut in_force_finite = true;
     let mut target = [0.0; 3];
     let mut q_prev: Option<[f64; 4]> = None;
+    let noise = NoiseAdder::new(smp, sample);
+    // The normals of the coming sampling instant (period 0's drawn here, the others during
+    // the step before theirs).
+    let mut w = if noisy {
+        noise.normals(0, false)
+    } else {
+        [0.0; noise::CHANNELS]
+    };
+    // Grid point k is in period j, at step `phase` of it.
+    let (mut j, mut phase) = (0u64, 0u64);
+    obs.observe_io(&in_force.u, &in_force.q_meas, &in_force.qd_meas);
 
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Ok(Outcome::Cancelled { step: k });
         }
         let t = k as f64 * h;
-        if k % n_per == 0 {
-            let j = k / n_per;
-            let mut qm = [z[0], z[1], z[2], z[3]];
-            let mut qdm = [z[4], z[5], z[6], z[7]];
+        // One reference per grid point serves the law (at a sampling instant) and q_ref.
+        let r = ctrl.reference(t);
+        if phase == 0 {
+            let mut m = x;
             if noisy {
-                let w = noise::normals(smp.seed, sample, j);
-                for i in 0..4 {
-                    qm[i] += smp.noise_q[i] * w[i];
-                    qdm[i] += smp.noise_qd[i] * w[4 + i];
+                if noise.needs_all(&m) {
+                    w = noise.normals(j, true);
                 }
+                noise.add(&w, &mut m);
             }
+            let mut qm = [m[0], m[1], m[2], m[3]];
+            let mut qdm = [m[4], m[5], m[6], m[7]];
             for (v, &r) in qm.iter_mut().zip(&smp.resolution_q) {
                 if r > 0.0 {
                     *v = r * (*v / r).round_ties_even();
@@ -411,7 +581,7 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
             zz[4..8].copy_from_slice(&qdm);
             zz[8..].copy_from_slice(ext.as_slice());
             let (s, c) = sin_cos(qm[3]);
-            let (u, ed) = ctrl.law(&ctrl.reference(t), &zz, s, c);
+            let (u, ed) = ctrl.law(&r, &zz, s, c);
             let cmd = Command {
                 u,
                 q_meas: qm,
@@ -428,49 +598,80 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>>(
             );
             if let Some(c) = line.push(cmd, smp.delay) {
                 in_force = c;
+                in_force_finite = in_force.u.iter().all(|v| v.is_finite());
                 target = clip(&in_force.u, &smp.limit);
+                obs.observe_io(&in_force.u, &in_force.q_meas, &in_force.qd_meas);
             }
         }
-        let applied = if lag { [z[8], z[9], z[10]] } else { target };
+        let applied = if LAG { ua } else { target };
         let ev = ControlEval {
             u: Vector3::from(applied),
             ext_dot: Vector4::zeros(),
-            q_ref: C::q_ref(&ctrl.reference(t)),
+            q_ref: C::q_ref(&r),
         };
         // The continuous loop's rule for a kept point, plus a finite command in force.
-        let q = [z[0], z[1], z[2], z[3]];
-        let finite =
-            point_ok(&q, &applied, &ev.q_ref.into()) && in_force.u.iter().all(|v| v.is_finite());
-        if !finite {
+        let q = [x[0], x[1], x[2], x[3]];
+        if !(point_ok(&q, &applied, &ev.q_ref.into()) && in_force_finite) {
             return Ok(Outcome::Diverged { step: k, t });
         }
         let zs = C::State::from_parts(
-            &z.fixed_rows::<4>(0).into_owned(),
-            &z.fixed_rows::<4>(4).into_owned(),
+            &Vector4::from(q),
+            &Vector4::new(x[4], x[5], x[6], x[7]),
             &in_force.ext,
         );
-        obs.observe_io(&in_force.u, &in_force.q_meas, &in_force.qd_meas);
         obs.observe(k, t, &zs, &ev);
         if k == opts.n_steps {
             break;
         }
         let half = 0.5 * h;
-        let f = |tt: f64, zz: &PlantState| plant_deriv(plant, dist, tt, zz, &target, inv_tau);
-        let k1 = f(t, &z);
-        let k2 = f(t + half, &(z + k1 * half));
-        let k3 = f(t + half, &(z + k2 * half));
-        let k4 = f((k + 1) as f64 * h, &(z + k3 * h));
-        let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-        if !next
-            .iter()
-            .all(|v| v.is_finite() && v.abs() <= opts.state_bound)
-        {
+        let (t_mid, t_next) = (t + half, (k + 1) as f64 * h);
+        let f = |tt: f64, xx: &[f64; 8], uu: &[f64; 3]| {
+            plant_deriv(plant, dist, tt, xx, if LAG { *uu } else { target })
+        };
+        let g = |uu: &[f64; 3]| lag_deriv(&target, uu, inv_tau);
+        // The next grid point is a sampling instant: draw its normals along the stages.
+        phase += 1;
+        let next_samples = phase == n_per;
+        let mut ahead = NoiseAhead::start(&noise, noisy && next_samples, j + 1, w);
+        let (x_next, ua_next) = if LAG {
+            let (k1, l1) = (f(t, &x, &ua), g(&ua));
+            ahead.pair(&noise, 0);
+            let (x2, u2) = (stage(&x, &k1, half), stage(&ua, &l1, half));
+            let (k2, l2) = (f(t_mid, &x2, &u2), g(&u2));
+            ahead.pair(&noise, 1);
+            let (x3, u3) = (stage(&x, &k2, half), stage(&ua, &l2, half));
+            let (k3, l3) = (f(t_mid, &x3, &u3), g(&u3));
+            ahead.pair(&noise, 2);
+            let (x4, u4) = (stage(&x, &k3, h), stage(&ua, &l3, h));
+            let (k4, l4) = (f(t_next, &x4, &u4), g(&u4));
+            ahead.pair(&noise, 3);
+            (
+                combine(&x, [&k1, &k2, &k3, &k4], h / 6.0),
+                combine(&ua, [&l1, &l2, &l3, &l4], h / 6.0),
+            )
+        } else {
+            let k1 = f(t, &x, &ua);
+            ahead.pair(&noise, 0);
+            let k2 = f(t_mid, &stage(&x, &k1, half), &ua);
+            ahead.pair(&noise, 1);
+            let k3 = f(t_mid, &stage(&x, &k2, half), &ua);
+            ahead.pair(&noise, 2);
+            let k4 = f(t_next, &stage(&x, &k3, h), &ua);
+            ahead.pair(&noise, 3);
+            (combine(&x, [&k1, &k2, &k3, &k4], h / 6.0), ua)
+        };
+        w = ahead.z;
+        if next_samples {
+            (j, phase) = (j + 1, 0);
+        }
+        if !(within(&x_next, opts.state_bound) && within(&ua_next, opts.state_bound)) {
             return Ok(Outcome::Diverged {
                 step: k + 1,
-                t: (k + 1) as f64 * h,
+                t: t_next,
             });
         }
-        z = next;
+        x = x_next;
+        ua = ua_next;
     }
     Ok(Outcome::Completed)
 }
@@ -560,6 +761,106 @@ mod tests {
         // About first order in the period.
         let r = d20 / d10;
         assert!((1.5..3.0).contains(&r), "ratio {r}");
+    }
+
+    /// Keeps the command in force at every grid point, as the recorder did before it wrote
+    /// them a period at a time.
+    struct PerStep {
+        io: Io,
+        rows: Vec<Io>,
+    }
+    impl<S: LoopState> Observer<S> for PerStep {
+        fn observe(&mut self, _k: u64, _t: f64, _z: &S, _ev: &ControlEval) {
+            self.rows.push(self.io);
+        }
+    }
+    impl<S: LoopState> SampledObserver<S> for PerStep {
+        fn observe_io(&mut self, u: &[f64; 3], q: &[f64; 4], qd: &[f64; 4]) {
+            self.io = (*u, *q, *qd);
+        }
+    }
+
+    #[test]
+    fn per_period_recording_is_the_per_step_recording() {
+        let p = Params::default();
+        let c = Flatness::new(p, plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+        let mut v = hw(0.4, 0.02);
+        v[..8].copy_from_slice(&[1e-3, 1e-3, 2e-3, 2e-3, 1e-2, 0.0, 2e-2, 0.0]);
+        v[8..12].copy_from_slice(&[1e-4; 4]);
+        let x0 = [0.45, 0.55, 0.7, 0.75, 0.0, 0.0, 0.0, 0.0];
+        for (n_steps, n_per, delay, every) in [(700, 10, 2, 1), (700, 10, 1, 3), (301, 1, 1, 7)] {
+            let opts = Options::new(1e-3, n_steps, 1e6).unwrap();
+            let smp = Sampling::from_slice(n_per, 1000.0 / n_per as f64, delay, &v, 4).unwrap();
+            let mut rec = IoRecorder::new(&opts, every, true).unwrap();
+            let none = Disturbance::none();
+            let out = run_sampled(&c, &p, &none, &x0, &opts, &smp, 2, &mut rec).unwrap();
+            assert_eq!(out, Outcome::Completed);
+            let mut all = PerStep {
+                io: ([f64::NAN; 3], [f64::NAN; 4], [f64::NAN; 4]),
+                rows: Vec::new(),
+            };
+            run_sampled(&c, &p, &none, &x0, &opts, &smp, 2, &mut all).unwrap();
+            let (u, q, qd) = rec.take_io();
+            let n = rec.rec.len();
+            assert_eq!((u.len(), q.len(), qd.len()), (3 * n, 4 * n, 4 * n));
+            for i in 0..n {
+                let (wu, wq, wqd) = all.rows[i * every as usize];
+                let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&u[3 * i..3 * i + 3]), bits(&wu), "row {i}");
+                assert_eq!(bits(&q[4 * i..4 * i + 4]), bits(&wq), "row {i}");
+                assert_eq!(bits(&qd[4 * i..4 * i + 4]), bits(&wqd), "row {i}");
+            }
+            // The command changes once per period, after the delay.
+            assert_eq!(u[..3], [0.0; 3]);
+            assert!(u.chunks(3).any(|r| r != [0.0; 3]));
+        }
+    }
+
+    #[test]
+    fn a_zero_on_a_channel_without_noise_keeps_the_sign_of_the_full_sum() {
+        // Noise on the positions only; the rates start at -0, which `-0 + 0 * w` turns into
+        // +0 or -0 with the sign of w: the measurement must be that of adding all 8 terms.
+        let p = Params::default();
+        let c = Passivity::new(p, plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let mut v = hw(f64::INFINITY, 0.0);
+        v[..4].copy_from_slice(&[1e-3; 4]);
+        let opts = Options::new(1e-3, 20, 1e6).unwrap();
+        let smp = Sampling::from_slice(10, 100.0, 0, &v, 9).unwrap();
+        let x0 = [0.45, 0.55, 0.7, 0.75, -0.0, -0.0, -0.0, -0.0];
+        let mut signs = Vec::new();
+        for sample in 0..8 {
+            let mut rec = IoRecorder::new(&opts, 1, false).unwrap();
+            let none = Disturbance::none();
+            run_sampled(&c, &p, &none, &x0, &opts, &smp, sample, &mut rec).unwrap();
+            let (_, q, qd) = rec.take_io();
+            let w = noise::normals(9, sample, 0);
+            for i in 0..4 {
+                assert_eq!(q[i].to_bits(), (x0[i] + 1e-3 * w[i]).to_bits());
+                let want = -0.0 + 0.0 * w[4 + i];
+                assert_eq!(qd[i].to_bits(), want.to_bits(), "sample {sample} rate {i}");
+                signs.push(want.is_sign_negative());
+            }
+        }
+        // Both signs occur, so the test tells the full sum from skipping the term.
+        assert!(signs.iter().any(|s| *s) && signs.iter().any(|s| !*s));
+    }
+
+    #[test]
+    fn the_delay_line_releases_each_command_delay_pushes_later() {
+        let cmd = |v: f64| Command {
+            u: [v; 3],
+            q_meas: [v; 4],
+            qd_meas: [v; 4],
+            ext: Vector4::repeat(v),
+        };
+        for delay in 0..5 {
+            let mut line = DelayLine::new(delay, cmd(-1.0)).unwrap();
+            for i in 0..20 {
+                let out = line.push(cmd(i as f64), delay).map(|c| c.u[0]);
+                let want = (i >= delay).then(|| (i - delay) as f64);
+                assert_eq!(out, want, "delay {delay}, push {i}");
+            }
+        }
     }
 
     #[test]

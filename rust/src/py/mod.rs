@@ -860,9 +860,7 @@ impl CoreController {
         })?;
         let mut rec = rec.into_inner().unwrap_or_else(PoisonError::into_inner);
         let n = rec.rec.len();
-        let u_cmd = std::mem::take(&mut rec.u_cmd);
-        let q_meas = std::mem::take(&mut rec.q_meas);
-        let qd_meas = std::mem::take(&mut rec.qd_meas);
+        let (u_cmd, q_meas, qd_meas) = rec.take_io();
         let d = record_dict(py, rec.rec, out, ext)?;
         d.set_item("u_cmd", u_cmd.into_pyarray(py).reshape([n, 3])?)?;
         d.set_item("q_meas", q_meas.into_pyarray(py).reshape([n, 4])?)?;
