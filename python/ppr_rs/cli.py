@@ -11,6 +11,8 @@
     writes ``paper.gif`` with both controllers.
 ``ppr-rs robustness ...``
     The robustness study (``ppr_rs.robustness``).
+``ppr-rs compare ...``
+    The fair comparison by Pareto fronts (``ppr_rs.compare``).
 
 Every error a user can fix (bad arguments, an invalid or unreadable scenario file, a missing
 extra, an unusable ``--out``) is one line on stderr and exit status 2; an unexpected failure is
@@ -489,12 +491,18 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
         help="tune one controller of a scenario file (ppr_rs.tune); arguments are passed on",
         add_help=False,
     )
+    p_cmp = sub.add_parser(
+        "compare",
+        help="Pareto fronts of PBC and flatness control (ppr_rs.compare); arguments are passed on",
+        add_help=False,
+    )
     return parser, {
         "paper": p_paper,
         "simulate": p_sim,
         "animate": p_anim,
         "robustness": p_rob,
         "tune": p_tune,
+        "compare": p_cmp,
     }
 
 
@@ -681,6 +689,10 @@ def _main(args_list: list[str]) -> int:
         from .cli_tune import main as tune_main
 
         return tune_main(args_list[1:])
+    if args_list and args_list[0] == "compare":
+        from .compare import main as compare_main
+
+        return int(compare_main(args_list[1:]) or 0)
     parser, subs = _parser()
     args, extra = parser.parse_known_args(args_list)
     if extra:
