@@ -228,7 +228,7 @@ def machine_info() -> dict[str, str]:
         "jax": _version("jax"),
         "jaxlib": _version("jaxlib"),
         "commit": commit,
-        "command": shlex.join([sys.executable, *sys.argv]),
+        "command": shlex.join(["python", *sys.argv]),
     }
 
 
