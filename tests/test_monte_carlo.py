@@ -7,8 +7,7 @@ import math
 import multiprocessing
 import os
 import pickle
-import signal
-import threading
+import subprocess
 import time
 from typing import Any
 
@@ -463,17 +462,28 @@ def test_progress_bar(pbc: Any, capsys: pytest.CaptureFixture[str]) -> None:
     assert capsys.readouterr().err == ""
 
 
+def _sigint_after(delay: float) -> subprocess.Popen[bytes]:
+    """Send this process SIGINT after ``delay`` seconds from another process, as a terminal's
+    Ctrl-C comes from outside (a timer thread of this process would need the GIL to send it)."""
+    return subprocess.Popen(["sh", "-c", f"sleep {delay}; kill -INT {os.getpid()}"])
+
+
+def _stop(sender: subprocess.Popen[bytes]) -> None:
+    if sender.poll() is None:
+        sender.kill()
+    sender.wait()
+
+
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 def test_ctrl_c_interrupts_and_leaves_interpreter_usable(pbc: Any) -> None:
     # A run of about 30 s; SIGINT arrives after 0.5 s and must stop it within about a chunk.
-    timer = threading.Timer(0.5, os.kill, args=(os.getpid(), signal.SIGINT))
     t0 = time.perf_counter()
-    timer.start()
+    sender = _sigint_after(0.5)
     try:
         with pytest.raises(KeyboardInterrupt):
             ppr_rs.monte_carlo(pbc, n=30_000, t_final=T_FINAL, threads=1, progress=False)
     finally:
-        timer.cancel()
+        _stop(sender)
     assert time.perf_counter() - t0 < 10.0
     tiny_run_works(pbc)
 
@@ -609,9 +619,8 @@ def test_recording_is_capped_and_validated() -> None:
 @pytest.mark.parametrize("where", ["simulate", "one_long_sample"])
 def test_ctrl_c_stops_a_single_long_run_within_a_second(pbc: Any, where: str) -> None:
     # One run of about 20 s (2e7 steps): the core itself must notice the signal.
-    timer = threading.Timer(0.3, os.kill, args=(os.getpid(), signal.SIGINT))
     t0 = time.perf_counter()
-    timer.start()
+    sender = _sigint_after(0.3)
     try:
         with pytest.raises(KeyboardInterrupt):
             if where == "simulate":
@@ -619,7 +628,7 @@ def test_ctrl_c_stops_a_single_long_run_within_a_second(pbc: Any, where: str) ->
             else:
                 ppr_rs.monte_carlo(pbc, n=1, t_final=20_000.0, threads=1, progress=False)
     finally:
-        timer.cancel()
+        _stop(sender)
     assert time.perf_counter() - t0 < 1.3
     tiny_run_works(pbc)
     assert ppr_rs.simulate(pbc, t_final=0.5).status == "ok"
