@@ -7,8 +7,10 @@ import math
 import multiprocessing
 import os
 import pickle
+import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -468,6 +470,17 @@ def _sigint_after(delay: float) -> subprocess.Popen[bytes]:
     return subprocess.Popen(["sh", "-c", f"sleep {delay}; kill -INT {os.getpid()}"])
 
 
+@pytest.fixture()
+def sigint_raises() -> Iterator[None]:
+    """Python's own SIGINT handler for the test: a process started in the background by a
+    non-interactive shell inherits SIGINT ignored, and Python then installs no handler."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def _stop(sender: subprocess.Popen[bytes]) -> None:
     if sender.poll() is None:
         sender.kill()
@@ -475,6 +488,7 @@ def _stop(sender: subprocess.Popen[bytes]) -> None:
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+@pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_interrupts_and_leaves_interpreter_usable(pbc: Any) -> None:
     # A run of about 30 s; SIGINT arrives after 0.5 s and must stop it within about a chunk.
     t0 = time.perf_counter()
@@ -617,6 +631,7 @@ def test_recording_is_capped_and_validated() -> None:
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 @pytest.mark.parametrize("where", ["simulate", "one_long_sample"])
+@pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_stops_a_single_long_run_within_a_second(pbc: Any, where: str) -> None:
     # One run of about 20 s (2e7 steps): the core itself must notice the signal.
     t0 = time.perf_counter()
