@@ -99,23 +99,6 @@ pub(crate) fn lane_gains<C: Controller, L: Pack<N>, const N: usize>(
     array_of(|j| L::from_fn(|i| per[i][j]))
 }
 
-/// `N` parameter sets side by side, lane `i` holding `c[i]`.
-#[inline(always)]
-pub(crate) fn consts_lanes<L: Pack<N>, const N: usize>(c: &[Consts<f64>; N]) -> Consts<L> {
-    let g = |f: fn(&Consts<f64>) -> f64| L::from_fn(|i| f(&c[i]));
-    Consts {
-        a: g(|c| c.a),
-        ml: g(|c| c.ml),
-        ml2: g(|c| c.ml2),
-        inv_a: g(|c| c.inv_a),
-        inv_schur: g(|c| c.inv_schur),
-        k: g(|c| c.k),
-        inertia: g(|c| c.inertia),
-        mli_over_k: g(|c| c.mli_over_k),
-        length: g(|c| c.length),
-    }
-}
-
 /// Validate arrays of plants `(n, 5)`, initial states `(n, 8)` and disturbances `(n, 18)` (or none),
 /// all row-major, into samples.
 pub fn samples(plants: &[f64], x0: &[f64], dist: Option<&[f64]>) -> Result<Vec<Sample>> {
@@ -395,7 +378,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
     debug_assert!((1..=N).contains(&n) && L::WIDTH == N);
     let lane = |i: usize| &group[i.min(n - 1)];
     let dim = <C::State as LoopState>::DIM;
-    let plant: Consts<L> = consts_lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
+    let plant: Consts<L> = Consts::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
     let dists: [Disturbance; N] = std::array::from_fn(|i| lane(i).dist);
     let any_dist = dists.iter().any(Disturbance::is_active);
     let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);

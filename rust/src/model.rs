@@ -7,7 +7,7 @@
 use nalgebra::{Matrix4, Vector3, Vector4};
 
 use crate::params::Params;
-use crate::real::{sin_cos, Real, F4, LANES};
+use crate::real::{sin_cos, Pack, Real};
 
 /// Constants of one parameter set used by the equations of motion, computed once.
 ///
@@ -56,10 +56,14 @@ impl Consts<f64> {
     }
 }
 
-impl Consts<F4> {
-    /// Four parameter sets side by side.
-    pub fn lanes(c: &[Consts<f64>; LANES]) -> Self {
-        let g = |f: fn(&Consts<f64>) -> f64| F4([f(&c[0]), f(&c[1]), f(&c[2]), f(&c[3])]);
+impl<L: Real> Consts<L> {
+    /// `N` parameter sets side by side, lane `i` holding `c[i]`.
+    #[inline(always)]
+    pub fn lanes<const N: usize>(c: &[Consts<f64>; N]) -> Self
+    where
+        L: Pack<N>,
+    {
+        let g = |f: fn(&Consts<f64>) -> f64| L::from_fn(|i| f(&c[i]));
         Consts {
             a: g(|c| c.a),
             ml: g(|c| c.ml),

@@ -10,7 +10,7 @@
 use nalgebra::Vector4;
 
 use super::{clip, Command, DelayLine, Sampling};
-use crate::batch::{consts_lanes, lane_gains};
+use crate::batch::lane_gains;
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
 use crate::model::Consts;
@@ -126,7 +126,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let n_per = first.steps_per_period;
     let period = n_per as f64 * h;
     let delay = first.delay;
-    let plant: Consts<L> = consts_lanes(&std::array::from_fn(|i| Consts::new(lane(i).plant)));
+    let plant: Consts<L> = Consts::lanes(&std::array::from_fn(|i| Consts::new(lane(i).plant)));
     let smp: [&Sampling; N] = std::array::from_fn(|i| lane(i).smp);
     let lag: [bool; N] = std::array::from_fn(|i| smp[i].tau > 0.0);
     let mut held = Held {
