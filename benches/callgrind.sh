@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Instructions per RK4 step per trajectory, counted by callgrind (noise-free, repeatable).
-# Two fixed runs (N1 and N2 steps; 4 trajectories for the batch kernels) are counted; the
-# difference divided by trajectories x (N2 - N1) removes start-up. The paper plan rests until
+# Two fixed runs (N1 and N2 steps; 8 trajectories for the batch kernels) are counted; the
+# difference divided by trajectories x (N2 - N1) removes start-up (8 trajectories for the batch). The paper plan rests until
 # 10 s and moves from 10 s to 30 s: steps 2000..6000 count the loop at rest (the reference
 # held), steps 12000..16000 the loop in motion (the plan and (4.2) evaluated at every stage
-# time). Usage: bash benches/callgrind.sh (honours CARGO_TARGET_DIR).
+# time). Valgrind has no AVX-512, so the 8-lane kernel is counted in its AVX2 build.
+# Usage: bash benches/callgrind.sh (honours CARGO_TARGET_DIR).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --quiet --release --example paper_run
@@ -19,8 +20,8 @@ count() {
 echo "| controller | path | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
 echo "|---|---|---:|---:|"
 for kind in pbc flatness; do
-  for mode in record scalar lanes; do
-    per=4
+  for mode in record scalar lanes4 lanes8; do
+    per=8
     [ "$mode" = record ] && per=1
     row=""
     for window in "2000 6000" "12000 16000"; do
@@ -32,7 +33,8 @@ for kind in pbc flatness; do
     case $mode in
       record) label="simulate (1 trajectory, recorded every step)" ;;
       scalar) label="batch, scalar kernel (metrics only)" ;;
-      lanes) label="batch, SIMD lanes kernel (metrics only)" ;;
+      lanes4) label="batch, 4-lane kernel (metrics only)" ;;
+      lanes8) label="batch, 8-lane kernel (metrics only)" ;;
     esac
     echo "| $kind | $label$row |"
   done

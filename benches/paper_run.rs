@@ -1,5 +1,6 @@
 //! A fixed run of the paper scenario for instruction counting:
-//! `paper_run <pbc|flatness> <steps> [scalar|lanes|record|sampled|sampled_metrics]` (`record`:
+//! `paper_run <pbc|flatness> <steps> [scalar|lanes|lanes4|lanes8|record|sampled|sampled_metrics]`
+//! (the batch modes run eight samples through the named kernel; `record`:
 //! one trajectory recorded at every step, as `ppr_rs.simulate` does; `sampled`: the same through
 //! the sampled-data loop at 1 kHz with sensor noise, a one-period delay, input limits and an
 //! actuator lag, its command and measurement recorded too; `sampled_metrics`: that loop with
@@ -18,6 +19,9 @@ use _core::sim::{run, MetricsAcc, Options, Recorder};
 use _core::trajectory::rest_to_rest_tour;
 use _core::Params;
 
+/// Samples of the batch modes.
+const SAMPLES: usize = 8;
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let kind = args.get(1).map(String::as_str).unwrap_or("pbc");
@@ -33,8 +37,8 @@ fn main() {
         .collect();
     if reps > 1 {
         times.sort_by(f64::total_cmp);
-        let per = if matches!(mode, "scalar" | "lanes") {
-            4.0
+        let per = if matches!(mode, "scalar" | "lanes" | "lanes4" | "lanes8") {
+            SAMPLES as f64
         } else {
             1.0
         };
@@ -48,17 +52,18 @@ fn main() {
 }
 
 fn once(kind: &str, steps: u64, mode: &str) {
-    let kernel = if mode == "lanes" {
-        Kernel::Lanes
-    } else {
-        Kernel::Scalar
+    let kernel = match mode {
+        "lanes" => Kernel::Lanes,
+        "lanes4" => Kernel::Lanes4,
+        "lanes8" => Kernel::Lanes8,
+        _ => Kernel::Scalar,
     };
     let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
     let traj = rest_to_rest_tour(&[a, b], &[10.0, 30.0]).expect("valid plan");
     let p = Params::default();
-    // Four samples, so both kernels do the same work (one lane group).
-    let plants: Vec<f64> = (0..4).flat_map(|_| p.to_array()).collect();
-    let x0: Vec<f64> = (0..4)
+    // The same samples for every kernel: one group of eight lanes, or two of four.
+    let plants: Vec<f64> = (0..SAMPLES).flat_map(|_| p.to_array()).collect();
+    let x0: Vec<f64> = (0..SAMPLES)
         .flat_map(|i| [0.4 + 0.01 * i as f64, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0])
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");

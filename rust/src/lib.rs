@@ -13,6 +13,7 @@ pub mod integrate;
 pub mod model;
 pub mod noise;
 pub mod params;
+pub mod pool;
 pub mod real;
 pub mod sampled;
 pub mod sim;

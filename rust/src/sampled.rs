@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
+use crate::pool;
 use crate::real::sin_cos;
 use crate::sim::{point_ok, MetricsAcc, Observer, Options, Outcome, Recorder};
 
@@ -311,16 +312,16 @@ pub struct IoRecorder {
 
 impl IoRecorder {
     /// A recorder for `opts.n_steps` steps keeping every `every`-th point (allocated up front
-    /// and fallibly).
+    /// and fallibly, from the buffers of [`crate::pool`]).
     pub fn new(opts: &Options, every: u64, has_ext: bool) -> Result<Self> {
         let rec = Recorder::new(opts, every, has_ext)?;
         // Recorder::new has checked `every` and the record count against the caps.
         let n = (opts.n_steps / every + 1) as usize;
         Ok(IoRecorder {
             rec,
-            u_cmd: try_vec("u_cmd", 3 * n)?,
-            q_meas: try_vec("q_meas", 4 * n)?,
-            qd_meas: try_vec("qdot_meas", 4 * n)?,
+            u_cmd: pool::take("u_cmd", 3 * n)?,
+            q_meas: pool::take("q_meas", 4 * n)?,
+            qd_meas: pool::take("qdot_meas", 4 * n)?,
             io: ([0.0; 3], [0.0; 4], [0.0; 4]),
         })
     }
@@ -346,13 +347,6 @@ impl IoRecorder {
             std::mem::take(&mut self.qd_meas),
         )
     }
-}
-
-fn try_vec(field: &'static str, n: usize) -> Result<Vec<f64>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(n)
-        .map_err(|_| Error::invalid(field, format!("cannot allocate {n} values")))?;
-    Ok(v)
 }
 
 impl<S: LoopState> Observer<S> for IoRecorder {

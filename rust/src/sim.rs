@@ -8,9 +8,10 @@ use nalgebra::Vector4;
 
 use crate::control::{ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
-use crate::error::{try_vec, Error, Result};
+use crate::error::{Error, Result};
 use crate::model::Consts;
 use crate::params::Params;
+use crate::pool;
 use crate::real::sin_cos;
 
 /// Largest number of steps one run may take.
@@ -372,18 +373,19 @@ impl Recorder {
             ));
         }
         let n = n as usize;
-        // Allocated up front and fallibly: a refused allocation is an error, not an abort.
+        // Allocated up front and fallibly (a refused allocation is an error, not an abort),
+        // from the buffers of results no longer used where there are some (`crate::pool`).
         Ok(Recorder {
             every,
             countdown: 0,
             dt: opts.dt,
             has_ext,
-            t: try_vec("t", n)?,
-            q: try_vec("q", 4 * n)?,
-            qd: try_vec("qdot", 4 * n)?,
-            u: try_vec("u", 3 * n)?,
-            q_ref: try_vec("q_ref", 4 * n)?,
-            ext: try_vec("extension", if has_ext { 4 * n } else { 0 })?,
+            t: pool::take("t", n)?,
+            q: pool::take("q", 4 * n)?,
+            qd: pool::take("qdot", 4 * n)?,
+            u: pool::take("u", 3 * n)?,
+            q_ref: pool::take("q_ref", 4 * n)?,
+            ext: pool::take("extension", if has_ext { 4 * n } else { 0 })?,
         })
     }
 

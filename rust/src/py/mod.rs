@@ -26,6 +26,7 @@ use crate::params::Params;
 use crate::real::sin_cos;
 use crate::sampled;
 
+mod buffer;
 mod law;
 use crate::sim::{self, closed_loop, Options, Outcome, Recorder};
 use crate::trajectory::{Flat, Trajectory, ORDER};
@@ -334,13 +335,14 @@ fn record_dict<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
-    d.set_item("t", rec.t.into_pyarray(py))?;
-    d.set_item("q", rec.q.into_pyarray(py).reshape([n, 4])?)?;
-    d.set_item("qdot", rec.qd.into_pyarray(py).reshape([n, 4])?)?;
-    d.set_item("u", rec.u.into_pyarray(py).reshape([n, 3])?)?;
-    d.set_item("q_ref", rec.q_ref.into_pyarray(py).reshape([n, 4])?)?;
+    debug_assert_eq!(rec.q.len(), 4 * n);
+    d.set_item("t", buffer::vector(py, rec.t)?)?;
+    d.set_item("q", buffer::matrix(py, rec.q, 4)?)?;
+    d.set_item("qdot", buffer::matrix(py, rec.qd, 4)?)?;
+    d.set_item("u", buffer::matrix(py, rec.u, 3)?)?;
+    d.set_item("q_ref", buffer::matrix(py, rec.q_ref, 4)?)?;
     if has_ext {
-        d.set_item("extension", rec.ext.into_pyarray(py).reshape([n, 4])?)?;
+        d.set_item("extension", buffer::matrix(py, rec.ext, 4)?)?;
     } else {
         d.set_item("extension", py.None())?;
     }
@@ -859,12 +861,11 @@ impl CoreController {
             on_pool_or_here(here, one, poll)?
         })?;
         let mut rec = rec.into_inner().unwrap_or_else(PoisonError::into_inner);
-        let n = rec.rec.len();
         let (u_cmd, q_meas, qd_meas) = rec.take_io();
         let d = record_dict(py, rec.rec, out, ext)?;
-        d.set_item("u_cmd", u_cmd.into_pyarray(py).reshape([n, 3])?)?;
-        d.set_item("q_meas", q_meas.into_pyarray(py).reshape([n, 4])?)?;
-        d.set_item("qdot_meas", qd_meas.into_pyarray(py).reshape([n, 4])?)?;
+        d.set_item("u_cmd", buffer::matrix(py, u_cmd, 3)?)?;
+        d.set_item("q_meas", buffer::matrix(py, q_meas, 4)?)?;
+        d.set_item("qdot_meas", buffer::matrix(py, qd_meas, 4)?)?;
         self.finish_record(py, d)
     }
 
@@ -1020,6 +1021,19 @@ fn pool_threads() -> usize {
     workers::pool_size()
 }
 
+/// Bytes of freed record buffers kept for the next recorded runs to write into (at most
+/// 64 MiB).
+#[pyfunction]
+fn record_pool_bytes() -> usize {
+    crate::pool::pooled_bytes()
+}
+
+/// Free the record buffers kept for reuse; returns the bytes freed.
+#[pyfunction]
+fn release_record_buffers() -> usize {
+    crate::pool::release()
+}
+
 /// The compiled core of ppr_rs.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -1034,6 +1048,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(feedforward, m)?)?;
     m.add_function(wrap_pyfunction!(trajectory_eval, m)?)?;
     m.add_function(wrap_pyfunction!(pool_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(record_pool_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(release_record_buffers, m)?)?;
     m.add_class::<CoreController>()?;
     m.add("MAX_THREADS", workers::MAX_THREADS)?;
     m.add("MAX_STEPS", sim::MAX_STEPS)?;
