@@ -112,22 +112,25 @@ def test_refused_thread_is_an_ordinary_exception() -> None:
         limit_address_space(1_000_000)
         errors = []
         for call in (
-            lambda: ppr_rs.simulate(pbc, t_final=0.1),
             lambda: ppr_rs.monte_carlo(pbc, n=8, t_final=0.1, threads=2, progress=False),
+            lambda: ppr_rs.monte_carlo(pbc, n=8, t_final=0.1, threads=1, progress=False),
         ):
             try:
                 call()
                 errors.append("no error")
             except Exception as exc:  # a BaseException (PanicException) would escape
                 errors.append(f"{type(exc).__name__}: {exc}")
+        # One trajectory runs on the calling thread: it needs no worker.
+        single = ppr_rs.simulate(pbc, t_final=0.1).status
         unlimit()
         for e in errors:
             print(e.split(" (")[0])
+        print(single)
         print(ppr_rs.simulate(pbc, t_final=0.1).status)
         """
     )
     refused = "RuntimeError: threads: the system refused a worker thread"
-    assert_clean(out, refused, refused, "ok")
+    assert_clean(out, refused, refused, "ok", "ok")
 
 
 def test_refused_thread_by_stack_size_is_an_ordinary_exception() -> None:
@@ -136,14 +139,16 @@ def test_refused_thread_by_stack_size_is_an_ordinary_exception() -> None:
         """
         for _ in range(2):
             try:
-                ppr_rs.simulate(pbc, t_final=0.1)
+                ppr_rs.monte_carlo(pbc, n=4, t_final=0.1, threads=1, progress=False)
             except RuntimeError as exc:
                 print("RuntimeError", "threads" in str(exc))
+        # One trajectory runs on the calling thread: it needs no worker.
+        print(ppr_rs.simulate(pbc, t_final=0.1).status)
         print(ppr_rs.RobotParams().M)
         """,
         env={"RUST_MIN_STACK": str(1 << 44)},
     )
-    assert_clean(out, "RuntimeError True", "RuntimeError True", "5.0")
+    assert_clean(out, "RuntimeError True", "RuntimeError True", "ok", "5.0")
 
 
 def test_a_forked_child_builds_its_own_workers() -> None:

@@ -630,16 +630,21 @@ def test_recording_is_capped_and_validated() -> None:
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
-@pytest.mark.parametrize("where", ["simulate", "one_long_sample"])
+@pytest.mark.parametrize("where", ["simulate", "simulate_sampled", "one_long_sample"])
 @pytest.mark.usefixtures("sigint_raises")
 def test_ctrl_c_stops_a_single_long_run_within_a_second(pbc: Any, where: str) -> None:
-    # One run of about 20 s (2e7 steps): the core itself must notice the signal.
+    # One run of about 20 s (2e7 steps): the core itself must notice the signal (a single
+    # simulate runs on the calling thread and looks for signals from inside the run).
     t0 = time.perf_counter()
     sender = _sigint_after(0.3)
     try:
         with pytest.raises(KeyboardInterrupt):
             if where == "simulate":
                 ppr_rs.simulate(pbc, t_final=20_000.0, dt=1e-3, record_every=10_000)
+            elif where == "simulate_sampled":
+                ppr_rs.simulate(
+                    pbc, t_final=20_000.0, dt=1e-3, record_every=10_000, control_rate=100.0
+                )
             else:
                 ppr_rs.monte_carlo(pbc, n=1, t_final=20_000.0, threads=1, progress=False)
     finally:

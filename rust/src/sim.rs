@@ -38,6 +38,10 @@ pub struct Options {
     /// When set and raised, runs stop early with [`Outcome::Cancelled`] (checked every 1024
     /// steps).
     pub cancel: Option<Arc<AtomicBool>>,
+    /// When set, called by the run itself every 1024 steps (before it looks at `cancel`); the
+    /// run stops with [`Outcome::Cancelled`] when it returns false. For a run on a thread that
+    /// must look for something else meanwhile (signals), so that it needs no second thread.
+    pub poll: Option<Poll>,
     /// Band of [`Metrics::t_settle_theta2`] on |theta2 - theta2*| [rad], finite and > 0
     /// ([`DEFAULT_SETTLE_BAND`] unless set by [`Options::with_settle_band`]).
     pub settle_band: f64,
@@ -69,6 +73,7 @@ impl Options {
             n_steps,
             state_bound,
             cancel: None,
+            poll: None,
             settle_band: DEFAULT_SETTLE_BAND,
         })
     }
@@ -108,16 +113,35 @@ pub enum Outcome {
     },
 }
 
+/// A function a run calls every 1024 steps ([`Options::poll`]): false asks it to stop.
+#[derive(Clone)]
+pub struct Poll(pub Arc<dyn Fn() -> bool + Send + Sync>);
+
+impl std::fmt::Debug for Poll {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Poll(..)")
+    }
+}
+
 impl Options {
     /// Whether the run was asked to stop (looked at on grid points `k` with
-    /// `k & CANCEL_CHECK_MASK == 0` only).
+    /// `k & CANCEL_CHECK_MASK == 0` only): [`Options::poll`] said so, or `cancel` is raised.
     #[inline(always)]
     pub fn cancelled_at(&self, k: u64) -> bool {
-        k & CANCEL_CHECK_MASK == 0
-            && self
-                .cancel
-                .as_ref()
-                .is_some_and(|c| c.load(Ordering::Relaxed))
+        k & CANCEL_CHECK_MASK == 0 && self.stop_requested()
+    }
+
+    #[inline(never)]
+    #[cold]
+    fn stop_requested(&self) -> bool {
+        if let Some(p) = &self.poll {
+            if !(p.0)() {
+                return true;
+            }
+        }
+        self.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
     }
 }
 
@@ -818,6 +842,42 @@ mod tests {
         let out = run(&c, &p, &Disturbance::none(), &x0, &opts, &mut acc);
         assert_eq!(out, Outcome::Cancelled { step: 0 });
         assert!(acc.finish(out).rms_error.is_nan());
+    }
+
+    #[test]
+    fn the_run_polls_every_1024_steps_and_stops_when_told() {
+        use std::sync::atomic::AtomicUsize;
+        let p = Params::default();
+        let c = Passivity::new(p, paper_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+        let calls = Arc::new(AtomicUsize::new(0));
+        let mut opts = Options::new(1e-3, 5000, 1e6).unwrap();
+        let seen = Arc::clone(&calls);
+        opts.poll = Some(Poll(Arc::new(move || {
+            seen.fetch_add(1, Ordering::Relaxed);
+            true
+        })));
+        let mut rec = Recorder::new(&opts, 1, false).unwrap();
+        assert_eq!(
+            run(&c, &p, &Disturbance::none(), &x0, &opts, &mut rec),
+            Outcome::Completed
+        );
+        // Steps 0, 1024, 2048, 3072, 4096.
+        assert_eq!(calls.load(Ordering::Relaxed), 5);
+        // Polling changes nothing of the run.
+        let mut plain = Recorder::new(&Options::new(1e-3, 5000, 1e6).unwrap(), 1, false).unwrap();
+        let quiet = Options::new(1e-3, 5000, 1e6).unwrap();
+        run(&c, &p, &Disturbance::none(), &x0, &quiet, &mut plain);
+        assert_eq!(plain.q, rec.q);
+        // Told to stop at its third look: cancelled at step 2048, what came before kept.
+        let left = Arc::new(AtomicUsize::new(2));
+        opts.poll = Some(Poll(Arc::new(move || {
+            left.fetch_sub(1, Ordering::Relaxed) > 0
+        })));
+        let mut rec = Recorder::new(&opts, 1, false).unwrap();
+        let out = run(&c, &p, &Disturbance::none(), &x0, &opts, &mut rec);
+        assert_eq!(out, Outcome::Cancelled { step: 2048 });
+        assert_eq!(rec.len(), 2048);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Python bindings (`ppr_rs._core`): convert numpy arrays to core types, call the core with the
-//! GIL released on the shared worker pool, and map core errors to Python exceptions.
+//! GIL released (one trajectory on the calling thread, batches on the shared worker pool), and
+//! map core errors to Python exceptions.
 
 use nalgebra::{Matrix4, Vector3, Vector4};
 use numpy::{
@@ -406,35 +407,52 @@ fn simulate_with<C: Controller>(
     opts: &Options,
     every: u64,
     has_ext: bool,
-    here: bool,
 ) -> PyResult<(Recorder, Outcome)> {
-    let rec = Mutex::new(Recorder::new(opts, every, has_ext).map_err(ve)?);
-    let out = interruptible(py, opts, |opts, poll| {
-        let one = |_: usize| {
-            let mut rec = rec.lock().unwrap_or_else(PoisonError::into_inner);
-            sim::run(ctrl, plant, dist, x0, opts, &mut *rec)
-        };
-        on_pool_or_here(here, one, poll)
+    let mut rec = Recorder::new(opts, every, has_ext).map_err(ve)?;
+    let out = on_this_thread(py, opts, |opts| {
+        Ok(sim::run(ctrl, plant, dist, x0, opts, &mut rec))
     })?;
-    Ok((
-        rec.into_inner().unwrap_or_else(PoisonError::into_inner),
-        out,
-    ))
+    Ok((rec, out))
 }
 
-/// One run on a pool worker while the calling thread polls for signals, or, for a law written
-/// in Python (`here`), on the calling thread itself: the law takes the GIL back for each call (a
-/// cheap re-entry on the same thread) and Ctrl-C surfaces as a `KeyboardInterrupt` raised
-/// inside it.
-fn on_pool_or_here<T: Send + Sync>(
-    here: bool,
-    one: impl Fn(usize) -> T + Sync,
-    poll: &mut dyn FnMut() -> bool,
-) -> crate::Result<T> {
-    if here {
-        return Ok(one(0));
+/// Run `work` (one trajectory) on the calling thread with the GIL released, looking for
+/// signals from inside the run: the core calls [`sim::Options::poll`] every 1024 steps, which
+/// takes the GIL back to check for signals once [`workers::POLL_INTERVAL`] has passed since the
+/// last look. On Ctrl-C the run stops within 1024 steps and the `KeyboardInterrupt` is
+/// returned. A single run thus starts at once, on a core that is already running, with no
+/// hand-off to a pool worker and back (which cost 0.1-0.3 ms a call, and a worker's idle core
+/// is slower to start).
+fn on_this_thread<T: Send>(
+    py: Python<'_>,
+    opts: &Options,
+    work: impl FnOnce(&Options) -> crate::Result<T> + Send,
+) -> PyResult<T> {
+    let signal: Arc<Mutex<Option<PyErr>>> = Arc::new(Mutex::new(None));
+    let mut opts = opts.clone();
+    let last = Mutex::new(std::time::Instant::now());
+    let seen = Arc::clone(&signal);
+    opts.poll = Some(sim::Poll(Arc::new(move || {
+        {
+            let mut last = last.lock().unwrap_or_else(PoisonError::into_inner);
+            if last.elapsed() < workers::POLL_INTERVAL {
+                return true;
+            }
+            *last = std::time::Instant::now();
+        }
+        Python::attach(|py| match py.check_signals() {
+            Ok(()) => true,
+            Err(e) => {
+                *seen.lock().unwrap_or_else(PoisonError::into_inner) = Some(e);
+                false
+            }
+        })
+    })));
+    let out = py.detach(|| work(&opts));
+    let caught = signal.lock().unwrap_or_else(PoisonError::into_inner).take();
+    if let Some(e) = caught {
+        return Err(e);
     }
-    workers::map(1, 1, one, poll)?.pop().ok_or(Error::Cancelled)
+    out.map_err(ve)
 }
 
 /// Run `work` with the GIL released (it runs on the shared worker pool, see [`workers::map`])
@@ -601,11 +619,6 @@ impl CoreController {
             batch::with_noise_index(&mut samples, &v).map_err(ve)?;
         }
         Ok((samples, opts))
-    }
-
-    /// Whether the law is written in Python.
-    fn is_python(&self) -> bool {
-        matches!(self.law, Law::Py(_))
     }
 
     /// The first failure of a Python law during the last run, if any (taken).
@@ -812,7 +825,7 @@ impl CoreController {
         let ext = self.state_dim() == 12;
         let (rec, out) = with_law!(
             &self.law,
-            c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext, self.is_python())?
+            c => simulate_with(py, c, &plant, &dist, &x0, &opts, record_every, ext)?
         );
         let d = record_dict(py, rec, out, ext)?;
         self.finish_record(py, d)
@@ -848,19 +861,13 @@ impl CoreController {
         let smp =
             sampled::Sampling::from_slice(steps_per_period, rate, delay, &hw, seed).map_err(ve)?;
         let ext = self.state_dim() == 12;
-        let rec = Mutex::new(sampled::IoRecorder::new(&opts, record_every, ext).map_err(ve)?);
-        let here = self.is_python();
-        let out = interruptible(py, &opts, |opts, poll| {
-            let one = |_: usize| {
-                let mut rec = rec.lock().unwrap_or_else(PoisonError::into_inner);
-                with_law!(
-                    &self.law,
-                    c => sampled::run_sampled(c, &plant, &dist, &x0, opts, &smp, sample, &mut *rec)
-                )
-            };
-            on_pool_or_here(here, one, poll)?
+        let mut rec = sampled::IoRecorder::new(&opts, record_every, ext).map_err(ve)?;
+        let out = on_this_thread(py, &opts, |opts| {
+            with_law!(
+                &self.law,
+                c => sampled::run_sampled(c, &plant, &dist, &x0, opts, &smp, sample, &mut rec)
+            )
         })?;
-        let mut rec = rec.into_inner().unwrap_or_else(PoisonError::into_inner);
         let (u_cmd, q_meas, qd_meas) = rec.take_io();
         let d = record_dict(py, rec.rec, out, ext)?;
         d.set_item("u_cmd", buffer::matrix(py, u_cmd, 3)?)?;
