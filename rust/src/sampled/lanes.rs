@@ -112,7 +112,10 @@ fn deriv<L: Pack<N>, const N: usize>(
 
 /// Metrics of up to `N` sampled-data samples advanced together (lane `i` holds `group[i]`;
 /// the last sample fills unused lanes, whose results are dropped). `None` when a delay line
-/// cannot be allocated (the caller then runs the samples alone, which reports it).
+/// cannot be allocated (the caller then runs the samples alone, which reports it). Always
+/// inlined, so that it takes the instruction set of the SIMD build it is called from
+/// ([`run_sampled_lanes_best`]).
+#[inline(always)]
 pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     ctrl: &C,
     group: &[LaneSample<'_>],
