@@ -402,14 +402,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let mut alive = [true; N];
     let observe = |acc: &mut [MetricsAcc; N], alive: &[bool; N], p: &LanePoint<L>| {
         for i in (0..n).filter(|&i| alive[i]) {
-            let u = [p.u[0].lane(i), p.u[1].lane(i), p.u[2].lane(i)];
-            acc[i].push_squared(
-                p.e2.lane(i),
-                p.e_theta2.lane(i),
-                u,
-                p.u2.lane(i),
-                p.phi.lane(i),
-            );
+            p.push_to(&mut acc[i], i);
         }
     };
     let h = opts.dt;
@@ -434,9 +427,16 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
         observe(&mut acc, &alive, &point);
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
-        let (k2, _) = deriv(t_mid, &r_mid, &axpy(&z, &k1, half));
-        let (k3, _) = deriv(t_mid, &r_mid, &axpy(&z, &k2, half));
-        let (k4, _) = deriv(t_next, &r_next, &axpy(&z, &k3, h));
+        // The three later stages through one copy of the derivative: a loop the compiler does
+        // not unroll (its trip count is opaque), so that the step's code fits the
+        // instruction cache.
+        let mut ks = [k1; 4];
+        let (stage_t, stage_h) = ([t_mid, t_mid, t_next], [half, half, h]);
+        for s in 0..std::hint::black_box(3usize) {
+            let r = if s < 2 { &r_mid } else { &r_next };
+            ks[s + 1] = deriv(stage_t[s], r, &axpy(&z, &ks[s], stage_h[s])).0;
+        }
+        let [k1, k2, k3, k4] = ks;
         z = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         r_now = r_next;
         // Coordinate-major, so that the comparisons run on all lanes at once.
@@ -487,7 +487,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
 /// What the metrics take of one grid point of `N` lanes, computed on all lanes at once with
 /// the scalar kernel's operations in the scalar kernel's order ([`MetricsAcc::push`],
 /// [`crate::sim::point_ok`]), so that both kernels agree bitwise.
-struct LanePoint<L> {
+pub(crate) struct LanePoint<L> {
     /// Inputs (F1, F2, T).
     u: [L; 3],
     /// |e|^2, the squared flat-output error.
@@ -505,20 +505,48 @@ struct LanePoint<L> {
 impl<L: Real> LanePoint<L> {
     #[inline(always)]
     fn new<C: Controller>(z: &[L; 12], r: &C::Ref, u: [L; 3]) -> Self {
-        let qr = C::q_ref(r);
+        Self::at(&[z[0], z[1], z[2], z[3]], &C::q_ref(r), u)
+    }
+
+    /// The point of coordinates `q`, desired `qr` and inputs `u`.
+    #[inline(always)]
+    pub(crate) fn at(q: &[L; 4], qr: &nalgebra::Vector4<f64>, u: [L; 3]) -> Self {
         let e = [
-            z[0] - L::splat(qr[0]),
-            z[1] - L::splat(qr[1]),
-            z[3] - L::splat(qr[3]),
+            q[0] - L::splat(qr[0]),
+            q[1] - L::splat(qr[1]),
+            q[3] - L::splat(qr[3]),
         ];
         LanePoint {
             e2: e[0] * e[0] + e[1] * e[1] + e[2] * e[2],
             e_theta2: e[2],
             u2: u[0] * u[0] + u[1] * u[1] + u[2] * u[2],
-            phi: z[3] - z[2],
+            phi: q[3] - q[2],
             u,
             ref_ok: qr[2].abs() <= f64::MAX,
         }
+    }
+
+    /// Whether lane `i`'s point may be kept ([`crate::sim::point_ok`]).
+    #[inline(always)]
+    pub(crate) fn ok(&self, i: usize) -> bool {
+        const MAX: f64 = f64::MAX;
+        self.ref_ok
+            && self.e2.lane(i) <= MAX
+            && self.u2.lane(i) <= MAX
+            && self.phi.lane(i).abs() <= MAX
+    }
+
+    /// Add lane `i`'s point to `acc` ([`MetricsAcc::push`], bitwise).
+    #[inline(always)]
+    pub(crate) fn push_to(&self, acc: &mut MetricsAcc, i: usize) {
+        let u = [self.u[0].lane(i), self.u[1].lane(i), self.u[2].lane(i)];
+        acc.push_squared(
+            self.e2.lane(i),
+            self.e_theta2.lane(i),
+            u,
+            self.u2.lane(i),
+            self.phi.lane(i),
+        );
     }
 
     /// Mark the live lanes whose point may not be kept as diverged at grid point `k` (time
@@ -533,12 +561,8 @@ impl<L: Real> LanePoint<L> {
         k: u64,
         t: f64,
     ) {
-        const MAX: f64 = f64::MAX;
         for i in 0..n {
-            let ok = self.ref_ok
-                && self.e2.lane(i) <= MAX
-                && self.u2.lane(i) <= MAX
-                && self.phi.lane(i).abs() <= MAX;
+            let ok = self.ok(i);
             if alive[i] && !ok {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged { step: k, t };

@@ -109,7 +109,7 @@ pub trait Controller: Sync {
     /// What the law needs from the plan at one time.
     type Ref: Copy;
     /// Whether the batch's default lanes kernel runs eight lanes for this law on CPUs with
-    /// AVX-512F (measured faster when the law and its reference dominate), four otherwise.
+    /// AVX-512F (measured faster for both laws of this crate), four otherwise.
     const WIDE_LANES: bool = false;
     /// The controller's own model.
     fn params(&self) -> &Params;
@@ -351,6 +351,7 @@ impl Controller for Passivity {
     type State = SVector<f64, 8>;
     /// (q_d, qd_d, qdd_d) from (4.2).
     type Ref = [Vector4<f64>; 3];
+    const WIDE_LANES: bool = true;
 
     fn params(&self) -> &Params {
         &self.params

@@ -880,7 +880,7 @@ impl CoreController {
     /// max_deflection, diverged (0/1), t_diverged, t_settle_theta2 (band `settle_band` [rad]).
     /// `plants` (n, 5), `x0` (n, 8), `disturbance` (n, 18) or None.
     /// `kernel` is `"lanes"` (the faster SIMD kernel for the law on this CPU, the default:
-    /// eight samples per group for the flatness law with AVX-512F, four otherwise), `"lanes8"`,
+    /// eight samples per group with AVX-512F, four otherwise), `"lanes8"`,
     /// `"lanes4"` or `"scalar"`; all give bitwise-identical results (`"lanes8"` runs on any
     /// CPU, compiled for the widest instruction set it has).
     ///

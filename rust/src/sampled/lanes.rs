@@ -10,14 +10,14 @@
 use nalgebra::Vector4;
 
 use super::{clip, Command, DelayLine, Sampling};
-use crate::batch::lane_gains;
+use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
 use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
 use crate::real::{array_of, Pack, LANES};
-use crate::sim::{point_ok, Metrics, MetricsAcc, Options, Outcome};
+use crate::sim::{Metrics, MetricsAcc, Options, Outcome};
 
 /// What one lane of the sampled lanes kernel needs of its sample.
 #[derive(Clone, Copy, Debug)]
@@ -57,7 +57,8 @@ struct Held<'a, L, const N: usize> {
     target: [L; 3],
     lag: [bool; N],
     any_lag: bool,
-    inv_tau: [f64; N],
+    /// 1 / tau on the lagged lanes, 0 on the others.
+    inv_tau: L,
     dists: [&'a Disturbance; N],
     any_dist: bool,
 }
@@ -74,11 +75,11 @@ fn deriv<L: Pack<N>, const N: usize>(
     let zero = L::splat(0.0);
     let mut u = held.target;
     if held.any_lag {
-        for i in (0..N).filter(|&i| held.lag[i]) {
-            for j in 0..3 {
-                u[j].lanes_mut()[i] = z[8 + j].lanes()[i];
-            }
-        }
+        // The lagged lanes apply the lag's state (a lane-wise select).
+        u = array_of(|j| {
+            let (lagged, target) = (z[8 + j].lanes(), held.target[j].lanes());
+            L::from_fn(|i| if held.lag[i] { lagged[i] } else { target[i] })
+        });
     }
     if held.any_dist {
         for i in (0..N).filter(|&i| held.dists[i].is_active()) {
@@ -100,11 +101,11 @@ fn deriv<L: Pack<N>, const N: usize>(
     out[..4].copy_from_slice(&z[4..8]);
     out[4..8].copy_from_slice(&qdd);
     if held.any_lag {
-        for i in (0..N).filter(|&i| held.lag[i]) {
-            for j in 0..3 {
-                out[8 + j].lanes_mut()[i] =
-                    (held.target[j].lanes()[i] - z[8 + j].lanes()[i]) * held.inv_tau[i];
-            }
+        // (target - u_a) / tau on the lagged lanes, zero on the others (a lane-wise select).
+        for j in 0..3 {
+            let d = (held.target[j] - z[8 + j]) * held.inv_tau;
+            let d = d.lanes();
+            out[8 + j] = L::from_fn(|i| if held.lag[i] { d[i] } else { 0.0 });
         }
     }
     out
@@ -136,7 +137,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         target: [L::splat(0.0); 3],
         lag,
         any_lag: lag.iter().any(|l| *l),
-        inv_tau: std::array::from_fn(|i| if lag[i] { 1.0 / smp[i].tau } else { 0.0 }),
+        inv_tau: L::from_fn(|i| if lag[i] { 1.0 / smp[i].tau } else { 0.0 }),
         dists: std::array::from_fn(|i| lane(i).dist),
         any_dist: (0..N).any(|i| lane(i).dist.is_active()),
     };
@@ -244,30 +245,29 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         if k % n_per == 0 {
             held.target = lanewise(&target);
         }
+        // The applied inputs (the lag's state on the lagged lanes, else the held command)
+        // and what the metrics take of the point, on all lanes at once.
+        let applied: [L; 3] = if held.any_lag {
+            array_of(|j| {
+                let (lagged, cmd) = (z[8 + j].lanes(), held.target[j].lanes());
+                L::from_fn(|i| if lag[i] { lagged[i] } else { cmd[i] })
+            })
+        } else {
+            held.target
+        };
+        let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied);
         for i in 0..n {
             if !alive[i] {
                 continue;
             }
-            let applied: [f64; 3] = if lag[i] {
-                array_of(|j| z[8 + j].lanes()[i])
-            } else {
-                target[i]
-            };
-            let q: [f64; 4] = array_of(|c| z[c].lanes()[i]);
             // The continuous loop's rule for a kept point, plus a finite command in force.
-            let finite = point_ok(&q, &applied, &q_ref.into())
-                && in_force[i].u.iter().all(|v| v.is_finite());
-            if !finite {
+            if !(point.ok(i) && in_force[i].u.iter().all(|v| v.is_finite())) {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged { step: k, t };
                 park[i] = true;
                 continue;
             }
-            acc[i].push(
-                [q[0] - q_ref[0], q[1] - q_ref[1], q[3] - q_ref[3]],
-                applied,
-                q[3] - q[2],
-            );
+            point.push_to(&mut acc[i], i);
         }
         if k == opts.n_steps {
             break;
@@ -287,10 +287,20 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             let s = L::splat(s);
             array_of(|j| a[j] + b[j] * s)
         };
-        let k1 = f(t, &z);
-        let k2 = f(t + half, &axpy(&z, &k1, half));
-        let k3 = f(t + half, &axpy(&z, &k2, half));
-        let k4 = f((k + 1) as f64 * h, &axpy(&z, &k3, h));
+        // The four stages through one copy of the derivative: a loop the compiler does not
+        // unroll (its trip count is opaque), so that the step's code fits the instruction
+        // cache.
+        let mut ks = [z; 5];
+        let (stage_t, stage_h) = ([t, t + half, t + half, (k + 1) as f64 * h], [half, half, h]);
+        for s in 0..std::hint::black_box(4usize) {
+            let arg = if s == 0 {
+                z
+            } else {
+                axpy(&z, &ks[s], stage_h[s - 1])
+            };
+            ks[s + 1] = f(stage_t[s], &arg);
+        }
+        let [_, k1, k2, k3, k4] = ks;
         let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
         let next: Z<L> = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         let mut park = [false; N];
