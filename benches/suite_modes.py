@@ -18,13 +18,32 @@ import numpy as np
 
 import ppr_rs
 
-#: The clock the bound assumes [GHz] (the development machine's).
-CLOCK_GHZ = 2.6
+#: The clock the bound assumes [GHz]: the development machine's under load (independent FMA
+#: chains issue 7.0 vector FMAs per ns there, two ports at 3.5 GHz; its nominal clock is 2.6).
+CLOCK_GHZ = 3.5
 #: FP instructions per RK4 step, one trajectory, continuous loop (docs/benchmarks.md: the PBC's
 #: 650 on the paper scenario; the flatness law adds about 150 per stage).
 FP_CONTINUOUS = {"pbc": 650.0, "flatness": 1250.0}
-#: The same per trajectory in the SIMD lanes kernel (four trajectories per vector operation).
+#: The same per trajectory in the SIMD lanes kernel with four lanes (four trajectories per
+#: vector operation), of which :data:`FP_LANES_SCALAR` are per lane (the metrics).
 FP_LANES = {"pbc": 200.0, "flatness": 350.0}
+FP_LANES_SCALAR = 25.0
+
+
+def lanes_width() -> int:
+    """The lanes kernel's width here: eight on x86-64 CPUs with AVX-512F, four otherwise."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            return 8 if " avx512f" in f.read() else 4
+    except OSError:
+        return 4
+
+
+def fp_lanes(kind: str, width: int) -> float:
+    """FP instructions per trajectory-step of the continuous lanes kernel ``width`` wide."""
+    return (FP_LANES[kind] - FP_LANES_SCALAR) * 4.0 / width + FP_LANES_SCALAR
+
+
 #: Sampled-data loop, per RK4 step: four plant stages (sincos 38 + plant 24), RK4 on the 8
 #: plant states (96) and the 3 lag states (36), the reference at one time (336 in motion, half
 #: the paper's 40 s: 168).
@@ -46,15 +65,15 @@ HW: dict[str, Any] = {"sensor": SENSOR, "actuator": ACTUATOR, "control_delay": 1
 RATES = (1000.0, 100.0)
 
 
-def fp_sampled(kind: str, steps_per_period: int, lanes: bool = False) -> float:
+def fp_sampled(kind: str, steps_per_period: int, width: int = 1) -> float:
     """FP instructions per RK4 step (per trajectory) of the sampled loop with the "hw" hardware.
 
-    The lanes kernel runs the state work and the law four trajectories to a vector operation
-    and shares the reference; each lane draws its own noise with scalar code.
+    The lanes kernel (``width`` > 1) runs the state work and the law ``width`` trajectories to
+    a vector operation and shares the reference; each lane draws its own noise with scalar code.
     """
     vector = FP_SAMPLED_STEP + (FP_SAMPLED_LAW[kind] + FP_QUANTISE) / steps_per_period
     noise = 4 * FP_NOISE_PAIR / steps_per_period
-    return (vector / 4.0 if lanes else vector) + noise
+    return vector / width + noise
 
 
 def bound_ns(fp: float) -> float:
@@ -87,10 +106,12 @@ def modes_section(
         "`u_cmd`, `q_meas`, `qdot_meas` included). 'hw': noise on all eight channels, "
         "quantised positions, a one-period delay, limits and a 20 ms lag. 'bound': the FP "
         f"instructions per step counted from the code at 2 per cycle and {CLOCK_GHZ} GHz "
-        "(docs/benchmarks.md); 'of bound': bound / measured.",
+        f"(docs/benchmarks.md; the lanes kernel {lanes_width()} wide here); 'of bound': "
+        "bound / measured.",
         "",
     )
     rows: list[list[str]] = []
+    width = lanes_width()
     for kind in ("pbc", "flatness"):
         ctrl = make_controller(kind)
         x0s = np.tile(np.asarray(ppr_rs.PAPER_X0), (n_mc, 1))
@@ -112,8 +133,8 @@ def modes_section(
         }
         fp: dict[str, float] = {
             "simulate, continuous": FP_CONTINUOUS[kind],
-            "monte_carlo, continuous": FP_LANES[kind],
-            "monte_carlo, gains per sample": FP_LANES[kind],
+            "monte_carlo, continuous": fp_lanes(kind, width),
+            "monte_carlo, gains per sample": fp_lanes(kind, width),
         }
         for rate in RATES:
             per = round(1.0 / (rate * h))
@@ -124,7 +145,7 @@ def modes_section(
                 c, control_rate=r, **HW, **m
             )
             fp[f"simulate, {rate:g} Hz hw"] = fp_sampled(kind, per)
-            fp[f"monte_carlo, {rate:g} Hz hw"] = fp_sampled(kind, per, lanes=True)
+            fp[f"monte_carlo, {rate:g} Hz hw"] = fp_sampled(kind, per, width)
         tm = interleaved(tasks, cfg.reps)
         ns: dict[str, float] = {}
         for name in tasks:
