@@ -102,3 +102,29 @@ def test_jax_agrees_with_ppr_rs(smoke: dict[str, Any]) -> None:
     checks = _checks(smoke, "JAX")
     assert {c["controller"] for c in checks} == {"pbc", "flatness"}
     assert all(c["diff"] <= TOL for c in checks), checks
+
+
+def test_sampled_batch_bench_runs_every_mode() -> None:
+    """``benches/bench_sampled_batch.py`` reports a finite time for each mode of each law."""
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benches" / "bench_sampled_batch.py"),
+            "--n",
+            "3",
+            "--t-final",
+            "0.05",
+            "--reps",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    rows = [r for r in proc.stdout.splitlines() if r.startswith("| pbc") or r.startswith("| flat")]
+    assert len(rows) == 2 * 9, proc.stdout
+    for r in rows:
+        ns = float(r.split("|")[3])
+        assert ns > 0.0 and ns < 1e9, r
