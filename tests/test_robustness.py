@@ -13,6 +13,7 @@ import pytest
 
 import ppr_rs
 from ppr_rs import robustness as rb
+from ppr_rs import robustness_cli
 from ppr_rs.monte_carlo import SUMMARY_METRICS, MCResult
 
 pytest.importorskip("matplotlib")
@@ -212,7 +213,7 @@ def test_failure_writes_nothing(
     def fail(*args: Any, **kwargs: Any) -> None:
         raise exc
 
-    monkeypatch.setattr(rb, "write_figures", fail)
+    monkeypatch.setattr(robustness_cli, "write_figures", fail)
     out = tmp_path / "out"
     argv = ["--out", str(out), "--quick", "--n", "2", "--levels", "10", "--disturbance-levels", ""]
     assert rb.main(argv) == code

@@ -12,7 +12,7 @@ import pytest
 
 import ppr_rs
 from ppr_rs import robustness as rb
-from ppr_rs import study
+from ppr_rs import robustness_cli, study
 from ppr_rs.monte_carlo import relative_ranges
 from ppr_rs.scenario import load_scenario
 
@@ -221,7 +221,7 @@ def test_unwritable_output_is_one_line_exit_2(
     def full_disk(*args: Any, **kwargs: Any) -> None:
         raise OSError(28, "No space left on device", "report.json")
 
-    monkeypatch.setattr(rb, "write_report", full_disk)
+    monkeypatch.setattr(robustness_cli, "write_report", full_disk)
     out = tmp_path / "out"
     argv = ["--out", str(out), "--quick", "--n", "2", "--levels", "10", "--disturbance-levels", ""]
     assert rb.main(argv) == 2
