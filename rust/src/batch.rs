@@ -12,6 +12,7 @@ use std::sync::{Mutex, PoisonError};
 use crate::control::{ControlEval, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
+use crate::lane_metrics::{LaneAcc, LaneInput};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{array_of, Pack, Real, F4, F8, LANES, LANES8};
@@ -397,14 +398,9 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let h = L::splat(h);
         array_of(|j| z[j] + k[j] * h)
     };
-    let mut acc = [MetricsAcc::new(opts.dt, opts.settle_band); N];
+    let mut acc = LaneAcc::<L, N>::new(opts.dt, opts.settle_band);
     let mut outcome = [Outcome::Completed; N];
     let mut alive = [true; N];
-    let observe = |acc: &mut [MetricsAcc; N], alive: &[bool; N], p: &LanePoint<L>| {
-        for i in (0..n).filter(|&i| alive[i]) {
-            p.push_to(&mut acc[i], i);
-        }
-    };
     let h = opts.dt;
     let half = 0.5 * h;
     // Capped at the largest float: an infinite bound admits no infinity (see `within`).
@@ -415,7 +411,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
     for k in 0..opts.n_steps {
         if opts.cancelled_at(k) {
             outcome = [Outcome::Cancelled { step: k }; N];
-            return (0..n).map(|i| acc[i].finish(outcome[i])).collect();
+            return (0..n).map(|i| acc.finish(i, outcome[i])).collect();
         }
         let t = k as f64 * h;
         let t_mid = t + half;
@@ -424,7 +420,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let point = LanePoint::new::<C>(&z, &r_now, u);
         let mut park = [false; N];
         point.refuse(&mut alive, &mut outcome, &mut park, n, k, t);
-        observe(&mut acc, &alive, &point);
+        acc.push(&point.input());
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
         // The three later stages through one copy of the derivative: a loop the compiler does
@@ -479,9 +475,9 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
             opts.n_steps,
             t,
         );
-        observe(&mut acc, &alive, &point);
+        acc.push(&point.input());
     }
-    (0..n).map(|i| acc[i].finish(outcome[i])).collect()
+    (0..n).map(|i| acc.finish(i, outcome[i])).collect()
 }
 
 /// What the metrics take of one grid point of `N` lanes, computed on all lanes at once with
@@ -536,17 +532,16 @@ impl<L: Real> LanePoint<L> {
             && self.phi.lane(i).abs() <= MAX
     }
 
-    /// Add lane `i`'s point to `acc` ([`MetricsAcc::push`], bitwise).
+    /// What the metrics take of the point, on every lane.
     #[inline(always)]
-    pub(crate) fn push_to(&self, acc: &mut MetricsAcc, i: usize) {
-        let u = [self.u[0].lane(i), self.u[1].lane(i), self.u[2].lane(i)];
-        acc.push_squared(
-            self.e2.lane(i),
-            self.e_theta2.lane(i),
-            u,
-            self.u2.lane(i),
-            self.phi.lane(i),
-        );
+    pub(crate) fn input(&self) -> LaneInput<L> {
+        LaneInput {
+            e2: self.e2,
+            e_theta2: self.e_theta2,
+            u: self.u,
+            u2: self.u2,
+            phi: self.phi,
+        }
     }
 
     /// Mark the live lanes whose point may not be kept as diverged at grid point `k` (time

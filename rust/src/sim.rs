@@ -533,6 +533,33 @@ impl MetricsAcc {
         }
     }
 
+    /// An accumulator in the given state: `sums` = `[sum_e2, max_e, last_e, effort_int,
+    /// last_u2, peak_u, max_phi]` after `n` points ([`crate::lane_metrics`]).
+    pub(crate) fn from_parts(
+        dt: f64,
+        band: f64,
+        n: u64,
+        sums: [f64; 7],
+        out_end: u64,
+        overflow_at: u64,
+    ) -> Self {
+        let [sum_e2, max_e, last_e, effort_int, last_u2, peak_u, max_phi] = sums;
+        MetricsAcc {
+            dt,
+            n,
+            sum_e2,
+            max_e,
+            last_e,
+            effort_int,
+            last_u2,
+            peak_u,
+            max_phi,
+            band,
+            out_end,
+            overflow_at,
+        }
+    }
+
     /// Add the grid point with flat error `e`, inputs `u` and deflection `phi`.
     #[inline]
     pub fn push(&mut self, e: [f64; 3], u: [f64; 3], phi: f64) {

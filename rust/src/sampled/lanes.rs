@@ -13,11 +13,12 @@ use super::{clip, Command, DelayLine, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
+use crate::lane_metrics::LaneAcc;
 use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
 use crate::real::{array_of, Pack, LANES};
-use crate::sim::{Metrics, MetricsAcc, Options, Outcome};
+use crate::sim::{Metrics, Options, Outcome};
 
 /// What one lane of the sampled lanes kernel needs of its sample.
 #[derive(Clone, Copy, Debug)]
@@ -166,12 +167,12 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     }
     let mut target = [[0.0; 3]; N];
     let mut q_prev: [Option<[f64; 4]>; N] = [None; N];
-    let mut acc = [MetricsAcc::new(h, opts.settle_band); N];
+    let mut acc = LaneAcc::<L, N>::new(h, opts.settle_band);
     let mut outcome = [Outcome::Completed; N];
     let mut alive = [true; N];
-    let finish = |acc: &[MetricsAcc; N], outcome: &[Outcome; N]| {
+    let finish = |acc: &LaneAcc<L, N>, outcome: &[Outcome; N]| {
         (0..n)
-            .map(|i| acc[i].finish(outcome[i]))
+            .map(|i| acc.finish(i, outcome[i]))
             .collect::<Vec<_>>()
     };
 
@@ -265,10 +266,9 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged { step: k, t };
                 park[i] = true;
-                continue;
             }
-            point.push_to(&mut acc[i], i);
         }
+        acc.push(&point.input());
         if k == opts.n_steps {
             break;
         }
