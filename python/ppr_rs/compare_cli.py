@@ -15,7 +15,14 @@ from typing import Any
 
 from .compare import PAIRS, CompareConfig, figure_name, objective_metrics, run_compare
 from .scenario import load_scenario
-from .study import StudyInputError, StudyJob, arg_positive_int, arg_seed, run_cli
+from .study import (
+    StudyInputError,
+    StudyJob,
+    add_seed_and_threads,
+    arg_positive_int,
+    run_cli,
+    study_parser,
+)
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -23,28 +30,14 @@ __all__ = ["build_parser", "config_from_args", "main"]
 def build_parser(prog: str = "ppr-rs compare") -> argparse.ArgumentParser:
     """The argument parser of ``ppr-rs compare``."""
     d = CompareConfig.__dataclass_fields__
-    p = argparse.ArgumentParser(
-        prog=prog,
-        description=(
-            "The fair comparison of PBC and flatness control: multi-objective tuning of both "
-            "controllers (effort_l2 against rms_error and against t_settle_theta2, nominal and "
-            "under ±20 % parametric uncertainty); writes the Pareto-front figures, report.md "
-            "and report.json into --out."
-        ),
-    )
-    p.add_argument(
-        "scenario",
-        nargs="?",
-        type=Path,
-        default=None,
-        metavar="SCENARIO",
-        help=(
-            "scenario file (TOML, as for 'ppr-rs simulate'): plan, model, plant, x0, t_final, "
-            "dt and the base gains of both controllers (default: the paper's Section 5)"
-        ),
-    )
-    p.add_argument(
-        "--out", required=True, type=Path, metavar="DIR", help="output directory (created)"
+    p = study_parser(
+        prog,
+        "The fair comparison of PBC and flatness control: multi-objective tuning of both "
+        "controllers (effort_l2 against rms_error and against t_settle_theta2, nominal and "
+        "under ±20 % parametric uncertainty); writes the Pareto-front figures, report.md "
+        "and report.json into --out.",
+        "scenario file (TOML, as for 'ppr-rs simulate'): plan, model, plant, x0, t_final, "
+        "dt and the base gains of both controllers (default: the paper's Section 5)",
     )
     p.add_argument(
         "--trials",
@@ -69,10 +62,7 @@ def build_parser(prog: str = "ppr-rs compare") -> argparse.ArgumentParser:
         metavar="URL",
         help="Optuna storage (sqlite:///tune.db) keeping the studies; a second run continues them",
     )
-    p.add_argument("--seed", type=arg_seed, default=None, metavar="S", help="root seed (0)")
-    p.add_argument(
-        "--threads", type=arg_positive_int, default=None, metavar="N", help="threads (all cores)"
-    )
+    add_seed_and_threads(p)
     p.add_argument(
         "--performance",
         type=_arg_performance,

@@ -25,37 +25,24 @@ from .scenario import load_scenario
 from .study import (
     StudyInputError,
     StudyJob,
+    add_seed_and_threads,
     arg_amplitudes,
     arg_percentages,
     arg_positive_int,
-    arg_seed,
     run_cli,
+    study_parser,
 )
 
 
 def build_parser(prog: str = "ppr-rs robustness") -> argparse.ArgumentParser:
     """The argument parser of ``ppr-rs robustness``."""
-    p = argparse.ArgumentParser(
-        prog=prog,
-        description=(
-            "Monte-Carlo robustness study: PBC versus flatness control on common random numbers "
-            "under parametric uncertainty and input disturbances; writes figures, report.md "
-            "and report.json into --out."
-        ),
-    )
-    p.add_argument(
-        "scenario",
-        nargs="?",
-        type=Path,
-        default=None,
-        metavar="SCENARIO",
-        help=(
-            "scenario file (TOML, as for 'ppr-rs simulate') giving the plan, model, plant, both "
-            "controllers' gains, x0, t_final and dt (default: the paper's Section 5)"
-        ),
-    )
-    p.add_argument(
-        "--out", required=True, type=Path, metavar="DIR", help="output directory (created)"
+    p = study_parser(
+        prog,
+        "Monte-Carlo robustness study: PBC versus flatness control on common random numbers "
+        "under parametric uncertainty and input disturbances; writes figures, report.md "
+        "and report.json into --out.",
+        "scenario file (TOML, as for 'ppr-rs simulate') giving the plan, model, plant, both "
+        "controllers' gains, x0, t_final and dt (default: the paper's Section 5)",
     )
     p.add_argument(
         "--samples",
@@ -69,10 +56,7 @@ def build_parser(prog: str = "ppr-rs robustness") -> argparse.ArgumentParser:
             "limits sweeps unless --sweep-samples is given"
         ),
     )
-    p.add_argument("--seed", type=arg_seed, default=None, metavar="S", help="root seed (0)")
-    p.add_argument(
-        "--threads", type=arg_positive_int, default=None, metavar="N", help="threads (all cores)"
-    )
+    add_seed_and_threads(p)
     p.add_argument(
         "--levels",
         type=arg_percentages,

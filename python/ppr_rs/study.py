@@ -221,6 +221,26 @@ def arg_seed(text: str) -> int:
     return _arg_int(text, 0)
 
 
+def study_parser(prog: str, description: str, scenario_help: str) -> argparse.ArgumentParser:
+    """The parser a study's command starts from: an optional ``SCENARIO`` file and ``--out``."""
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    p.add_argument(
+        "scenario", nargs="?", type=Path, default=None, metavar="SCENARIO", help=scenario_help
+    )
+    p.add_argument(
+        "--out", required=True, type=Path, metavar="DIR", help="output directory (created)"
+    )
+    return p
+
+
+def add_seed_and_threads(p: argparse.ArgumentParser) -> None:
+    """A study command's ``--seed`` (root seed) and ``--threads``."""
+    p.add_argument("--seed", type=arg_seed, default=None, metavar="S", help="root seed (0)")
+    p.add_argument(
+        "--threads", type=arg_positive_int, default=None, metavar="N", help="threads (all cores)"
+    )
+
+
 # ----------------------------------------------------------------------------- statistics
 
 
