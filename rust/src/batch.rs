@@ -12,7 +12,7 @@ use std::sync::{Mutex, PoisonError};
 use crate::control::{ControlEval, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
-use crate::lane_metrics::{LaneAcc, LaneInput};
+use crate::metrics::{LaneAcc, LaneInput};
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{array_of, Pack, Real, F4, F8, LANES, LANES8};
@@ -411,7 +411,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
     for k in 0..opts.n_steps {
         if opts.cancelled_at(k) {
             outcome = [Outcome::Cancelled { step: k }; N];
-            return (0..n).map(|i| acc.finish(i, outcome[i])).collect();
+            return (0..n).map(|i| acc.finish_lane(i, outcome[i])).collect();
         }
         let t = k as f64 * h;
         let t_mid = t + half;
@@ -420,7 +420,7 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let point = LanePoint::new::<C>(&z, &r_now, u);
         let mut park = [false; N];
         point.refuse(&mut alive, &mut outcome, &mut park, n, k, t);
-        acc.push(&point.input());
+        acc.push_lanes(&point.input());
         let r_mid = ctrl.reference(t_mid);
         let r_next = ctrl.reference(t_next);
         // The three later stages through one copy of the derivative: a loop the compiler does
@@ -475,9 +475,9 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
             opts.n_steps,
             t,
         );
-        acc.push(&point.input());
+        acc.push_lanes(&point.input());
     }
-    (0..n).map(|i| acc.finish(i, outcome[i])).collect()
+    (0..n).map(|i| acc.finish_lane(i, outcome[i])).collect()
 }
 
 /// What the metrics take of one grid point of `N` lanes, computed on all lanes at once with

@@ -10,7 +10,7 @@ pub mod disturbance;
 pub mod error;
 pub mod flatness;
 pub mod integrate;
-pub mod lane_metrics;
+pub mod metrics;
 pub mod model;
 pub mod noise;
 pub mod params;

@@ -157,6 +157,18 @@ pub trait Pack<const N: usize>: Real + Default + PartialEq + std::fmt::Debug {
     }
 }
 
+/// One value as one lane, so that code written over lanes serves a single run too.
+impl Pack<1> for f64 {
+    #[inline(always)]
+    fn lanes(&self) -> &[f64; 1] {
+        std::array::from_ref(self)
+    }
+    #[inline(always)]
+    fn lanes_mut(&mut self) -> &mut [f64; 1] {
+        std::array::from_mut(self)
+    }
+}
+
 /// `[f(0), f(1), ...]`, like `std::array::from_fn` but always inlined, so that it takes the
 /// instruction set of the SIMD build it is called from (an out-of-line copy would not).
 #[inline(always)]

@@ -13,7 +13,7 @@ use super::{clip, Command, DelayLine, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
-use crate::lane_metrics::LaneAcc;
+use crate::metrics::LaneAcc;
 use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
@@ -172,7 +172,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let mut alive = [true; N];
     let finish = |acc: &LaneAcc<L, N>, outcome: &[Outcome; N]| {
         (0..n)
-            .map(|i| acc.finish(i, outcome[i]))
+            .map(|i| acc.finish_lane(i, outcome[i]))
             .collect::<Vec<_>>()
     };
 
@@ -268,7 +268,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 park[i] = true;
             }
         }
-        acc.push(&point.input());
+        acc.push_lanes(&point.input());
         if k == opts.n_steps {
             break;
         }
