@@ -64,6 +64,19 @@ struct Held<'a, L, const N: usize> {
     any_dist: bool,
 }
 
+/// The inputs the plant receives: the lag's state on the lagged lanes, the held command on
+/// the others (a lane-wise select).
+#[inline(always)]
+fn applied<L: Pack<N>, const N: usize>(held: &Held<'_, L, N>, z: &Z<L>) -> [L; 3] {
+    if !held.any_lag {
+        return held.target;
+    }
+    array_of(|j| {
+        let (lagged, cmd) = (z[8 + j].lanes(), held.target[j].lanes());
+        L::from_fn(|i| if held.lag[i] { lagged[i] } else { cmd[i] })
+    })
+}
+
 /// Plant derivative of `N` lanes with the held commands (the scalar `plant_deriv`, lane by
 /// lane, in the same order of operations).
 #[inline(always)]
@@ -74,14 +87,7 @@ fn deriv<L: Pack<N>, const N: usize>(
     z: &Z<L>,
 ) -> Z<L> {
     let zero = L::splat(0.0);
-    let mut u = held.target;
-    if held.any_lag {
-        // The lagged lanes apply the lag's state (a lane-wise select).
-        u = array_of(|j| {
-            let (lagged, target) = (z[8 + j].lanes(), held.target[j].lanes());
-            L::from_fn(|i| if held.lag[i] { lagged[i] } else { target[i] })
-        });
-    }
+    let mut u = applied(held, z);
     if held.any_dist {
         for i in (0..N).filter(|&i| held.dists[i].is_active()) {
             let d = held.dists[i].eval(t);
@@ -246,17 +252,8 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         if k % n_per == 0 {
             held.target = lanewise(&target);
         }
-        // The applied inputs (the lag's state on the lagged lanes, else the held command)
-        // and what the metrics take of the point, on all lanes at once.
-        let applied: [L; 3] = if held.any_lag {
-            array_of(|j| {
-                let (lagged, cmd) = (z[8 + j].lanes(), held.target[j].lanes());
-                L::from_fn(|i| if lag[i] { lagged[i] } else { cmd[i] })
-            })
-        } else {
-            held.target
-        };
-        let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied);
+        // What the metrics take of the point, on all lanes at once.
+        let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied(&held, &z));
         for i in 0..n {
             if !alive[i] {
                 continue;
