@@ -63,20 +63,13 @@ import peers_numba
 import ppr_rs
 import suite_modes
 from ppr_rs import plan, reference
+from ppr_rs.metrics import METRIC_NAMES
 from ppr_rs.sim import core_controller
 
 FloatArray = npt.NDArray[np.float64]
 
 #: Metric columns compared between batch peers (the Rust core's batch order, first 7).
-METRIC_KEYS: tuple[str, ...] = (
-    "rms_error",
-    "max_error",
-    "final_error",
-    "effort_l2",
-    "effort_peak",
-    "max_deflection",
-    "diverged",
-)
+METRIC_KEYS: tuple[str, ...] = METRIC_NAMES[:7]
 #: Agreement tolerance for peers integrating the same fixed-step RK4 closed loop, relative to
 #: ``max(1, max |reference value|)``.
 EXACT_TOL = 1e-9

@@ -12,6 +12,7 @@ from typing import Any, TextIO
 
 from ._format import fmt
 from ._io import output_dir
+from .metrics import METRIC_NAMES
 from .scenario import Scenario
 
 __all__ = [
@@ -24,14 +25,10 @@ __all__ = [
 ]
 
 PROG = "ppr-rs"
+#: The run table's columns: the status, then the metrics up to max_deflection.
 TABLE_METRICS: tuple[str, ...] = (
     "status",
-    "rms_error",
-    "max_error",
-    "final_error",
-    "effort_l2",
-    "effort_peak",
-    "max_deflection",
+    *METRIC_NAMES[: METRIC_NAMES.index("max_deflection") + 1],
 )
 _PLOT_EXTRA = "the figures need matplotlib: pip install 'ppr_rs[plot]'"
 #: The animation ``ppr-rs paper --animate`` writes, and its rate and speed (a 40 s run in 10 s).

@@ -46,6 +46,21 @@ def _pair(effort: npt.ArrayLike, perf: npt.ArrayLike) -> tuple[FloatArray, Float
     return e, p
 
 
+def _two_finite_fronts(
+    fronts: Mapping[str, tuple[npt.ArrayLike, npt.ArrayLike]],
+) -> tuple[list[str], dict[str, tuple[FloatArray, FloatArray]]]:
+    """The names of exactly two fronts and each front's finite points ``(effort, perf)``."""
+    if len(fronts) != 2:
+        raise ValueError(f"fronts must hold exactly two fronts, got {len(fronts)}")
+    names = list(fronts)
+    arr = {}
+    for k in names:
+        e, p = _pair(*fronts[k])
+        fin = np.isfinite(e) & np.isfinite(p)
+        arr[k] = (e[fin], p[fin])
+    return names, arr
+
+
 def non_dominated(effort: npt.ArrayLike, perf: npt.ArrayLike) -> BoolArray:
     """Which points are finite and dominated by no other point (both coordinates minimised).
 
@@ -152,14 +167,7 @@ def envelope_intervals(
         allowed, at least one interval strictly lower), ``"tie"`` or None (mixed or no
         common range).
     """
-    if len(fronts) != 2:
-        raise ValueError(f"fronts must hold exactly two fronts, got {len(fronts)}")
-    names = list(fronts)
-    arr = {}
-    for k in names:
-        e, p = _pair(*fronts[k])
-        fin = np.isfinite(e) & np.isfinite(p)
-        arr[k] = (e[fin], p[fin])
+    names, arr = _two_finite_fronts(fronts)
     out: dict[str, Any] = {
         "common_from": None,
         "only": None,
@@ -316,14 +324,7 @@ def dominance_counts(
         For each front ``name``: ``points`` (finite points), ``dominated`` (how many of them a
         point of the other front dominates: ``<=`` in both objectives and ``<`` in one).
     """
-    if len(fronts) != 2:
-        raise ValueError(f"fronts must hold exactly two fronts, got {len(fronts)}")
-    names = list(fronts)
-    arr = {}
-    for k in names:
-        e, p = _pair(*fronts[k])
-        fin = np.isfinite(e) & np.isfinite(p)
-        arr[k] = (e[fin], p[fin])
+    names, arr = _two_finite_fronts(fronts)
     out: dict[str, dict[str, int]] = {}
     for k, other in ((names[0], names[1]), (names[1], names[0])):
         e, p = arr[k]
