@@ -5,7 +5,7 @@ Paper Section 5 scenario (40 s at dt = 1 ms). For each controller: the continuou
 sampled loop at 1000, 100 and 20 Hz (the law once per period, the plant still RK4 at dt), every
 step recorded and metrics only (``record_every`` = 1000), ideal hardware ("ideal") and with
 the full hardware model ("hw": sensor noise on all eight channels, quantised positions, a
-one-period delay, input limits and a 20 ms actuator lag, :data:`SENSOR` and :data:`ACTUATOR`);
+one-period delay, input limits and a 20 ms actuator lag: ``suite_modes.HW``);
 then a ``PythonController`` whose law returns a constant array, continuous (4 calls per step)
 and at 1000 and 100 Hz, and a bare Python loop making the same number of calls of the same law
 (40 000 and 4 000): the difference is what the core adds per call. Repetitions are interleaved
@@ -26,16 +26,9 @@ from typing import Any
 import numpy as np
 
 import ppr_rs
+from suite_modes import HW
 
 N_STEPS = 40_000
-#: The "hw" cases' sensor: noise on every channel and quantised positions.
-SENSOR = ppr_rs.Sensor(
-    noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
-    noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
-    resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
-)
-#: The "hw" cases' actuator: limits and a 20 ms lag.
-ACTUATOR = ppr_rs.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02)
 
 
 def _time(fn: Callable[[], object]) -> float:
@@ -81,11 +74,7 @@ def main() -> None:
             ):
                 mode = "continuous" if rate is None else f"{rate:g} Hz {'hw' if hw else 'ideal'}"
                 label = f"{name:8s} {mode:>16s} " + ("recorded" if rec == 1 else "metrics ")
-                kw: dict[str, Any] = (
-                    {"sensor": SENSOR, "actuator": ACTUATOR, "control_delay": 1, "seed": 3}
-                    if hw
-                    else {}
-                )
+                kw: dict[str, Any] = {**HW, "seed": 3} if hw else {}
                 cases.append((label, _sim(ctrl, rate, rec, kw)))
     py = ppr_rs.PythonController(params, law)
     for rate in (None, 1000.0, 100.0):

@@ -17,7 +17,7 @@ from typing import Any
 
 import ppr_rs
 from suite import make_controller, sample_x0
-from suite_modes import ACTUATOR, SENSOR
+from suite_modes import ACTUATOR, HW
 
 QUIET = ppr_rs.Sensor(resolution_q=(1e-4, 1e-4, 1e-3, 1e-3))
 NOISE = ppr_rs.Sensor(noise_q=(1e-3, 1e-3, 2e-3, 2e-3), noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2))
@@ -36,12 +36,7 @@ def cases() -> dict[str, dict[str, Any]]:
             "control_delay": 1,
         }
         out[f"{hz}, sensor noise only"] = {"control_rate": rate, "sensor": NOISE}
-        out[f"{hz}, all (hw)"] = {
-            "control_rate": rate,
-            "sensor": SENSOR,
-            "actuator": ACTUATOR,
-            "control_delay": 1,
-        }
+        out[f"{hz}, all (hw)"] = {"control_rate": rate, **HW}
     return out
 
 
