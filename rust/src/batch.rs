@@ -12,6 +12,7 @@ use std::sync::{Mutex, PoisonError};
 use crate::control::{ControlEval, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
+use crate::integrate::{lanes_axpy, lanes_rk4_update};
 use crate::metrics::{LaneAcc, LaneInput};
 use crate::model::Consts;
 use crate::params::Params;
@@ -20,7 +21,7 @@ use crate::sampled::{
     compatible, run_sampled, run_sampled_lanes_best, LaneSample, SampledObserver, Sampling,
     HARDWARE_LEN,
 };
-use crate::sim::{run, Metrics, MetricsAcc, Observer, Options, Outcome};
+use crate::sim::{run, stage_times, Metrics, MetricsAcc, Observer, Options, Outcome, REF_BLOCK};
 use crate::workers;
 
 /// Number of disturbance values per sample.
@@ -367,86 +368,128 @@ fn lane_deriv<C: Controller, L: Pack<N>, const N: usize>(
     (zd, u)
 }
 
-/// Metrics of up to `N` samples advanced together, lane `i` holding `group[i]` (the last
-/// sample fills unused lanes, whose results are dropped).
-#[inline(always)]
-fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
-    ctrl: &C,
-    group: &[Sample],
-    opts: &Options,
-) -> Vec<Metrics> {
-    let n = group.len();
-    debug_assert!((1..=N).contains(&n) && L::WIDTH == N);
-    let lane = |i: usize| &group[i.min(n - 1)];
-    let dim = <C::State as LoopState>::DIM;
-    let plant: Consts<L> = Consts::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant)));
-    let dists: [Disturbance; N] = std::array::from_fn(|i| lane(i).dist);
-    let any_dist = dists.iter().any(Disturbance::is_active);
-    let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);
-    let zero = L::splat(0.0);
-    let mut z = [zero; 12];
-    for i in 0..N {
-        let z0 = ctrl.initial(&lane(i).x0);
-        for (j, v) in z0.as_slice().iter().enumerate() {
-            z[j].lanes_mut()[i] = *v;
+/// One group of up to `N` samples advanced together, lane `i` holding `group[i]` (the last
+/// sample fills unused lanes, whose results are dropped): the state of the lanes kernel between
+/// two steps.
+struct LaneGroup<C: Controller, L, const N: usize> {
+    /// Samples in the group (lanes past it repeat the last).
+    n: usize,
+    plant: Consts<L>,
+    dists: [Disturbance; N],
+    any_dist: bool,
+    gains: [L; GAIN_LEN],
+    /// Closed-loop state, coordinate-major.
+    z: [L; 12],
+    acc: LaneAcc<L, N>,
+    outcome: [Outcome; N],
+    alive: [bool; N],
+    _law: std::marker::PhantomData<fn(&C)>,
+}
+
+impl<C: Controller, L: Pack<N>, const N: usize> LaneGroup<C, L, N> {
+    #[inline(always)]
+    fn new(ctrl: &C, group: &[Sample], opts: &Options) -> Self {
+        let n = group.len();
+        debug_assert!((1..=N).contains(&n) && L::WIDTH == N);
+        let lane = |i: usize| &group[i.min(n - 1)];
+        let dists: [Disturbance; N] = std::array::from_fn(|i| lane(i).dist);
+        let zero = L::splat(0.0);
+        let mut z = [zero; 12];
+        for i in 0..N {
+            let z0 = ctrl.initial(&lane(i).x0);
+            for (j, v) in z0.as_slice().iter().enumerate() {
+                z[j].lanes_mut()[i] = *v;
+            }
+        }
+        LaneGroup {
+            n,
+            plant: Consts::lanes(&std::array::from_fn(|i| Consts::new(&lane(i).plant))),
+            any_dist: dists.iter().any(Disturbance::is_active),
+            dists,
+            gains: lane_gains(ctrl, |i| lane(i).gains),
+            z,
+            acc: LaneAcc::new(opts.dt, opts.settle_band),
+            outcome: [Outcome::Completed; N],
+            alive: [true; N],
+            _law: std::marker::PhantomData,
         }
     }
-    let deriv = |t: f64, r: &C::Ref, z: &[L; 12]| {
-        lane_deriv(ctrl, &gains, &plant, &dists, any_dist, t, r, z)
-    };
-    let axpy = |z: &[L; 12], k: &[L; 12], h: f64| -> [L; 12] {
-        let h = L::splat(h);
-        array_of(|j| z[j] + k[j] * h)
-    };
-    let mut acc = LaneAcc::<L, N>::new(opts.dt, opts.settle_band);
-    let mut outcome = [Outcome::Completed; N];
-    let mut alive = [true; N];
-    let h = opts.dt;
-    let half = 0.5 * h;
-    // Capped at the largest float: an infinite bound admits no infinity (see `within`).
-    let bound = opts.state_bound.min(f64::MAX);
-    let two = L::splat(2.0);
-    let h6 = L::splat(h / 6.0);
-    let mut r_now = ctrl.reference(0.0);
-    for k in 0..opts.n_steps {
-        if opts.cancelled_at(k) {
-            outcome = [Outcome::Cancelled { step: k }; N];
-            return (0..n).map(|i| acc.finish_lane(i, outcome[i])).collect();
-        }
+
+    /// Whether a lane of a sample still runs.
+    #[inline(always)]
+    fn running(&self) -> bool {
+        self.alive[..self.n].iter().any(|a| *a)
+    }
+
+    #[inline(always)]
+    fn deriv(&self, ctrl: &C, t: f64, r: &C::Ref, z: &[L; 12]) -> ([L; 12], [L; 3]) {
+        lane_deriv(
+            ctrl,
+            &self.gains,
+            &self.plant,
+            &self.dists,
+            self.any_dist,
+            t,
+            r,
+            z,
+        )
+    }
+
+    /// RK4 step `k` (from `t_k = k h`) with the references at `t_k`, `t_k + h/2` and
+    /// `t_{k+1}`; the grid point at `t_k` goes to the metrics first.
+    #[inline(always)]
+    fn step(
+        &mut self,
+        ctrl: &C,
+        opts: &Options,
+        k: u64,
+        r_now: &C::Ref,
+        r_mid: &C::Ref,
+        r_next: &C::Ref,
+    ) {
+        let h = opts.dt;
+        let half = 0.5 * h;
         let t = k as f64 * h;
         let t_mid = t + half;
         let t_next = (k + 1) as f64 * h;
-        let (k1, u) = deriv(t, &r_now, &z);
-        let point = LanePoint::new::<C>(&z, &r_now, u);
+        let (k1, u) = self.deriv(ctrl, t, r_now, &self.z);
+        let point = LanePoint::new::<C>(&self.z, r_now, u);
         let mut park = [false; N];
-        point.refuse(&mut alive, &mut outcome, &mut park, n, k, t);
-        acc.push_lanes(&point.input());
-        let r_mid = ctrl.reference(t_mid);
-        let r_next = ctrl.reference(t_next);
+        point.refuse(&mut self.alive, &mut self.outcome, &mut park, self.n, k, t);
+        self.acc.push_lanes(&point.input());
         // The three later stages through one copy of the derivative: a loop the compiler does
         // not unroll (its trip count is opaque), so that the step's code fits the
         // instruction cache.
         let mut ks = [k1; 4];
         let (stage_t, stage_h) = ([t_mid, t_mid, t_next], [half, half, h]);
         for s in 0..std::hint::black_box(3usize) {
-            let r = if s < 2 { &r_mid } else { &r_next };
-            ks[s + 1] = deriv(stage_t[s], r, &axpy(&z, &ks[s], stage_h[s])).0;
+            let r = if s < 2 { r_mid } else { r_next };
+            ks[s + 1] = self
+                .deriv(
+                    ctrl,
+                    stage_t[s],
+                    r,
+                    &lanes_axpy(&self.z, &ks[s], stage_h[s]),
+                )
+                .0;
         }
-        let [k1, k2, k3, k4] = ks;
-        z = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
-        r_now = r_next;
+        // In place: the state is not copied.
+        lanes_rk4_update(&mut self.z, [&ks[0], &ks[1], &ks[2], &ks[3]], h);
+        let z = &mut self.z;
+        // Capped at the largest float: an infinite bound admits no infinity (see `within`).
+        let bound = opts.state_bound.min(f64::MAX);
         // Coordinate-major, so that the comparisons run on all lanes at once.
         let mut within = [true; N];
-        for v in &z[..dim] {
+        for v in &z[..<C::State as LoopState>::DIM] {
             for (w, x) in within.iter_mut().zip(v.lanes()) {
                 *w &= x.abs() <= bound;
             }
         }
         for i in 0..N {
             let bad = !within[i];
-            if alive[i] && bad {
-                alive[i] = false;
-                outcome[i] = Outcome::Diverged {
+            if self.alive[i] && bad {
+                self.alive[i] = false;
+                self.outcome[i] = Outcome::Diverged {
                     step: k + 1,
                     t: t_next,
                 };
@@ -459,25 +502,91 @@ fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 }
             }
         }
-        if !alive[..n].iter().any(|a| *a) {
-            break;
+    }
+
+    /// The metrics of the group's samples: the last grid point (at `t_n`, reference `r_end`)
+    /// taken first when a lane still runs, unless the run was `cancelled` at a step (the lanes
+    /// still running then end cancelled there).
+    #[inline(always)]
+    fn finish(
+        mut self,
+        ctrl: &C,
+        opts: &Options,
+        r_end: &C::Ref,
+        cancelled: Option<u64>,
+    ) -> Vec<Metrics> {
+        if let Some(step) = cancelled {
+            for (o, a) in self.outcome.iter_mut().zip(self.alive) {
+                if a {
+                    *o = Outcome::Cancelled { step };
+                }
+            }
+        } else if self.running() {
+            let t = opts.n_steps as f64 * opts.dt;
+            let (_, u) = self.deriv(ctrl, t, r_end, &self.z);
+            let point = LanePoint::new::<C>(&self.z, r_end, u);
+            point.refuse(
+                &mut self.alive,
+                &mut self.outcome,
+                &mut [false; N],
+                self.n,
+                opts.n_steps,
+                t,
+            );
+            self.acc.push_lanes(&point.input());
         }
+        (0..self.n)
+            .map(|i| self.acc.finish_lane(i, self.outcome[i]))
+            .collect()
     }
-    if alive[..n].iter().any(|a| *a) {
-        let t = opts.n_steps as f64 * h;
-        let (_, u) = deriv(t, &r_now, &z);
-        let point = LanePoint::new::<C>(&z, &r_now, u);
-        point.refuse(
-            &mut alive,
-            &mut outcome,
-            &mut [false; N],
-            n,
-            opts.n_steps,
-            t,
-        );
-        acc.push_lanes(&point.input());
+}
+
+/// Metrics of `samples`, advanced `N` to a group in SIMD lanes (the last group may be
+/// short). The reference depends on time only, so every group shares one evaluation of it: the
+/// stage times of a block of [`REF_BLOCK`] steps go through [`Controller::reference_block`]
+/// once (bitwise [`Controller::reference`] at each time), then each group runs through the
+/// block.
+#[inline(always)]
+fn run_lanes<C: Controller, L: Pack<N>, const N: usize>(
+    ctrl: &C,
+    samples: &[Sample],
+    opts: &Options,
+) -> Vec<Metrics> {
+    let mut groups: Vec<LaneGroup<C, L, N>> = samples
+        .chunks(N)
+        .map(|g| LaneGroup::new(ctrl, g, opts))
+        .collect();
+    let (n, h) = (opts.n_steps, opts.dt);
+    let mut r_now = ctrl.reference(0.0);
+    let mut ts = [0.0; 2 * REF_BLOCK];
+    let mut refs = [r_now; 2 * REF_BLOCK];
+    let mut cancelled = None;
+    let mut k0 = 0;
+    'blocks: while k0 < n && groups.iter().any(LaneGroup::running) {
+        let m = (n - k0).min(REF_BLOCK as u64) as usize;
+        stage_times(&mut ts, k0, m, h);
+        ctrl.reference_block(&ts[..2 * m], &mut refs[..2 * m]);
+        for g in groups.iter_mut() {
+            for j in 0..m {
+                if !g.running() {
+                    break;
+                }
+                let k = k0 + j as u64;
+                if opts.cancelled_at(k) {
+                    cancelled = Some(k);
+                    break 'blocks;
+                }
+                let prev = if j == 0 { &r_now } else { &refs[2 * j - 1] };
+                g.step(ctrl, opts, k, prev, &refs[2 * j], &refs[2 * j + 1]);
+            }
+        }
+        r_now = refs[2 * m - 1];
+        k0 += m as u64;
     }
-    (0..n).map(|i| acc.finish_lane(i, outcome[i])).collect()
+    groups
+        .into_iter()
+        .flat_map(|g| g.finish(ctrl, opts, &r_now, cancelled))
+        .collect()
 }
 
 /// What the metrics take of one grid point of `N` lanes, computed on all lanes at once with
@@ -616,6 +725,9 @@ fn run_lanes_best<C: Controller, L: Pack<N>, const N: usize>(
     run_lanes::<C, L, N>(ctrl, group, opts)
 }
 
+/// Most groups of lanes that share one evaluation of the reference (one work item).
+pub const MAX_SHARED_GROUPS: usize = 16;
+
 /// Metrics of every sample, computed on up to `threads` workers of the shared pool.
 pub fn run_batch<C: Controller>(
     ctrl: &C,
@@ -639,22 +751,14 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
 ) -> Result<Vec<Metrics>> {
     let kernel = kernel.resolve::<C>();
     let width = kernel.width::<C>();
-    let work = |s: &[Sample]| -> Result<Vec<Metrics>> {
-        let scalar = || s.iter().map(|x| run_one(ctrl, x, opts)).collect();
-        // A lone sample gains nothing from lanes (the unused lanes would still be computed).
-        if kernel == Kernel::Scalar || s.len() < 2 {
-            return scalar();
-        }
-        let wide = kernel == Kernel::Lanes8;
-        if s.iter().all(|x| x.sampled.is_none()) {
-            return Ok(if wide {
-                run_lanes_best::<C, F8, LANES8>(ctrl, s, opts)
-            } else {
-                run_lanes_best::<C, F4, LANES>(ctrl, s, opts)
-            });
-        }
-        // Sampled-data lanes share the sampling instants and the delay line; a group that
-        // mixes modes or timings, or whose delay lines cannot be allocated, runs alone.
+    let wide = kernel == Kernel::Lanes8;
+    let scalar = |s: &[Sample]| -> Result<Vec<Metrics>> {
+        s.iter().map(|x| run_one(ctrl, x, opts)).collect()
+    };
+    // One group of sampled-data samples. They share the sampling instants and the delay line;
+    // a group that mixes modes or timings, or whose delay lines cannot be allocated, runs
+    // alone.
+    let sampled_group = |s: &[Sample]| -> Result<Vec<Metrics>> {
         let lanes: Option<Vec<LaneSample<'_>>> = s
             .iter()
             .map(|x| {
@@ -676,15 +780,52 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
             }
         };
         match lanes.filter(|l| compatible(l)) {
-            Some(l) => run(&l).map_or_else(scalar, Ok),
-            None => scalar(),
+            Some(l) => run(&l).map_or_else(|| scalar(s), Ok),
+            None => scalar(s),
         }
     };
+    // A run of whole groups (the last may be short).
+    let work = |s: &[Sample]| -> Result<Vec<Metrics>> {
+        // A lone sample gains nothing from lanes (the unused lanes would still be computed).
+        if kernel == Kernel::Scalar || s.len() < 2 {
+            return scalar(s);
+        }
+        if s.iter().all(|x| x.sampled.is_none()) {
+            // The groups share each reference evaluation; a lone last sample runs alone.
+            let (lanes, lone) = s.split_at(if s.len() % width == 1 {
+                s.len() - 1
+            } else {
+                s.len()
+            });
+            let mut out = if wide {
+                run_lanes_best::<C, F8, LANES8>(ctrl, lanes, opts)
+            } else {
+                run_lanes_best::<C, F4, LANES>(ctrl, lanes, opts)
+            };
+            out.extend(scalar(lone)?);
+            return Ok(out);
+        }
+        let mut out = Vec::with_capacity(s.len());
+        for g in s.chunks(width) {
+            out.extend(if g.len() < 2 {
+                scalar(g)?
+            } else {
+                sampled_group(g)?
+            });
+        }
+        Ok(out)
+    };
+    // Work items of several groups (fewer reference evaluations), at least two per thread
+    // (balance), at most [`MAX_SHARED_GROUPS`].
     let groups = samples.len().div_ceil(width);
+    let per_item = groups
+        .div_ceil(2 * threads.max(1))
+        .clamp(1, MAX_SHARED_GROUPS);
+    let item = width * per_item;
     let per_group = workers::map(
         threads,
-        groups,
-        |g| work(&samples[g * width..((g + 1) * width).min(samples.len())]),
+        samples.len().div_ceil(item),
+        |g| work(&samples[g * item..((g + 1) * item).min(samples.len())]),
         poll,
     )?;
     let mut out = try_vec("metrics", samples.len())?;

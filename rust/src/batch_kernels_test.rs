@@ -58,18 +58,21 @@ fn all_kernels_agree<C: Controller>(ctrl: &C, s: &[Sample], opts: &Options, what
             let got = run_batch(ctrl, part, opts, 1, kernel).unwrap();
             assert_eq!(bits(&want[..k]), bits(&got), "{what} {kernel:?} first {k}");
         }
-        // The plain builds (what a CPU without AVX2 runs), one group.
-        if k <= LANES8 {
+        // The plain builds (what a CPU without AVX2 runs): the continuous kernel on every
+        // prefix (several groups sharing the reference), the sampled one on one group.
+        if s[0].sampled.is_none() {
+            for (wide, got) in [
+                (false, run_lanes::<C, F4, LANES>(ctrl, part, opts)),
+                (true, run_lanes::<C, F8, LANES8>(ctrl, part, opts)),
+            ] {
+                assert_eq!(
+                    bits(&want[..k]),
+                    bits(&got),
+                    "{what} plain wide={wide} first {k}"
+                );
+            }
+        } else if k <= LANES8 {
             let plain = |wide: bool| -> Vec<Metrics> {
-                if s[0].sampled.is_none() {
-                    return if wide {
-                        run_lanes::<C, F8, LANES8>(ctrl, part, opts)
-                    } else if k <= LANES {
-                        run_lanes::<C, F4, LANES>(ctrl, part, opts)
-                    } else {
-                        want[..k].to_vec()
-                    };
-                }
                 let l: Vec<LaneSample<'_>> = part
                     .iter()
                     .map(|x| LaneSample {

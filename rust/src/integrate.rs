@@ -29,6 +29,38 @@ where
     rk4_step_with_k1(f, t, z, h, k1)
 }
 
+/// The RK4 stage argument `z + k h` of a state held as an array of lanes.
+///
+/// Lane kernels update arrays of several hundred bytes at every stage: these helpers write
+/// each entry once, so that no copy of a whole state (a `memcpy` call, which also empties the
+/// vector registers' upper halves) sits in the step.
+#[inline(always)]
+pub fn lanes_axpy<L, const M: usize>(z: &[L; M], k: &[L; M], h: f64) -> [L; M]
+where
+    L: Copy + Default + Add<Output = L> + Mul<Output = L> + crate::real::Real,
+{
+    let h = L::splat(h);
+    let mut out = [L::default(); M];
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = z[j] + k[j] * h;
+    }
+    out
+}
+
+/// RK4's step of a lanes state `z` over `h` from its stage derivatives `ks`, in place:
+/// `z + (k1 + 2 (k2 + k3) + k4) h / 6`, in the order of [`rk4_step_with_k1`].
+#[inline(always)]
+pub fn lanes_rk4_update<L, const M: usize>(z: &mut [L; M], ks: [&[L; M]; 4], h: f64)
+where
+    L: Copy + Add<Output = L> + Mul<Output = L> + crate::real::Real,
+{
+    let [k1, k2, k3, k4] = ks;
+    let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
+    for (j, v) in z.iter_mut().enumerate() {
+        *v = *v + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -228,7 +228,7 @@ pub const REF_BLOCK: usize = 64;
 /// The stage times of steps `k0 .. k0 + m` (`m <= REF_BLOCK`), two per step: `t_k + h/2` at
 /// `2 j` and `t_{k+1}` at `2 j + 1`, computed exactly as the state loop computes them.
 #[inline(always)]
-fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f64) {
+pub(crate) fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f64) {
     let half = 0.5 * h;
     for j in 0..m {
         let k = k0 + j as u64;
