@@ -125,6 +125,51 @@ fn sin_cos_direct(x: f64) -> (f64, f64) {
     (if s_neg { -s0 } else { s0 }, if c_neg { -c0 } else { c0 })
 }
 
+/// [`horner`] on every lane of `x`.
+#[inline(always)]
+fn horner_lanes<L: Real>(c: &[f64; 6], x: L) -> L {
+    let mut acc = L::splat(c[0]);
+    for &ci in &c[1..] {
+        acc = acc * x + L::splat(ci);
+    }
+    acc
+}
+
+/// [`sin_cos_direct`] on every lane of `x`, written as lane-wise operations in the same order
+/// (bitwise the scalar function per lane).
+#[inline(always)]
+fn sin_cos_direct_lanes<L: Pack<N> + Default, const N: usize>(x: L) -> (L, L) {
+    let sp = L::splat;
+    let xl = x.lanes();
+    let ax = L::from_fn(|i| xl[i].abs());
+    let t = ax * sp(TWO_OVER_PI) + sp(ROUNDER);
+    let j = t - sp(ROUNDER);
+    let tl = t.lanes();
+    let quad: [u64; N] = array_of(|i| tl[i].to_bits() & 3);
+    let z = ((ax - j * sp(PIO2_1)) - j * sp(PIO2_2)) - j * sp(PIO2_3);
+    let zz = z * z;
+    let ps = z + z * zz * horner_lanes(&SIN_C, zz);
+    let pc = sp(1.0) - sp(0.5) * zz + zz * zz * horner_lanes(&COS_C, zz);
+    let (psl, pcl) = (ps.lanes(), pc.lanes());
+    let s = L::from_fn(|i| {
+        let v = if quad[i] & 1 == 1 { pcl[i] } else { psl[i] };
+        if (quad[i] >= 2) != (xl[i] < 0.0) {
+            -v
+        } else {
+            v
+        }
+    });
+    let c = L::from_fn(|i| {
+        let v = if quad[i] & 1 == 1 { psl[i] } else { pcl[i] };
+        if quad[i] == 1 || quad[i] == 2 {
+            -v
+        } else {
+            v
+        }
+    });
+    (s, c)
+}
+
 /// Whether this x86-64 CPU has AVX2 and FMA, so that the builds compiled for them may run
 /// (detected once by the standard library, then cached).
 #[cfg(target_arch = "x86_64")]
@@ -219,19 +264,29 @@ macro_rules! lane_type {
             }
             #[inline(always)]
             fn sin_cos(self) -> ($name, $name) {
-                let mut s = [0.0; $n];
-                let mut c = [0.0; $n];
                 // Branch-free over all lanes (so it vectorizes); rare out-of-range lanes
-                // fixed after.
-                for i in 0..$n {
-                    (s[i], c[i]) = sin_cos_direct(self.0[i]);
-                }
+                // fixed after. Four lanes go one lane-wise operation at a time (the loop over
+                // lanes of the scalar function did not vectorize in the 4-lane kernels' AVX2
+                // build: PBC 57 against 42 ns per trajectory-step); eight lanes keep that loop
+                // (the lane-wise form measured 15 % slower for the flatness law there).
+                let (s, c) = if $n <= LANES {
+                    sin_cos_direct_lanes(self)
+                } else {
+                    let mut s = [0.0; $n];
+                    let mut c = [0.0; $n];
+                    for i in 0..$n {
+                        (s[i], c[i]) = sin_cos_direct(self.0[i]);
+                    }
+                    ($name(s), $name(c))
+                };
                 if !self.0.iter().all(|x| in_direct_range(*x)) {
+                    let (mut s, mut c) = (s.0, c.0);
                     for i in 0..$n {
                         (s[i], c[i]) = sin_cos(self.0[i]);
                     }
+                    return ($name(s), $name(c));
                 }
-                ($name(s), $name(c))
+                (s, c)
             }
         }
 
@@ -278,6 +333,39 @@ mod tests {
         for i in 0..LANES {
             let (x, y) = (a.0[i], b.0[i]);
             assert_eq!(r.0[i].to_bits(), sin_cos(x * y + x / y - -x).0.to_bits());
+        }
+    }
+
+    #[test]
+    fn four_and_eight_lanes_sin_cos_are_the_scalar_one_bitwise() {
+        // Arguments over every quadrant at scales from 1e-8 to 1e8 (the direct range), both
+        // signs: a 64-bit LCG's top bits as the mantissa of a uniform draw.
+        let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..20_000 {
+            let xs: [f64; LANES8] = std::array::from_fn(|_| {
+                let scale = 10f64.powf(16.0 * next() - 8.0);
+                (2.0 * next() - 1.0) * scale
+            });
+            let (s8, c8) = F8(xs).sin_cos();
+            let lo = F4(std::array::from_fn(|i| xs[i])).sin_cos();
+            let hi = F4(std::array::from_fn(|i| xs[4 + i])).sin_cos();
+            for (i, &x) in xs.iter().enumerate() {
+                let (se, ce) = sin_cos(x);
+                let (s4, c4) = if i < 4 {
+                    (lo.0 .0[i], lo.1 .0[i])
+                } else {
+                    (hi.0 .0[i - 4], hi.1 .0[i - 4])
+                };
+                for (got, want) in [(s8.0[i], se), (c8.0[i], ce), (s4, se), (c4, ce)] {
+                    assert_eq!(got.to_bits(), want.to_bits(), "x = {x}");
+                }
+            }
         }
     }
 
