@@ -120,7 +120,8 @@ def test_refused_thread_is_an_ordinary_exception() -> None:
                 errors.append("no error")
             except Exception as exc:  # a BaseException (PanicException) would escape
                 errors.append(f"{type(exc).__name__}: {exc}")
-        # One trajectory runs on the calling thread: it needs no worker.
+        # One trajectory, and a batch on one thread, run on the calling thread: they need
+        # no worker.
         single = ppr_rs.simulate(pbc, t_final=0.1).status
         unlimit()
         for e in errors:
@@ -130,7 +131,7 @@ def test_refused_thread_is_an_ordinary_exception() -> None:
         """
     )
     refused = "RuntimeError: threads: the system refused a worker thread"
-    assert_clean(out, refused, refused, "ok", "ok")
+    assert_clean(out, refused, "no error", "ok", "ok")
 
 
 def test_refused_thread_by_stack_size_is_an_ordinary_exception() -> None:
@@ -139,16 +140,19 @@ def test_refused_thread_by_stack_size_is_an_ordinary_exception() -> None:
         """
         for _ in range(2):
             try:
-                ppr_rs.monte_carlo(pbc, n=4, t_final=0.1, threads=1, progress=False)
+                ppr_rs.monte_carlo(pbc, n=4, t_final=0.1, threads=2, progress=False)
             except RuntimeError as exc:
                 print("RuntimeError", "threads" in str(exc))
-        # One trajectory runs on the calling thread: it needs no worker.
+        # One trajectory, and a batch on one thread, run on the calling thread: they need
+        # no worker.
         print(ppr_rs.simulate(pbc, t_final=0.1).status)
+        mc = ppr_rs.monte_carlo(pbc, n=4, t_final=0.1, threads=1, progress=False)
+        print(int(np.isfinite(mc.metrics["rms_error"]).sum()))
         print(ppr_rs.RobotParams().M)
         """,
         env={"RUST_MIN_STACK": str(1 << 44)},
     )
-    assert_clean(out, "RuntimeError True", "RuntimeError True", "ok", "5.0")
+    assert_clean(out, "RuntimeError True", "RuntimeError True", "ok", "4", "5.0")
 
 
 def test_a_forked_child_builds_its_own_workers() -> None:

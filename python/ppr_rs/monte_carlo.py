@@ -237,7 +237,8 @@ def monte_carlo(
         RK4 step [s], > 0; ``ceil(t_final / dt)`` steps per sample.
     threads : int, optional
         Rayon threads per batch call, >= 1. Default: all cores (``os.cpu_count()``) for a local
-        run, 1 per task with an executor (the executor's workers supply the parallelism).
+        run, 1 per task with an executor (the executor's workers supply the parallelism). With
+        1 the samples run on the calling thread itself (no worker thread is started).
     executor : concurrent.futures.Executor, optional
         Run chunks as tasks on this executor (a ``ProcessPoolExecutor``, a Dask
         ``Client.get_executor()``, ...); the workers need ``ppr_rs`` installed.

@@ -725,6 +725,21 @@ fn run_lanes_best<C: Controller, L: Pack<N>, const N: usize>(
     run_lanes::<C, L, N>(ctrl, group, opts)
 }
 
+/// [`workers::map`] of the runs of a batch, or the calling thread itself when one thread is
+/// asked for and the runs look for interruptions by themselves ([`Options::poll`]): then no
+/// worker is handed the work and waited on (a worker's idle core also starts slower).
+fn map_runs<T, F, P>(opts: &Options, threads: usize, n: usize, f: F, poll: P) -> Result<Vec<T>>
+where
+    T: Send + Sync,
+    F: Fn(usize) -> T + Sync,
+    P: FnMut() -> bool,
+{
+    if threads == 1 && opts.poll.is_some() {
+        return workers::map_here(n, f);
+    }
+    workers::map(threads, n, f, poll)
+}
+
 /// Most groups of lanes that share one evaluation of the reference (one work item).
 pub const MAX_SHARED_GROUPS: usize = 16;
 
@@ -822,7 +837,8 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
         .div_ceil(2 * threads.max(1))
         .clamp(1, MAX_SHARED_GROUPS);
     let item = width * per_item;
-    let per_group = workers::map(
+    let per_group = map_runs(
+        opts,
         threads,
         samples.len().div_ceil(item),
         |g| work(&samples[g * item..((g + 1) * item).min(samples.len())]),
@@ -956,7 +972,7 @@ pub fn run_batch_record_polled<C: Controller, P: FnMut() -> bool>(
             let out = run_sample(ctrl, &samples[i], opts, &mut obs)?;
             Ok(obs.acc.finish(out))
         };
-        let all: Vec<Result<Metrics>> = workers::map(threads, samples.len(), one, poll)?;
+        let all: Vec<Result<Metrics>> = map_runs(opts, threads, samples.len(), one, poll)?;
         all.into_iter().collect::<Result<Vec<_>>>()?
     };
     // The reference depends on time only: the same grid times as the runs, k * dt.

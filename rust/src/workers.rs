@@ -82,6 +82,14 @@ impl Drop for Finished<'_> {
     }
 }
 
+/// `[f(0), ..., f(n - 1)]` computed in order on the calling thread, with no worker: for work
+/// that looks for interruptions by itself.
+pub fn map_here<T, F: Fn(usize) -> T>(n: usize, f: F) -> Result<Vec<T>> {
+    let mut out = try_vec("results", n)?;
+    out.extend((0..n).map(f));
+    Ok(out)
+}
+
 /// `[f(0), f(1), ..., f(n - 1)]` computed on up to `threads` workers of the shared pool, while
 /// the calling thread waits and calls `poll` every [`POLL_INTERVAL`]. When `poll` returns
 /// false, no further item is started and the result is [`Error::Cancelled`] (items in flight
@@ -101,9 +109,7 @@ where
     if rayon::current_thread_index().is_some() {
         // Called from a worker (a run started from inside a run): waiting here for other
         // workers could wait for ever if they all do the same, so this worker does it all.
-        let mut out = try_vec("results", n)?;
-        out.extend((0..n).map(f));
-        return Ok(out);
+        return map_here(n, f);
     }
     let mut slots: Vec<OnceLock<T>> = try_vec("results", n)?;
     slots.resize_with(n, OnceLock::new);

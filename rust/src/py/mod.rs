@@ -415,11 +415,12 @@ fn simulate_with<C: Controller>(
     Ok((rec, out))
 }
 
-/// Run `work` (one trajectory) on the calling thread with the GIL released, looking for
-/// signals from inside the run: the core calls [`sim::Options::poll`] every 1024 steps, which
-/// takes the GIL back to check for signals once [`workers::POLL_INTERVAL`] has passed since the
-/// last look. On Ctrl-C the run stops within 1024 steps and the `KeyboardInterrupt` is
-/// returned. A single run thus starts at once, on a core that is already running, with no
+/// Run `work` (one trajectory, or a batch on one thread) on the calling thread with the GIL
+/// released, looking for signals from inside the runs: the core calls [`sim::Options::poll`]
+/// every 1024 steps, which takes the GIL back to check for signals once
+/// [`workers::POLL_INTERVAL`] has passed since the last look. On Ctrl-C the run stops within
+/// 1024 steps (and every later run of the batch at its first step) and the `KeyboardInterrupt`
+/// is returned. The work thus starts at once, on a core that is already running, with no
 /// hand-off to a pool worker and back (which cost 0.1-0.3 ms a call, and a worker's idle core
 /// is slower to start).
 fn on_this_thread<T: Send>(
@@ -432,6 +433,14 @@ fn on_this_thread<T: Send>(
     let last = Mutex::new(std::time::Instant::now());
     let seen = Arc::clone(&signal);
     opts.poll = Some(sim::Poll(Arc::new(move || {
+        // Once interrupted, every later look says stop (a batch's remaining runs too).
+        if seen
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .is_some()
+        {
+            return false;
+        }
         {
             let mut last = last.lock().unwrap_or_else(PoisonError::into_inner);
             if last.elapsed() < workers::POLL_INTERVAL {
@@ -937,12 +946,22 @@ impl CoreController {
             PerSample { gains, noise_index },
         )?;
         let opts = opts.with_settle_band(settle_band).map_err(ve)?;
-        let metrics = interruptible(py, &opts, |opts, poll| {
-            with_law!(
-                &self.law,
-                c => batch::run_batch_polled(c, &samples, opts, threads, kernel, poll)
-            )
-        })?;
+        // One thread is this one: the runs look for signals themselves, no worker waited on.
+        let metrics = if threads == 1 {
+            on_this_thread(py, &opts, |opts| {
+                with_law!(
+                    &self.law,
+                    c => batch::run_batch_polled(c, &samples, opts, 1, kernel, || true)
+                )
+            })?
+        } else {
+            interruptible(py, &opts, |opts, poll| {
+                with_law!(
+                    &self.law,
+                    c => batch::run_batch_polled(c, &samples, opts, threads, kernel, poll)
+                )
+            })?
+        };
         if let Some(err) = self.law_failure() {
             return Err(err);
         }
@@ -987,12 +1006,21 @@ impl CoreController {
             PerSample { gains, noise_index },
         )?;
         let opts = opts.with_settle_band(settle_band).map_err(ve)?;
-        let (metrics, rec) = interruptible(py, &opts, |opts, poll| {
-            with_law!(
-                &self.law,
-                c => batch::run_batch_record_polled(c, &samples, opts, threads, record_every, poll)
-            )
-        })?;
+        let (metrics, rec) = if threads == 1 {
+            on_this_thread(py, &opts, |opts| {
+                with_law!(
+                    &self.law,
+                    c => batch::run_batch_record_polled(c, &samples, opts, 1, record_every, || true)
+                )
+            })?
+        } else {
+            interruptible(py, &opts, |opts, poll| {
+                with_law!(
+                    &self.law,
+                    c => batch::run_batch_record_polled(c, &samples, opts, threads, record_every, poll)
+                )
+            })?
+        };
         let n = metrics.len();
         let n_rec = rec.n_rec;
         let mut t = try_vec("t", n_rec).map_err(ve)?;
