@@ -496,6 +496,22 @@ fn interruptible<T: Send>(
     out.map_err(ve)
 }
 
+/// Run a batch, `work(opts, threads, poll)`: on one thread on the calling thread
+/// ([`on_this_thread`]: the runs look for signals themselves, no worker is waited on), on more
+/// on the shared pool while this thread looks for signals ([`interruptible`]).
+fn batch_call<T: Send>(
+    py: Python<'_>,
+    opts: &Options,
+    threads: usize,
+    work: impl FnOnce(&Options, usize, &mut dyn FnMut() -> bool) -> crate::Result<T> + Send,
+) -> PyResult<T> {
+    if threads == 1 {
+        on_this_thread(py, opts, |opts| work(opts, 1, &mut || true))
+    } else {
+        interruptible(py, opts, |opts, poll| work(opts, threads, poll))
+    }
+}
+
 /// `a` as a row-major `Vec`, copied fallibly.
 fn copied(field: &'static str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
     let mut v = try_vec(field, a.len()).map_err(ve)?;
@@ -946,22 +962,12 @@ impl CoreController {
             PerSample { gains, noise_index },
         )?;
         let opts = opts.with_settle_band(settle_band).map_err(ve)?;
-        // One thread is this one: the runs look for signals themselves, no worker waited on.
-        let metrics = if threads == 1 {
-            on_this_thread(py, &opts, |opts| {
-                with_law!(
-                    &self.law,
-                    c => batch::run_batch_polled(c, &samples, opts, 1, kernel, || true)
-                )
-            })?
-        } else {
-            interruptible(py, &opts, |opts, poll| {
-                with_law!(
-                    &self.law,
-                    c => batch::run_batch_polled(c, &samples, opts, threads, kernel, poll)
-                )
-            })?
-        };
+        let metrics = batch_call(py, &opts, threads, |opts, threads, poll| {
+            with_law!(
+                &self.law,
+                c => batch::run_batch_polled(c, &samples, opts, threads, kernel, poll)
+            )
+        })?;
         if let Some(err) = self.law_failure() {
             return Err(err);
         }
@@ -1006,21 +1012,12 @@ impl CoreController {
             PerSample { gains, noise_index },
         )?;
         let opts = opts.with_settle_band(settle_band).map_err(ve)?;
-        let (metrics, rec) = if threads == 1 {
-            on_this_thread(py, &opts, |opts| {
-                with_law!(
-                    &self.law,
-                    c => batch::run_batch_record_polled(c, &samples, opts, 1, record_every, || true)
-                )
-            })?
-        } else {
-            interruptible(py, &opts, |opts, poll| {
-                with_law!(
-                    &self.law,
-                    c => batch::run_batch_record_polled(c, &samples, opts, threads, record_every, poll)
-                )
-            })?
-        };
+        let (metrics, rec) = batch_call(py, &opts, threads, |opts, threads, poll| {
+            with_law!(
+                &self.law,
+                c => batch::run_batch_record_polled(c, &samples, opts, threads, record_every, poll)
+            )
+        })?;
         let n = metrics.len();
         let n_rec = rec.n_rec;
         let mut t = try_vec("t", n_rec).map_err(ve)?;
