@@ -383,20 +383,30 @@ mod tests {
             -5.5,
         ];
         let ys = [1.0, -1.0, 2.0, 0.5, 1e3, 3.0, f64::INFINITY, f64::NAN];
+        // Bits, except that every NaN counts as one: Rust leaves the sign and payload of a NaN
+        // an operation makes unspecified (an optimised build may make another one than a plain
+        // build, or than the C library), and a non-finite value ends a run whatever its bits.
+        let bits = |x: f64| {
+            if x.is_nan() {
+                f64::NAN.to_bits()
+            } else {
+                x.to_bits()
+            }
+        };
         for v in [F8(xs), F8(ys), F8(xs) * F8(ys) - F8(xs) / F8(ys)] {
             let (s, c) = (-v).sin_cos();
             for i in 0..LANES8 {
                 let (se, ce) = sin_cos(-v.0[i]);
-                assert_eq!(s.0[i].to_bits(), se.to_bits(), "{}", v.0[i]);
-                assert_eq!(c.0[i].to_bits(), ce.to_bits(), "{}", v.0[i]);
+                assert_eq!(bits(s.0[i]), bits(se), "{}", v.0[i]);
+                assert_eq!(bits(c.0[i]), bits(ce), "{}", v.0[i]);
             }
             let lo = F4(std::array::from_fn(|i| v.0[i]));
             let hi = F4(std::array::from_fn(|i| v.0[4 + i]));
             let (l, h) = ((-lo).sin_cos(), (-hi).sin_cos());
             let four = [l.0 .0, l.1 .0, h.0 .0, h.1 .0].concat();
             let eight = [&s.0[..4], &c.0[..4], &s.0[4..], &c.0[4..]].concat();
-            let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&four), bits(&eight));
+            let all = |a: &[f64]| a.iter().map(|x| bits(*x)).collect::<Vec<_>>();
+            assert_eq!(all(&four), all(&eight));
         }
     }
 
