@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -40,7 +41,9 @@ def lqr_controller(
     return ppr_rs.PythonController(params, law, traj=plan)
 
 
-def main() -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run both cases and print their outcome; with a path argument, also save the figure."""
+    args = list(sys.argv[1:] if argv is None else argv)
     params = ppr_rs.RobotParams()
     ctrl = lqr_controller(params, (1.0, 1.0, math.pi / 4))
     x0 = (0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0)  # the paper's initial deviation
@@ -62,12 +65,12 @@ def main() -> int:
             f"{name:32s} status {res.status}, final flat-output error {err:.2e} m/rad, "
             f"peak |u| {np.max(np.abs(res.u)):.3f}"
         )
-    if len(sys.argv) > 1:
+    if args:
         from ppr_rs import plotting
 
         fig = plotting.plot_comparison(runs, title="LQR at the pose (1, 1, pi/4)")
-        plotting.savefig(fig, sys.argv[1])
-        print(f"wrote {sys.argv[1]}")
+        plotting.savefig(fig, args[0])
+        print(f"wrote {args[0]}")
     return 0
 
 

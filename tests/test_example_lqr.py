@@ -41,7 +41,21 @@ def test_lqr_law_regulates_at_the_pose_continuous_and_sampled() -> None:
         np.testing.assert_allclose(res.q[-1, :3], pose, atol=1e-3)
 
 
-def test_example_script_runs(capsys: pytest.CaptureFixture[str]) -> None:
-    assert _module().main() == 0
+def test_example_script_runs(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The arguments are the script's own, not the test runner's (whose "-q" once became a
+    # figure "-q.png" in the working directory).
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["pytest", "-q"])
+    assert _module().main([]) == 0
     out = capsys.readouterr().out
     assert out.count("status ok") == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_example_script_saves_its_figure_where_asked(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    target = tmp_path / "lqr.png"
+    assert _module().main([str(target)]) == 0
+    assert target.stat().st_size > 0
