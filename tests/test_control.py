@@ -280,3 +280,21 @@ def test_controllers_cross_process_boundaries_with_their_gains() -> None:
         remote = list(pool.map(_simulate_in_worker, sweep))
     assert remote == [bits(sim(c)) for c in sweep]
     assert remote[0] != remote[1]
+
+
+def test_beta_from_poles_is_numpy_poly_bitwise() -> None:
+    # The conversion repeats np.poly's convolutions without its checks: the same coefficients,
+    # bit for bit, for real poles and conjugate pairs over several scales.
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        scale = 10.0 ** rng.uniform(-3, 3)
+        re = -scale * rng.uniform(0.01, 1.0, 4)
+        im = scale * rng.uniform(0.0, 1.0, 2) * rng.integers(0, 2, 2)
+        poles = np.array(
+            [re[0] + 1j * im[0], re[0] - 1j * im[0], re[1] + 1j * im[1], re[1] - 1j * im[1]]
+        )
+        if rng.integers(0, 2):
+            poles = re.astype(complex)
+        want = np.real(np.poly(poles))[::-1][:4]
+        got = ppr_rs.control.beta_from_poles(poles)
+        assert got.tobytes() == np.ascontiguousarray(want).tobytes(), poles

@@ -245,10 +245,17 @@ def _poles4(name: str, poles: Any) -> ComplexArray:
 def _beta_from_valid_poles(name: str, p: ComplexArray) -> FloatArray:
     if not np.all(p.real < 0):
         raise ValueError(f"{name} must all have negative real part, got {p.tolist()}")
-    if not np.allclose(np.sort_complex(p), np.sort_complex(np.conj(p)), rtol=1e-9, atol=1e-12):
+    # Real poles are their own conjugates: the pairing test is for complex ones only.
+    if p.imag.any() and not np.allclose(
+        np.sort_complex(p), np.sort_complex(np.conj(p)), rtol=1e-9, atol=1e-12
+    ):
         raise ValueError(f"{name}: complex poles must come in conjugate pairs (real coefficients)")
     with np.errstate(all="ignore"):
-        c = np.poly(p)  # [1, b3, b2, b1, b0]
+        # np.poly's own arithmetic (the same convolutions in the same order, so bitwise its
+        # coefficients) without its per-call checks: [1, b3, b2, b1, b0].
+        c = np.ones(1, dtype=np.complex128)
+        for z in p:
+            c = np.convolve(c, np.array([1, -z], dtype=np.complex128))
     beta = np.ascontiguousarray(np.real(c[::-1][:4]), dtype=np.float64)
     if not np.all(np.isfinite(beta)):
         raise ValueError(f"{name} are too large: the coefficients of prod(s - p) overflow")
