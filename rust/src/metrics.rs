@@ -52,6 +52,19 @@ impl Metrics {
     /// Number of values in [`Metrics::to_array`].
     pub const COUNT: usize = 9;
 
+    /// Every value NaN, not diverged: what a run that did not complete starts from.
+    const UNDEFINED: Metrics = Metrics {
+        rms_error: f64::NAN,
+        max_error: f64::NAN,
+        final_error: f64::NAN,
+        effort_l2: f64::NAN,
+        effort_peak: f64::NAN,
+        max_deflection: f64::NAN,
+        diverged: false,
+        t_diverged: f64::NAN,
+        t_settle_theta2: f64::NAN,
+    };
+
     /// `[rms_error, max_error, final_error, effort_l2, effort_peak, max_deflection, diverged,
     /// t_diverged, t_settle_theta2]`.
     pub fn to_array(&self) -> [f64; Self::COUNT] {
@@ -212,27 +225,12 @@ impl<L: Pack<N>, const N: usize> LaneAcc<L, N> {
                     out_end as f64 * self.dt
                 },
             },
-            Outcome::Cancelled { .. } => Metrics {
-                rms_error: f64::NAN,
-                max_error: f64::NAN,
-                final_error: f64::NAN,
-                effort_l2: f64::NAN,
-                effort_peak: f64::NAN,
-                max_deflection: f64::NAN,
-                diverged: false,
-                t_diverged: f64::NAN,
-                t_settle_theta2: f64::NAN,
-            },
+            // A run that did not complete has no metrics; a diverged one says when.
+            Outcome::Cancelled { .. } => Metrics::UNDEFINED,
             Outcome::Diverged { t, .. } => Metrics {
-                rms_error: f64::NAN,
-                max_error: f64::NAN,
-                final_error: f64::NAN,
-                effort_l2: f64::NAN,
-                effort_peak: f64::NAN,
-                max_deflection: f64::NAN,
                 diverged: true,
                 t_diverged: t,
-                t_settle_theta2: f64::NAN,
+                ..Metrics::UNDEFINED
             },
         }
     }
