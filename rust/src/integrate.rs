@@ -2,6 +2,8 @@
 
 use std::ops::{Add, Mul};
 
+use crate::real::Real;
+
 /// One classical RK4 step of `zdot = f(t, z)` from `(t, z)` with step `h`.
 ///
 /// `k1` is supplied by the caller (it is usually computed together with outputs at `(t, z)`).
@@ -35,10 +37,7 @@ where
 /// each entry once, so that no copy of a whole state (a `memcpy` call, which also empties the
 /// vector registers' upper halves) sits in the step.
 #[inline(always)]
-pub fn lanes_axpy<L, const M: usize>(z: &[L; M], k: &[L; M], h: f64) -> [L; M]
-where
-    L: Copy + Default + Add<Output = L> + Mul<Output = L> + crate::real::Real,
-{
+pub fn lanes_axpy<L: Real + Default, const M: usize>(z: &[L; M], k: &[L; M], h: f64) -> [L; M] {
     let h = L::splat(h);
     let mut out = [L::default(); M];
     for (j, o) in out.iter_mut().enumerate() {
@@ -50,10 +49,7 @@ where
 /// RK4's step of a lanes state `z` over `h` from its stage derivatives `ks`, in place:
 /// `z + (k1 + 2 (k2 + k3) + k4) h / 6`, in the order of [`rk4_step_with_k1`].
 #[inline(always)]
-pub fn lanes_rk4_update<L, const M: usize>(z: &mut [L; M], ks: [&[L; M]; 4], h: f64)
-where
-    L: Copy + Add<Output = L> + Mul<Output = L> + crate::real::Real,
-{
+pub fn lanes_rk4_update<L: Real, const M: usize>(z: &mut [L; M], ks: [&[L; M]; 4], h: f64) {
     let [k1, k2, k3, k4] = ks;
     let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
     for (j, v) in z.iter_mut().enumerate() {

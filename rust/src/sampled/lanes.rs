@@ -13,6 +13,7 @@ use super::{clip, Command, DelayLine, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
+use crate::integrate::lanes_axpy;
 use crate::metrics::LaneAcc;
 use crate::model::Consts;
 use crate::noise;
@@ -280,10 +281,6 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         }
         let half = 0.5 * h;
         let f = |tt: f64, zz: &Z<L>| deriv(&plant, &held, tt, zz);
-        let axpy = |a: &Z<L>, b: &Z<L>, s: f64| -> Z<L> {
-            let s = L::splat(s);
-            array_of(|j| a[j] + b[j] * s)
-        };
         // The four stages through one copy of the derivative: a loop the compiler does not
         // unroll (its trip count is opaque), so that the step's code fits the instruction
         // cache.
@@ -293,7 +290,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             let arg = if s == 0 {
                 z
             } else {
-                axpy(&z, &ks[s], stage_h[s - 1])
+                lanes_axpy(&z, &ks[s], stage_h[s - 1])
             };
             ks[s + 1] = f(stage_t[s], &arg);
         }
