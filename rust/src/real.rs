@@ -79,15 +79,6 @@ const COS_C: [f64; 6] = [
     4.166_666_666_666_659_292_18e-2,
 ];
 
-#[inline(always)]
-fn horner(c: &[f64; 6], x: f64) -> f64 {
-    let mut acc = c[0];
-    for &ci in &c[1..] {
-        acc = acc * x + ci;
-    }
-    acc
-}
-
 /// `(sin x, cos x)` to within about one ulp, branch-free for |x| <= 1e8 so that four lanes
 /// vectorize (no libm `floor`, no integer conversion); larger or non-finite arguments use the C
 /// library.
@@ -106,28 +97,16 @@ fn in_direct_range(x: f64) -> bool {
     x.abs() <= SINCOS_DIRECT
 }
 
-/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8.
+/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8 (one lane of
+/// [`sin_cos_direct_lanes`]).
 #[inline(always)]
 fn sin_cos_direct(x: f64) -> (f64, f64) {
-    let ax = x.abs();
-    // Nearest quadrant count j = round(|x| 2/pi); z = |x| - j pi/2 lies in [-pi/4, pi/4].
-    let t = ax * TWO_OVER_PI + ROUNDER;
-    let j = t - ROUNDER;
-    let quad = t.to_bits() & 3;
-    let z = ((ax - j * PIO2_1) - j * PIO2_2) - j * PIO2_3;
-    let zz = z * z;
-    let ps = z + z * zz * horner(&SIN_C, zz);
-    let pc = 1.0 - 0.5 * zz + zz * zz * horner(&COS_C, zz);
-    let swap = quad & 1 == 1;
-    let (s0, c0) = if swap { (pc, ps) } else { (ps, pc) };
-    let s_neg = (quad >= 2) != (x < 0.0);
-    let c_neg = quad == 1 || quad == 2;
-    (if s_neg { -s0 } else { s0 }, if c_neg { -c0 } else { c0 })
+    sin_cos_direct_lanes::<f64, 1>(x)
 }
 
 /// [`horner`] on every lane of `x`.
 #[inline(always)]
-fn horner_lanes<L: Real>(c: &[f64; 6], x: L) -> L {
+fn horner<L: Real>(c: &[f64; 6], x: L) -> L {
     let mut acc = L::splat(c[0]);
     for &ci in &c[1..] {
         acc = acc * x + L::splat(ci);
@@ -135,22 +114,24 @@ fn horner_lanes<L: Real>(c: &[f64; 6], x: L) -> L {
     acc
 }
 
-/// [`sin_cos_direct`] on every lane of `x`, written as lane-wise operations in the same order
-/// (bitwise the scalar function per lane).
+/// The branch-free part of [`sin_cos`] on every lane of `x` (valid for |x| <= 1e8), written
+/// as lane-wise operations: the same IEEE operations in the same order for one lane or many.
 #[inline(always)]
 fn sin_cos_direct_lanes<L: Pack<N> + Default, const N: usize>(x: L) -> (L, L) {
     let sp = L::splat;
     let xl = x.lanes();
     let ax = L::from_fn(|i| xl[i].abs());
+    // Nearest quadrant count j = round(|x| 2/pi); z = |x| - j pi/2 lies in [-pi/4, pi/4].
     let t = ax * sp(TWO_OVER_PI) + sp(ROUNDER);
     let j = t - sp(ROUNDER);
     let tl = t.lanes();
     let quad: [u64; N] = array_of(|i| tl[i].to_bits() & 3);
     let z = ((ax - j * sp(PIO2_1)) - j * sp(PIO2_2)) - j * sp(PIO2_3);
     let zz = z * z;
-    let ps = z + z * zz * horner_lanes(&SIN_C, zz);
-    let pc = sp(1.0) - sp(0.5) * zz + zz * zz * horner_lanes(&COS_C, zz);
+    let ps = z + z * zz * horner(&SIN_C, zz);
+    let pc = sp(1.0) - sp(0.5) * zz + zz * zz * horner(&COS_C, zz);
     let (psl, pcl) = (ps.lanes(), pc.lanes());
+    // Odd quadrants swap sin and cos; the signs follow the quadrant and the sign of x.
     let s = L::from_fn(|i| {
         let v = if quad[i] & 1 == 1 { pcl[i] } else { psl[i] };
         if (quad[i] >= 2) != (xl[i] < 0.0) {
