@@ -8,6 +8,7 @@ use _core::disturbance::Disturbance;
 use _core::flatness::{extension_inverse, flat_from_state, theta_d};
 use _core::integrate::rk4_step;
 use _core::model::{forward_dynamics, mass_matrix};
+use _core::noise;
 use _core::sim::{closed_loop, run, MetricsAcc, Options};
 use _core::trajectory::rest_to_rest_tour;
 use _core::{Params, Trajectory};
@@ -31,6 +32,22 @@ fn pieces(cr: &mut Criterion) {
     });
     cr.bench_function("model/forward_dynamics", |b| {
         b.iter(|| forward_dynamics(black_box(&p), black_box(&q), black_box(&qd), black_box(&u)))
+    });
+    // Sensor noise of one control period and sample: the eight raw words (two Philox blocks),
+    // and the eight normals (the words and four Box-Muller pairs through the platform's `log`
+    // and `sincos`). The period advances, so nothing is hoisted.
+    let mut period = 0u64;
+    cr.bench_function("noise/words_8", |b| {
+        b.iter(|| {
+            period += 1;
+            noise::raw_words(black_box(7), black_box(3), period)
+        })
+    });
+    cr.bench_function("noise/normals_8", |b| {
+        b.iter(|| {
+            period += 1;
+            noise::normals(black_box(7), black_box(3), period)
+        })
     });
     cr.bench_function("reference/trajectory_eval", |b| {
         b.iter(|| traj.eval(black_box(17.0)))
