@@ -54,6 +54,7 @@ impl<C: Controller> Controller for Gained<'_, C> {
     type State = C::State;
     type Ref = C::Ref;
     const WIDE_LANES: bool = C::WIDE_LANES;
+    const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
     fn params(&self) -> &Params {
         self.ctrl.params()
     }

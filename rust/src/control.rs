@@ -111,6 +111,12 @@ pub trait Controller: Sync {
     /// Whether the batch's default lanes kernel runs eight lanes for this law on CPUs with
     /// AVX-512F (measured faster for both laws of this crate), four otherwise.
     const WIDE_LANES: bool = false;
+    /// How the one-trajectory loop evaluates the references ahead: four stage times at once
+    /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
+    /// second and the fourth stage of every step (`false`). Either way bitwise the same
+    /// references; which is faster depends on the law (measured: four at once for the PBC,
+    /// one at a time for the flatness law).
+    const REF_AHEAD_FOUR: bool = true;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The closed-loop initial state from the plant's `x0 = [q, qd]`.
@@ -496,6 +502,7 @@ impl Controller for Flatness {
     type State = SVector<f64, 12>;
     type Ref = FlatRef;
     const WIDE_LANES: bool = true;
+    const REF_AHEAD_FOUR: bool = false;
 
     fn params(&self) -> &Params {
         &self.params

@@ -254,7 +254,9 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     // The state-independent part of every stage (the reference at t + h/2 and t + h) is
     // evaluated ahead, out of the RK4 dependency chain: while the state loop runs through one
     // block of steps, the references of the next block are evaluated four stage times every
-    // two steps (independent work the CPU overlaps with the chain), into the other buffer.
+    // two steps, or one after the second and the fourth stage of each step
+    // (`Controller::REF_AHEAD_FOUR`): independent work the CPU overlaps with the chain, into
+    // the other buffer.
     let n = opts.n_steps;
     let block_len = |k0: u64| (n - k0).min(REF_BLOCK as u64) as usize;
     let mut ts = [[0.0; 2 * REF_BLOCK]; 2];
@@ -288,9 +290,10 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
             if opts.cancelled_at(k) {
                 return Outcome::Cancelled { step: k };
             }
-            // Four stage times of the next block every two steps.
+            // Four stage times of the next block every two steps, or one after the second and
+            // one after the fourth stage of every step (`Controller::REF_AHEAD_FOUR`).
             let a = 2 * (j & !1);
-            if j & 1 == 0 && a < ahead {
+            if C::REF_AHEAD_FOUR && j & 1 == 0 && a < ahead {
                 let e = (a + 4).min(ahead);
                 ctrl.reference_block(&next_ts[a..e], &mut next_refs[a..e]);
             }
@@ -307,8 +310,14 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
             let r_mid = &now_refs[2 * j];
             let r_next = now_refs[2 * j + 1];
             let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k1 * half));
+            if !C::REF_AHEAD_FOUR && 2 * j < ahead {
+                next_refs[2 * j] = ctrl.reference(next_ts[2 * j]);
+            }
             let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k2 * half));
             let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
+            if !C::REF_AHEAD_FOUR && 2 * j + 1 < ahead {
+                next_refs[2 * j + 1] = ctrl.reference(next_ts[2 * j + 1]);
+            }
             let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
             r_now = r_next;
             if !next.within(opts.state_bound) {
@@ -320,7 +329,11 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
             z = next;
         }
         // A short last block leaves references of the next block still to do.
-        let done_ahead = 2 * m.div_ceil(2) * 2;
+        let done_ahead = if C::REF_AHEAD_FOUR {
+            2 * m.div_ceil(2) * 2
+        } else {
+            2 * m
+        };
         if done_ahead < ahead {
             ctrl.reference_block(
                 &next_ts[done_ahead..ahead],
