@@ -162,7 +162,7 @@ pub trait Controller: Sync {
         self.law_with(&self.gains().map(T::splat), r, z, s, c)
     }
     /// The law at state `z` given the reference and `(sin theta2, cos theta2)` of `z`.
-    #[inline]
+    #[inline(always)]
     fn eval_ref(&self, r: &Self::Ref, z: &Self::State, s: f64, c: f64) -> ControlEval {
         let mut zz = [0.0; 12];
         zz[..Self::State::DIM].copy_from_slice(z.as_slice());
@@ -490,6 +490,7 @@ pub struct FlatRef {
 }
 
 impl FlatRef {
+    #[inline(always)]
     fn new(p: &Params, star: Flat) -> Self {
         FlatRef {
             star,
