@@ -17,6 +17,11 @@ pub type Flat = [[f64; 3]; ORDER + 1];
 /// Lanes of one Horner row: (ORDER + 1) * 3 = 15 chains, padded to 16 for SIMD.
 const LANES: usize = 16;
 
+/// For each group of four lanes (chain `order * 3 + output`), the lowest derivative order in
+/// it: that many top rows of the group's table are zero (lanes 0-3 hold orders 0, 0, 0, 1;
+/// 4-7: 1, 1, 2, 2; 8-11: 2, 3, 3, 3; 12-15: 4, 4, 4 and the padding).
+const ZERO_TOP: [usize; LANES / 4] = [0, 1, 2, 4];
+
 /// A validated piecewise-polynomial plan with derivative tables precomputed.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
@@ -152,10 +157,19 @@ impl Trajectory {
         let k = (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
         let g = (t - self.breaks[k]) / (self.breaks[k + 1] - self.breaks[k]);
         let n = self.ncoef;
+        let rows = &self.table[k * n..(k + 1) * n];
         let mut acc = [0.0; LANES];
-        for row in self.table[k * n..(k + 1) * n].iter().rev() {
-            for (a, c) in acc.iter_mut().zip(row) {
-                *a = *a * g + c;
+        // Four chains at a time (one SIMD register). The d-th derivative has n - d
+        // coefficients, so the top rows of the higher derivatives' chains are zeros: each
+        // group starts below the rows that are zero in all of its chains (`ZERO_TOP`). With
+        // g >= 0 those rows would only have kept the accumulator at +0, so the result is
+        // bitwise the full Horner's.
+        for (q, &skip) in ZERO_TOP.iter().enumerate() {
+            let acc = &mut acc[4 * q..4 * q + 4];
+            for row in rows[..n.saturating_sub(skip)].iter().rev() {
+                for (a, c) in acc.iter_mut().zip(&row[4 * q..4 * q + 4]) {
+                    *a = *a * g + c;
+                }
             }
         }
         for (d, row) in out.iter_mut().enumerate() {
@@ -300,6 +314,52 @@ mod tests {
             assert!((b[0][i] - pts[1][i]).abs() < 1e-14);
         }
         assert_eq!(tr.segments(), 2);
+    }
+
+    /// Horner's rule on every row of the table, zero rows included.
+    fn eval_full_horner(tr: &Trajectory, t: f64) -> Flat {
+        let last = tr.breaks.len() - 1;
+        let k = (tr.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
+        let g = (t - tr.breaks[k]) / (tr.breaks[k + 1] - tr.breaks[k]);
+        let n = tr.ncoef;
+        let mut acc = [0.0; LANES];
+        for row in tr.table[k * n..(k + 1) * n].iter().rev() {
+            for (a, c) in acc.iter_mut().zip(row) {
+                *a = *a * g + c;
+            }
+        }
+        std::array::from_fn(|d| [acc[d * 3], acc[d * 3 + 1], acc[d * 3 + 2]])
+    }
+
+    #[test]
+    fn skipping_the_zero_rows_keeps_every_bit() {
+        // Every degree the table takes, coefficients of both signs and zeros among them, times
+        // at the breaks (g = 0), inside and just below the next break.
+        for ncoef in 1..=MAX_COEFFS {
+            let breaks = [0.5, 1.25, 4.0];
+            let coeffs: Vec<f64> = (0..2 * 3 * ncoef)
+                .map(|i| match i % 7 {
+                    0 => 0.0,
+                    3 => -0.0,
+                    r => (r as f64 - 3.5) * (1.0 + 0.37 * i as f64),
+                })
+                .collect();
+            let tr = Trajectory::new(&breaks, &coeffs, ncoef).unwrap();
+            let mut ts = vec![0.5, 1.25, 1.25 - 1e-12, 4.0 - 1e-12];
+            ts.extend((0..400).map(|i| 0.5 + 3.5 * f64::from(i) / 400.0));
+            for t in ts {
+                let (got, want) = (tr.eval(t), eval_full_horner(&tr, t));
+                for d in 0..=ORDER {
+                    for i in 0..3 {
+                        assert_eq!(
+                            got[d][i].to_bits(),
+                            want[d][i].to_bits(),
+                            "ncoef={ncoef} t={t} d={d} i={i}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]
