@@ -17,10 +17,18 @@ pub type Flat = [[f64; 3]; ORDER + 1];
 /// Lanes of one Horner row: (ORDER + 1) * 3 = 15 chains, padded to 16 for SIMD.
 const LANES: usize = 16;
 
-/// For each group of four lanes (chain `order * 3 + output`), the lowest derivative order in
-/// it: that many top rows of the group's table are zero (lanes 0-3 hold orders 0, 0, 0, 1;
-/// 4-7: 1, 1, 2, 2; 8-11: 2, 3, 3, 3; 12-15: 4, 4, 4 and the padding).
-const ZERO_TOP: [usize; LANES / 4] = [0, 1, 2, 4];
+/// How many leading lanes of the top rows of a segment's table can be non-zero, from the top
+/// row down: the chain of order d has zeros in its top d rows, and lanes 0-3 hold orders 0, 0,
+/// 0, 1; 4-7: 1, 1, 2, 2; 8-11: 2, 3, 3, 3; 12-15: 4, 4, 4 and the padding.
+const TOP_WIDTHS: [usize; 4] = [4, 8, 12, 12];
+
+/// One row of Horner's rule: `acc = acc * g + row`, lane by lane.
+#[inline(always)]
+fn horner_row(acc: &mut [f64], row: &[f64], g: f64) {
+    for (a, c) in acc.iter_mut().zip(row) {
+        *a = *a * g + c;
+    }
+}
 
 /// A validated piecewise-polynomial plan with derivative tables precomputed.
 #[derive(Clone, Debug)]
@@ -159,18 +167,21 @@ impl Trajectory {
         let n = self.ncoef;
         let rows = &self.table[k * n..(k + 1) * n];
         let mut acc = [0.0; LANES];
-        // Four chains at a time (one SIMD register). The d-th derivative has n - d
-        // coefficients, so the top rows of the higher derivatives' chains are zeros: each
-        // group starts below the rows that are zero in all of its chains (`ZERO_TOP`). With
-        // g >= 0 those rows would only have kept the accumulator at +0, so the result is
-        // bitwise the full Horner's.
-        for (q, &skip) in ZERO_TOP.iter().enumerate() {
-            let acc = &mut acc[4 * q..4 * q + 4];
-            for row in rows[..n.saturating_sub(skip)].iter().rev() {
-                for (a, c) in acc.iter_mut().zip(&row[4 * q..4 * q + 4]) {
-                    *a = *a * g + c;
-                }
+        // Horner's rule on the 15 chains at once. The d-th derivative has n - d coefficients,
+        // so the top rows of the higher derivatives' chains are zeros: row n - 1 can be non-zero
+        // in lanes 0..4 only (orders 0 and 1), n - 2 in 0..8, n - 3 and n - 4 in 0..12
+        // (`TOP_WIDTHS`; lanes hold chain `order * 3 + output`). Those rows run on their lanes
+        // alone: with g >= 0 the zeros would only have kept the accumulator at +0, so the
+        // result is bitwise the full rule's.
+        let mut full = n;
+        if n > TOP_WIDTHS.len() {
+            for (i, &w) in TOP_WIDTHS.iter().enumerate() {
+                horner_row(&mut acc[..w], &rows[n - 1 - i][..w], g);
             }
+            full = n - TOP_WIDTHS.len();
+        }
+        for row in rows[..full].iter().rev() {
+            horner_row(&mut acc, row, g);
         }
         for (d, row) in out.iter_mut().enumerate() {
             row.copy_from_slice(&acc[d * 3..d * 3 + 3]);
