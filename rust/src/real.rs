@@ -104,7 +104,7 @@ fn sin_cos_direct(x: f64) -> (f64, f64) {
     sin_cos_direct_lanes::<f64, 1>(x)
 }
 
-/// [`horner`] on every lane of `x`.
+/// Horner's rule on every lane of `x`: `c[0] x^5 + c[1] x^4 + ... + c[5]`.
 #[inline(always)]
 fn horner<L: Real>(c: &[f64; 6], x: L) -> L {
     let mut acc = L::splat(c[0]);

@@ -190,8 +190,8 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             return Some(finish(&acc, &[Outcome::Cancelled { step: k }; N]));
         }
         let t = k as f64 * h;
-        // The references of the next block of grid points, evaluated together (bitwise one
-        // by one).
+        // At the first grid point of each block of REF_BLOCK, the references of the block's
+        // grid times, evaluated together (bitwise one by one).
         let j_ref = (k % REF_BLOCK as u64) as usize;
         if j_ref == 0 {
             let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
