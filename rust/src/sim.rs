@@ -250,7 +250,9 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     let half = 0.5 * h;
     let plant = &Consts::new(plant);
     let mut z = ctrl.initial(x0);
-    let mut r_now = ctrl.reference(0.0);
+    // The reference at the first step of a block (the last of the block before, carried over);
+    // later steps read theirs from the block's buffer in place, without copying.
+    let mut r_first = ctrl.reference(0.0);
     // The state-independent part of every stage (the reference at t + h/2 and t + h) is
     // evaluated ahead, out of the RK4 dependency chain: while the state loop runs through one
     // block of steps, the references of the next block are evaluated four stage times every
@@ -260,7 +262,7 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
     let n = opts.n_steps;
     let block_len = |k0: u64| (n - k0).min(REF_BLOCK as u64) as usize;
     let mut ts = [[0.0; 2 * REF_BLOCK]; 2];
-    let mut refs = [[r_now; 2 * REF_BLOCK]; 2];
+    let mut refs = [[r_first; 2 * REF_BLOCK]; 2];
     let mut cur = 0;
     stage_times(&mut ts[0], 0, block_len(0), h);
     let m0 = 2 * block_len(0);
@@ -302,24 +304,28 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
             let t = k as f64 * h;
             let t_mid = now_ts[2 * j];
             let t_next = now_ts[2 * j + 1];
-            let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
+            let r_now = if j == 0 {
+                &r_first
+            } else {
+                &now_refs[2 * j - 1]
+            };
+            let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, r_now, &z);
             if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
                 return Outcome::Diverged { step: k, t };
             }
             obs.observe(k, t, &z, &ev);
             let r_mid = &now_refs[2 * j];
-            let r_next = now_refs[2 * j + 1];
+            let r_next = &now_refs[2 * j + 1];
             let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k1 * half));
             if !C::REF_AHEAD_FOUR && 2 * j < ahead {
                 next_refs[2 * j] = ctrl.reference(next_ts[2 * j]);
             }
             let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k2 * half));
-            let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, &r_next, &(z + k3 * h));
+            let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, r_next, &(z + k3 * h));
             if !C::REF_AHEAD_FOUR && 2 * j + 1 < ahead {
                 next_refs[2 * j + 1] = ctrl.reference(next_ts[2 * j + 1]);
             }
             let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-            r_now = r_next;
             if !next.within(opts.state_bound) {
                 return Outcome::Diverged {
                     step: k + 1,
@@ -340,11 +346,12 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
                 &mut next_refs[done_ahead..ahead],
             );
         }
+        r_first = now_refs[2 * m - 1];
         cur ^= 1;
         k0 = k1;
     }
     let t = opts.n_steps as f64 * h;
-    let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_now, &z);
+    let (_, ev) = closed_loop_ref(ctrl, plant, dist, t, &r_first, &z);
     if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
         return Outcome::Diverged {
             step: opts.n_steps,
