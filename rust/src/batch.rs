@@ -58,6 +58,10 @@ impl<C: Controller> Controller for Gained<'_, C> {
     fn params(&self) -> &Params {
         self.ctrl.params()
     }
+    #[inline(always)]
+    fn model_consts(&self) -> Option<&crate::model::Consts<f64>> {
+        self.ctrl.model_consts()
+    }
     fn initial(&self, x0: &[f64; 8]) -> Self::State {
         self.ctrl.initial(x0)
     }

@@ -119,6 +119,17 @@ pub trait Controller: Sync {
     const REF_AHEAD_FOUR: bool = true;
     /// The controller's own model.
     fn params(&self) -> &Params;
+    /// The constants of [`Controller::params`] with which the law computes terms of the plant's
+    /// own equations (`None`: it does not, the default). A run whose plant has these constants
+    /// bit for bit and no disturbance integrates its plant with this very copy, so that the
+    /// compiler computes what the law and the plant both compute once ([`crate::sim::run`]).
+    /// The flatness law solves (2.2)'s block for the flat outputs' second derivatives, the
+    /// plant's accelerations of the nominal model; the PBC shares only a few products with the
+    /// plant and measured no faster that way, so it keeps the default.
+    #[inline(always)]
+    fn model_consts(&self) -> Option<&Consts<f64>> {
+        None
+    }
     /// The closed-loop initial state from the plant's `x0 = [q, qd]`.
     fn initial(&self, x0: &[f64; 8]) -> Self::State;
     /// The time-only part of the law at `t`.
@@ -507,6 +518,11 @@ impl Controller for Flatness {
 
     fn params(&self) -> &Params {
         &self.params
+    }
+
+    #[inline(always)]
+    fn model_consts(&self) -> Option<&Consts<f64>> {
+        Some(&self.consts)
     }
 
     fn initial(&self, x0: &[f64; 8]) -> Self::State {

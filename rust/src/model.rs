@@ -56,6 +56,27 @@ impl Consts<f64> {
     }
 }
 
+impl Consts<f64> {
+    /// Whether `self` and `o` hold the same constants, bit for bit.
+    pub fn same_bits(&self, o: &Consts<f64>) -> bool {
+        let bits = |c: &Consts<f64>| {
+            [
+                c.a,
+                c.ml,
+                c.ml2,
+                c.inv_a,
+                c.inv_schur,
+                c.k,
+                c.inertia,
+                c.mli_over_k,
+                c.length,
+            ]
+            .map(f64::to_bits)
+        };
+        bits(self) == bits(o)
+    }
+}
+
 impl<L: Real> Consts<L> {
     /// `N` parameter sets side by side, lane `i` holding `c[i]`.
     #[inline(always)]

@@ -186,7 +186,11 @@ pub fn closed_loop_ref<C: Controller>(
 /// Integrate the closed loop from `x0`, feeding every grid point to `obs`.
 ///
 /// On x86-64 CPUs with AVX2 the loop runs in a build compiled for it (chosen at run time, the
-/// same IEEE operations in the same order, so the results do not depend on the choice).
+/// same IEEE operations in the same order, so the results do not depend on the choice). A run
+/// of the nominal plant (the constants of the law's own model, bit for bit:
+/// [`Controller::model_consts`]) without a disturbance runs a build that integrates the plant
+/// with the law's own constants, where the compiler computes once what the law and the plant
+/// both compute (the same operations on the same values, so the same results).
 pub fn run<C: Controller, O: Observer<C::State>>(
     ctrl: &C,
     plant: &Params,
@@ -195,14 +199,28 @@ pub fn run<C: Controller, O: Observer<C::State>>(
     opts: &Options,
     obs: &mut O,
 ) -> Outcome {
+    let nominal = !dist.is_active()
+        && ctrl
+            .model_consts()
+            .is_some_and(|m| m.same_bits(&Consts::new(plant)));
     #[cfg(target_arch = "x86_64")]
     {
         if crate::real::has_avx2_fma() {
             // SAFETY: both features were just detected on this CPU.
-            return unsafe { run_avx2(ctrl, plant, dist, x0, opts, obs) };
+            return unsafe {
+                if nominal {
+                    run_avx2::<C, O, true>(ctrl, plant, dist, x0, opts, obs)
+                } else {
+                    run_avx2::<C, O, false>(ctrl, plant, dist, x0, opts, obs)
+                }
+            };
         }
     }
-    run_impl(ctrl, plant, dist, x0, opts, obs)
+    if nominal {
+        run_impl::<C, O, true>(ctrl, plant, dist, x0, opts, obs)
+    } else {
+        run_impl::<C, O, false>(ctrl, plant, dist, x0, opts, obs)
+    }
 }
 
 /// [`run_impl`] compiled for AVX2.
@@ -211,7 +229,7 @@ pub fn run<C: Controller, O: Observer<C::State>>(
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_avx2<C: Controller, O: Observer<C::State>>(
+unsafe fn run_avx2<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,
@@ -219,7 +237,7 @@ unsafe fn run_avx2<C: Controller, O: Observer<C::State>>(
     opts: &Options,
     obs: &mut O,
 ) -> Outcome {
-    run_impl(ctrl, plant, dist, x0, opts, obs)
+    run_impl::<C, O, NOMINAL>(ctrl, plant, dist, x0, opts, obs)
 }
 
 /// Steps whose references are evaluated ahead, together, before the state loop consumes them.
@@ -237,8 +255,10 @@ pub(crate) fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f
     }
 }
 
+/// The loop of [`run`]; `NOMINAL`: the plant is the law's own model
+/// ([`Controller::model_consts`]) and `dist` is inactive.
 #[inline(always)]
-fn run_impl<C: Controller, O: Observer<C::State>>(
+fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,
@@ -248,7 +268,11 @@ fn run_impl<C: Controller, O: Observer<C::State>>(
 ) -> Outcome {
     let h = opts.dt;
     let half = 0.5 * h;
-    let plant = &Consts::new(plant);
+    let own = Consts::new(plant);
+    let (plant, dist) = match ctrl.model_consts() {
+        Some(model) if NOMINAL => (model, &Disturbance::none()),
+        _ => (&own, dist),
+    };
     let mut z = ctrl.initial(x0);
     // The reference at the first step of a block (the last of the block before, carried over);
     // later steps read theirs from the block's buffer in place, without copying.
@@ -558,6 +582,47 @@ mod tests {
         let out = run(&flat, &p, &Disturbance::none(), &x0, &opts, &mut rec);
         assert_eq!(out, Outcome::Completed);
         same_bits(&rec, &run_per_stage(&flat, &p, &x0, &opts));
+    }
+
+    #[test]
+    fn the_nominal_plant_build_is_the_general_loop_bitwise_and_only_for_it() {
+        let p = Params::default();
+        let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.1, 0.0, -0.1];
+        let opts = Options::new(2.5e-3, 13_001, 1e6).unwrap();
+        let beta = [[16.0, 32.0, 24.0, 8.0]; 3];
+        let flat = Flatness::new(p, paper_plan(), beta, [0.0; 4]).unwrap();
+        let none = Disturbance::none();
+        let general = |plant: &Params, dist: &Disturbance| {
+            let mut rec = Recorder::new(&opts, 1, true).unwrap();
+            let out = run_impl::<_, _, false>(&flat, plant, dist, &x0, &opts, &mut rec);
+            assert_eq!(out, Outcome::Completed);
+            rec
+        };
+        let via_run = |plant: &Params, dist: &Disturbance| {
+            let mut rec = Recorder::new(&opts, 1, true).unwrap();
+            assert_eq!(
+                run(&flat, plant, dist, &x0, &opts, &mut rec),
+                Outcome::Completed
+            );
+            rec
+        };
+        // The nominal plant: `run` takes the nominal build; the same bits as the general loop.
+        let nominal = via_run(&p, &none);
+        same_bits(&nominal, &general(&p, &none));
+        // Another plant, or a disturbance: the general loop (and other results).
+        let heavier = Params {
+            mass_base: p.mass_base * 1.1,
+            ..p
+        };
+        let other = via_run(&heavier, &none);
+        same_bits(&other, &general(&heavier, &none));
+        assert_ne!(other.q, nominal.q);
+        let mut d = [0.0; 18];
+        d[0] = 0.05;
+        let dist = Disturbance::from_slice(&d).unwrap();
+        let pushed = via_run(&p, &dist);
+        same_bits(&pushed, &general(&p, &dist));
+        assert_ne!(pushed.q, nominal.q);
     }
 
     #[test]
