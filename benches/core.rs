@@ -132,5 +132,42 @@ fn runs(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, pieces, runs);
+/// The latency of one dependent floating-point addition and multiplication on this CPU: 1,000
+/// of each in a chain (each needs the one before, so nothing overlaps), the time per operation
+/// being the time over 1,000. The one-trajectory loop's RK4 stages are such a chain.
+fn latency(cr: &mut Criterion) {
+    cr.bench_function("latency/1000_dependent_adds", |b| {
+        b.iter(|| {
+            let (mut x, y) = (black_box(1.0_f64), black_box(1e-300_f64));
+            for _ in 0..1000 {
+                x += y;
+            }
+            x
+        })
+    });
+    cr.bench_function("latency/1000_dependent_muls", |b| {
+        b.iter(|| {
+            let (mut x, m) = (black_box(1.0_f64), black_box(1.000_000_000_1_f64));
+            for _ in 0..1000 {
+                x *= m;
+            }
+            x
+        })
+    });
+    cr.bench_function("latency/1000_dependent_mul_add_pairs", |b| {
+        b.iter(|| {
+            let (mut x, m, y) = (
+                black_box(1.0_f64),
+                black_box(1.000_000_000_1_f64),
+                black_box(1e-300_f64),
+            );
+            for _ in 0..1000 {
+                x = x * m + y;
+            }
+            x
+        })
+    });
+}
+
+criterion_group!(benches, pieces, runs, latency);
 criterion_main!(benches);
