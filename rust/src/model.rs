@@ -54,9 +54,7 @@ impl Consts<f64> {
             length: p.length,
         }
     }
-}
 
-impl Consts<f64> {
     /// Whether `self` and `o` hold the same constants, bit for bit.
     pub fn same_bits(&self, o: &Consts<f64>) -> bool {
         let bits = |c: &Consts<f64>| {
