@@ -11,6 +11,10 @@
 //!
 //! At most [`MAX_POOLED_BYTES`] are kept (the oldest buffers go first); larger buffers are
 //! freed as usual.
+//!
+//! A buffer freshly allocated (nothing free fits: the first runs of a process) is faulted in by
+//! one system call where the kernel offers it (Linux's `MADV_POPULATE_WRITE`), instead of a
+//! page fault at the first write of each page inside the run.
 
 use std::sync::{Mutex, PoisonError};
 
@@ -82,7 +86,41 @@ pub fn take(field: &'static str, len: usize) -> Result<Vec<f64>> {
     let reused = pool().take(len);
     match reused {
         Some(v) => Ok(v),
-        None => try_vec(field, len),
+        None => {
+            let v = try_vec(field, len)?;
+            prefault(&v);
+            Ok(v)
+        }
+    }
+}
+
+/// Fresh buffers from this size on are faulted in ahead ([`prefault`]).
+const PREFAULT_BYTES: usize = 1 << 18;
+
+/// Ask the kernel to map the whole pages of `v`'s allocation writable now, in one call, rather
+/// than one page fault per page at the first writes. Only a hint: the contents are not touched,
+/// and a kernel without `MADV_POPULATE_WRITE` (before Linux 5.14) or another system leaves
+/// the pages to fault as usual.
+fn prefault(v: &Vec<f64>) {
+    let bytes = v.capacity() * std::mem::size_of::<f64>();
+    if bytes < PREFAULT_BYTES {
+        return;
+    }
+    #[cfg(target_os = "linux")]
+    {
+        const PAGE: usize = 4096;
+        let start = v.as_ptr() as usize;
+        // The whole pages inside the allocation only: its first and last page may be shared
+        // with other allocations.
+        let (a, e) = (start.next_multiple_of(PAGE), (start + bytes) / PAGE * PAGE);
+        if e > a {
+            // SAFETY: [a, e) lies inside `v`'s allocation, which this process owns;
+            // MADV_POPULATE_WRITE only populates page tables, it changes no memory contents.
+            // The result is ignored: failure only means the pages fault as usual.
+            unsafe {
+                libc::madvise(a as *mut libc::c_void, e - a, libc::MADV_POPULATE_WRITE);
+            }
+        }
     }
 }
 
@@ -180,6 +218,17 @@ mod tests {
         let _ = p.give(Vec::with_capacity(8));
         assert!(p.take(0).is_none());
         assert_eq!(p.bytes, 64);
+    }
+
+    #[test]
+    fn faulting_a_buffer_in_ahead_keeps_its_contents() {
+        // Prefaulting is a hint about page tables only: values already written stay (an advice
+        // that dropped the pages, like MADV_DONTNEED, would read back zeros).
+        let n = 3 * PREFAULT_BYTES / 8 + 123;
+        let mut v = Vec::with_capacity(n);
+        v.extend((0..n).map(|i| i as f64 + 0.5));
+        prefault(&v);
+        assert!(v.iter().enumerate().all(|(i, x)| *x == i as f64 + 0.5));
     }
 
     #[test]
