@@ -199,10 +199,8 @@ pub fn run<C: Controller, O: Observer<C::State>>(
     opts: &Options,
     obs: &mut O,
 ) -> Outcome {
-    let nominal = !dist.is_active()
-        && ctrl
-            .model_consts()
-            .is_some_and(|m| m.same_bits(&Consts::new(plant)));
+    let plant = &Consts::new(plant);
+    let nominal = !dist.is_active() && ctrl.model_consts().is_some_and(|m| m.same_bits(plant));
     #[cfg(target_arch = "x86_64")]
     {
         if crate::real::has_avx2_fma() {
@@ -231,7 +229,7 @@ pub fn run<C: Controller, O: Observer<C::State>>(
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_avx2<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     ctrl: &C,
-    plant: &Params,
+    plant: &Consts<f64>,
     dist: &Disturbance,
     x0: &[f64; 8],
     opts: &Options,
@@ -255,12 +253,12 @@ pub(crate) fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f
     }
 }
 
-/// The loop of [`run`]; `NOMINAL`: the plant is the law's own model
+/// The loop of [`run`] with the plant's constants; `NOMINAL`: they are the law's own model's
 /// ([`Controller::model_consts`]) and `dist` is inactive.
 #[inline(always)]
 fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     ctrl: &C,
-    plant: &Params,
+    plant: &Consts<f64>,
     dist: &Disturbance,
     x0: &[f64; 8],
     opts: &Options,
@@ -268,10 +266,9 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
 ) -> Outcome {
     let h = opts.dt;
     let half = 0.5 * h;
-    let own = Consts::new(plant);
     let (plant, dist) = match ctrl.model_consts() {
         Some(model) if NOMINAL => (model, &Disturbance::none()),
-        _ => (&own, dist),
+        _ => (plant, dist),
     };
     let mut z = ctrl.initial(x0);
     // The reference at the first step of a block (the last of the block before, carried over);
@@ -594,6 +591,7 @@ mod tests {
         let none = Disturbance::none();
         let general = |plant: &Params, dist: &Disturbance| {
             let mut rec = Recorder::new(&opts, 1, true).unwrap();
+            let plant = &Consts::new(plant);
             let out = run_impl::<_, _, false>(&flat, plant, dist, &x0, &opts, &mut rec);
             assert_eq!(out, Outcome::Completed);
             rec
