@@ -225,8 +225,10 @@ def simulate(
             del exc.partial  # type: ignore[attr-defined]
         raise
     # The continuous loop keeps finite points only (state, inputs and reference, each checked
-    # before it is recorded): its arrays need no second look.
-    return finish(out, cfg.dt, cfg.record_every, strict, meta, checked=sc is None)
+    # before it is recorded): its arrays need no second look. The sampled loop's also hold the
+    # measurements, which the core vouches for in ``records_finite``.
+    checked = sc is None or out.get("records_finite") is True
+    return finish(out, cfg.dt, cfg.record_every, strict, meta, checked=checked)
 
 
 def check_noise_sample(noise_sample: Any) -> int:

@@ -286,8 +286,16 @@ impl DelayLine {
 pub trait SampledObserver<S: LoopState>: Observer<S> {
     /// Called when a command comes into force (at the first grid point, and then where the
     /// delay line releases one: at most once per control period), before [`Observer::observe`]
-    /// at that grid point: the values hold at every grid point until the next call.
-    fn observe_io(&mut self, u_cmd: &[f64; 3], q_meas: &[f64; 4], qd_meas: &[f64; 4]);
+    /// at that grid point: the values hold at every grid point until the next call. `ext` is
+    /// the extension's state it was computed with (zeros without one), which the grid points
+    /// carry as theirs.
+    fn observe_io(
+        &mut self,
+        u_cmd: &[f64; 3],
+        q_meas: &[f64; 4],
+        qd_meas: &[f64; 4],
+        ext: &[f64; 4],
+    );
 }
 
 /// The command in force and the measurement it was computed from.
@@ -308,6 +316,8 @@ pub struct IoRecorder {
     qd_meas: Vec<f64>,
     /// The command in force since the last call of `observe_io`.
     io: Io,
+    /// Every command and extension state that came into force so far was finite.
+    io_finite: bool,
 }
 
 impl IoRecorder {
@@ -323,7 +333,17 @@ impl IoRecorder {
             q_meas: pool::take("q_meas", 4 * n)?,
             qd_meas: pool::take("qdot_meas", 4 * n)?,
             io: ([0.0; 3], [0.0; 4], [0.0; 4]),
+            io_finite: true,
         })
+    }
+
+    /// Whether every recorded value is finite. The loop keeps only points whose state, applied
+    /// input, reference and command are finite; the measurements and the extension's state in
+    /// force are vouched for here (`true`: every one that came into force was finite, so
+    /// nothing recorded can hold a non-finite value; `false`: one was not, whether or not a
+    /// recorded point holds it).
+    pub fn io_finite(&self) -> bool {
+        self.io_finite
     }
 
     /// Give the rows recorded since the last change the command in force there.
@@ -358,15 +378,30 @@ impl<S: LoopState> Observer<S> for IoRecorder {
 
 impl<S: LoopState> SampledObserver<S> for IoRecorder {
     #[inline]
-    fn observe_io(&mut self, u_cmd: &[f64; 3], q_meas: &[f64; 4], qd_meas: &[f64; 4]) {
+    fn observe_io(
+        &mut self,
+        u_cmd: &[f64; 3],
+        q_meas: &[f64; 4],
+        qd_meas: &[f64; 4],
+        ext: &[f64; 4],
+    ) {
         self.fill();
         self.io = (*u_cmd, *q_meas, *qd_meas);
+        let all = u_cmd.iter().chain(q_meas).chain(qd_meas).chain(ext);
+        self.io_finite &= all.fold(true, |ok, v| ok & v.is_finite());
     }
 }
 
 impl<S: LoopState> SampledObserver<S> for MetricsAcc {
     #[inline]
-    fn observe_io(&mut self, _u_cmd: &[f64; 3], _q_meas: &[f64; 4], _qd_meas: &[f64; 4]) {}
+    fn observe_io(
+        &mut self,
+        _u_cmd: &[f64; 3],
+        _q_meas: &[f64; 4],
+        _qd_meas: &[f64; 4],
+        _ext: &[f64; 4],
+    ) {
+    }
 }
 
 #[inline(always)]
@@ -539,7 +574,12 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
     };
     // Grid point k is in period j, at step `phase` of it.
     let (mut j, mut phase) = (0u64, 0u64);
-    obs.observe_io(&in_force.u, &in_force.q_meas, &in_force.qd_meas);
+    obs.observe_io(
+        &in_force.u,
+        &in_force.q_meas,
+        &in_force.qd_meas,
+        &in_force.ext.into(),
+    );
 
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
@@ -594,7 +634,12 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
                 in_force = c;
                 in_force_finite = in_force.u.iter().all(|v| v.is_finite());
                 target = clip(&in_force.u, &smp.limit);
-                obs.observe_io(&in_force.u, &in_force.q_meas, &in_force.qd_meas);
+                obs.observe_io(
+                    &in_force.u,
+                    &in_force.q_meas,
+                    &in_force.qd_meas,
+                    &in_force.ext.into(),
+                );
             }
         }
         let applied = if LAG { ua } else { target };
@@ -693,7 +738,7 @@ mod tests {
         }
     }
     impl<S: LoopState> SampledObserver<S> for Rec {
-        fn observe_io(&mut self, u: &[f64; 3], _q: &[f64; 4], _qd: &[f64; 4]) {
+        fn observe_io(&mut self, u: &[f64; 3], _q: &[f64; 4], _qd: &[f64; 4], _e: &[f64; 4]) {
             self.pending = *u;
         }
     }
@@ -769,7 +814,7 @@ mod tests {
         }
     }
     impl<S: LoopState> SampledObserver<S> for PerStep {
-        fn observe_io(&mut self, u: &[f64; 3], q: &[f64; 4], qd: &[f64; 4]) {
+        fn observe_io(&mut self, u: &[f64; 3], q: &[f64; 4], qd: &[f64; 4], _e: &[f64; 4]) {
             self.io = (*u, *q, *qd);
         }
     }

@@ -860,7 +860,9 @@ impl CoreController {
     /// steps at `rate` [Hz], delayed by `delay` periods, with the hardware array
     /// `[noise_q (4), noise_qdot (4), resolution_q (4), difference (0/1), limit (3), tau]` and
     /// the noise stream of (`seed`, `sample`). Returns the dict of [`simulate`] plus `u_cmd`,
-    /// `q_meas` and `qdot_meas`.
+    /// `q_meas` and `qdot_meas`, and `records_finite`: true when every recorded value is
+    /// finite (the loop keeps finite points, commands and extension states only; a non-finite
+    /// measurement makes it false, the arrays then to be searched).
     #[pyo3(signature = (plant, x0, dt, n_steps, record_every, state_bound, steps_per_period, rate, delay, hardware, seed, sample=0, disturbance=None))]
     #[allow(clippy::too_many_arguments)]
     fn simulate_sampled<'py>(
@@ -893,8 +895,10 @@ impl CoreController {
                 c => sampled::run_sampled(c, &plant, &dist, &x0, opts, &smp, sample, &mut rec)
             )
         })?;
+        let records_finite = rec.io_finite();
         let (u_cmd, q_meas, qd_meas) = rec.take_io();
         let d = record_dict(py, rec.rec, out, ext)?;
+        d.set_item("records_finite", records_finite)?;
         d.set_item("u_cmd", buffer::matrix(py, u_cmd, 3)?)?;
         d.set_item("q_meas", buffer::matrix(py, q_meas, 4)?)?;
         d.set_item("qdot_meas", buffer::matrix(py, qd_meas, 4)?)?;
