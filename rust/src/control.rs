@@ -113,9 +113,11 @@ pub trait Controller: Sync {
     const WIDE_LANES: bool = false;
     /// How the one-trajectory loop evaluates the references ahead: four stage times at once
     /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
-    /// second and the fourth stage of every step (`false`). Either way bitwise the same
-    /// references; which is faster depends on the law (measured: four at once for the PBC,
-    /// one at a time for the flatness law).
+    /// second and the fourth stage of every step (`false`); and the one-trajectory
+    /// sampled-data loop its grid points' references: a block of them at once (`true`) or
+    /// each at its grid point (`false`). Either way bitwise the same references; which is
+    /// faster depends on the law (measured: at once for the PBC, one at a time for the
+    /// flatness law).
     const REF_AHEAD_FOUR: bool = true;
     /// The controller's own model.
     fn params(&self) -> &Params;

@@ -13,7 +13,7 @@ use crate::noise;
 use crate::params::Params;
 use crate::pool;
 use crate::real::sin_cos;
-use crate::sim::{point_ok, MetricsAcc, Observer, Options, Outcome, Recorder};
+use crate::sim::{point_ok, MetricsAcc, Observer, Options, Outcome, Recorder, REF_BLOCK};
 
 mod lanes;
 pub use lanes::{compatible, run_sampled_lanes, run_sampled_lanes_best, LaneSample};
@@ -581,13 +581,29 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
         &in_force.ext.into(),
     );
 
+    let mut ts = [0.0; REF_BLOCK];
+    let mut refs = [ctrl.reference(0.0); REF_BLOCK];
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Ok(Outcome::Cancelled { step: k });
         }
         let t = k as f64 * h;
-        // One reference per grid point serves the law (at a sampling instant) and q_ref.
-        let r = ctrl.reference(t);
+        // One reference per grid point serves the law (at a sampling instant) and q_ref. With
+        // `Controller::REF_AHEAD_FOUR`, those of a block of REF_BLOCK grid times are evaluated
+        // together at its first (bitwise one by one); otherwise each at its grid point.
+        let r = if C::REF_AHEAD_FOUR {
+            let j_ref = (k % REF_BLOCK as u64) as usize;
+            if j_ref == 0 {
+                let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
+                for (j, tj) in ts[..m].iter_mut().enumerate() {
+                    *tj = (k + j as u64) as f64 * h;
+                }
+                ctrl.reference_block(&ts[..m], &mut refs[..m]);
+            }
+            refs[j_ref]
+        } else {
+            ctrl.reference(t)
+        };
         if phase == 0 {
             let mut m = x;
             if noisy {
