@@ -169,5 +169,42 @@ fn latency(cr: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, pieces, runs, latency);
+/// The references of one block of 64 steps in motion (128 stage times) evaluated together, as
+/// the one-trajectory loop evaluates them ahead, in the loop's AVX2 build when the CPU has it:
+/// what the reference costs per stage time on its own, throughput and not a chain's latency.
+fn reference_blocks(cr: &mut Criterion) {
+    let p = Params::default();
+    let traj = paper_plan();
+    let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+    let fl = Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
+    let ts: Vec<f64> = (0..128).map(|i| 15.0 + 5e-4 * i as f64).collect();
+    #[inline(always)]
+    fn block<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
+        c.reference_block(ts, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn block_avx2<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
+        block(c, ts, out)
+    }
+    fn any<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { block_avx2(c, ts, out) };
+        }
+        block(c, ts, out)
+    }
+    let mut out_p = vec![pbc.reference(0.0); 128];
+    cr.bench_function("reference/pbc_block_128_times", |b| {
+        b.iter(|| any(&pbc, black_box(&ts), &mut out_p))
+    });
+    let mut out_f = vec![fl.reference(0.0); 128];
+    cr.bench_function("reference/flatness_block_128_times", |b| {
+        b.iter(|| any(&fl, black_box(&ts), &mut out_f))
+    });
+}
+
+criterion_group!(benches, pieces, runs, latency, reference_blocks);
 criterion_main!(benches);
