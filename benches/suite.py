@@ -275,7 +275,9 @@ def interleaved(tasks: dict[str, Callable[[], Any]], reps: int) -> Timings:
     """Run every task ``reps`` times, interleaved with a rotating order.
 
     The CPU-time ratio (process CPU time over wall time, summed over the repetitions) shows how
-    many cores a task kept busy.
+    many cores a task kept busy. A task's previous output is released before it runs again, as
+    in a loop of calls that drops each result (only the last one of each task is kept), so
+    that no repetition pays for fresh memory because its predecessor's is still held.
     """
     names = list(tasks)
     wall: dict[str, list[float]] = {n: [] for n in names}
@@ -284,6 +286,7 @@ def interleaved(tasks: dict[str, Callable[[], Any]], reps: int) -> Timings:
     for rep in range(reps):
         k = rep % len(names)
         for name in names[k:] + names[:k]:
+            outputs.pop(name, None)
             c0 = time.process_time()
             t0 = time.perf_counter()
             out = tasks[name]()
