@@ -220,14 +220,15 @@ def test_a_non_finite_measurement_ends_the_kept_records() -> None:
 
     sensor = ppr_rs.Sensor(resolution_q=(1e-320, 0.0, 0.0, 0.0))
     kw: dict[str, Any] = {"x0": X0, "t_final": 0.1, "control_rate": 100.0}
-    res = ppr_rs.simulate(ppr_rs.PythonController(PARAMS, law), sensor=sensor, control_delay=1, **kw)
+    mine = ppr_rs.PythonController(PARAMS, law)
+    res = ppr_rs.simulate(mine, sensor=sensor, control_delay=1, **kw)
     assert res.status == "diverged" and len(res) == 10
     assert res.t_diverged == pytest.approx(0.01)
     for f in FIELDS:
         assert np.all(np.isfinite(getattr(res, f))), f
     # The same run with a representable step keeps every point.
     fine = ppr_rs.Sensor(resolution_q=(1e-300, 0.0, 0.0, 0.0))
-    ok = ppr_rs.simulate(ppr_rs.PythonController(PARAMS, law), sensor=fine, control_delay=1, **kw)
+    ok = ppr_rs.simulate(mine, sensor=fine, control_delay=1, **kw)
     assert ok.status == "ok" and len(ok) == 101
 
 
