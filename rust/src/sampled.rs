@@ -282,6 +282,38 @@ impl DelayLine {
     }
 }
 
+/// The references of a sampled loop's grid points, evaluated a block of [`REF_BLOCK`] at a
+/// time ([`Controller::reference_block`], bitwise one by one).
+struct GridRefs<R> {
+    /// The block's grid times [s].
+    ts: [f64; REF_BLOCK],
+    refs: [R; REF_BLOCK],
+}
+
+impl<R: Copy> GridRefs<R> {
+    fn new<C: Controller<Ref = R>>(ctrl: &C) -> Self {
+        GridRefs {
+            ts: [0.0; REF_BLOCK],
+            refs: [ctrl.reference(0.0); REF_BLOCK],
+        }
+    }
+
+    /// The reference at grid point `k` (time `k dt`), the points asked for in order from 0:
+    /// at the first point of each block the block's references are evaluated.
+    #[inline(always)]
+    fn at<C: Controller<Ref = R>>(&mut self, ctrl: &C, k: u64, opts: &Options) -> R {
+        let j = (k % REF_BLOCK as u64) as usize;
+        if j == 0 {
+            let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
+            for (i, t) in self.ts[..m].iter_mut().enumerate() {
+                *t = (k + i as u64) as f64 * opts.dt;
+            }
+            ctrl.reference_block(&self.ts[..m], &mut self.refs[..m]);
+        }
+        self.refs[j]
+    }
+}
+
 /// Receives, besides the grid points, the command in force and its measurement.
 pub trait SampledObserver<S: LoopState>: Observer<S> {
     /// Called when a command comes into force (at the first grid point, and then where the
@@ -581,26 +613,16 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
         &in_force.ext.into(),
     );
 
-    let mut ts = [0.0; REF_BLOCK];
-    let mut refs = [ctrl.reference(0.0); REF_BLOCK];
+    let mut grid_refs = GridRefs::new(ctrl);
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Ok(Outcome::Cancelled { step: k });
         }
         let t = k as f64 * h;
-        // One reference per grid point serves the law (at a sampling instant) and q_ref. With
-        // `Controller::REF_AHEAD_FOUR`, those of a block of REF_BLOCK grid times are evaluated
-        // together at its first (bitwise one by one); otherwise each at its grid point.
+        // One reference per grid point serves the law (at a sampling instant) and q_ref: with
+        // `Controller::REF_AHEAD_FOUR` a block at a time, otherwise each at its grid point.
         let r = if C::REF_AHEAD_FOUR {
-            let j_ref = (k % REF_BLOCK as u64) as usize;
-            if j_ref == 0 {
-                let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
-                for (j, tj) in ts[..m].iter_mut().enumerate() {
-                    *tj = (k + j as u64) as f64 * h;
-                }
-                ctrl.reference_block(&ts[..m], &mut refs[..m]);
-            }
-            refs[j_ref]
+            grid_refs.at(ctrl, k, opts)
         } else {
             ctrl.reference(t)
         };

@@ -9,7 +9,7 @@
 
 use nalgebra::Vector4;
 
-use super::{clip, Command, DelayLine, Sampling};
+use super::{clip, Command, DelayLine, GridRefs, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
@@ -19,7 +19,7 @@ use crate::model::Consts;
 use crate::noise;
 use crate::params::Params;
 use crate::real::{array_of, Pack, LANES};
-use crate::sim::{Metrics, Options, Outcome, REF_BLOCK};
+use crate::sim::{Metrics, Options, Outcome};
 
 /// What one lane of the sampled lanes kernel needs of its sample.
 #[derive(Clone, Copy, Debug)]
@@ -183,24 +183,14 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             .collect::<Vec<_>>()
     };
 
-    let mut ts = [0.0; REF_BLOCK];
-    let mut refs = [ctrl.reference(0.0); REF_BLOCK];
+    let mut grid_refs = GridRefs::new(ctrl);
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Some(finish(&acc, &[Outcome::Cancelled { step: k }; N]));
         }
         let t = k as f64 * h;
-        // At the first grid point of each block of REF_BLOCK, the references of the block's
-        // grid times, evaluated together (bitwise one by one).
-        let j_ref = (k % REF_BLOCK as u64) as usize;
-        if j_ref == 0 {
-            let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
-            for (j, tj) in ts[..m].iter_mut().enumerate() {
-                *tj = (k + j as u64) as f64 * h;
-            }
-            ctrl.reference_block(&ts[..m], &mut refs[..m]);
-        }
-        let r = refs[j_ref];
+        // The references of a block of grid times evaluated together at its first point.
+        let r = grid_refs.at(ctrl, k, opts);
         let mut park = [false; N];
         if k % n_per == 0 {
             let j = k / n_per;
