@@ -178,23 +178,18 @@ fn reference_blocks(cr: &mut Criterion) {
     let pbc = Passivity::new(p, traj.clone(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
     let fl = Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).unwrap();
     let ts: Vec<f64> = (0..128).map(|i| 15.0 + 5e-4 * i as f64).collect();
-    #[inline(always)]
-    fn block<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
-        c.reference_block(ts, out)
-    }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn block_avx2<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
-        block(c, ts, out)
+        c.reference_block(ts, out)
     }
     fn any<C: Controller>(c: &C, ts: &[f64], out: &mut [C::Ref]) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if _core::real::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA, checked just above.
             return unsafe { block_avx2(c, ts, out) };
         }
-        block(c, ts, out)
+        c.reference_block(ts, out)
     }
     let mut out_p = vec![pbc.reference(0.0); 128];
     cr.bench_function("reference/pbc_block_128_times", |b| {

@@ -899,17 +899,7 @@ impl<S: LoopState> Observer<S> for SampleRecorder<'_> {
     }
 }
 
-impl<S: LoopState> SampledObserver<S> for SampleRecorder<'_> {
-    #[inline]
-    fn observe_io(
-        &mut self,
-        _u_cmd: &[f64; 3],
-        _q_meas: &[f64; 4],
-        _qd_meas: &[f64; 4],
-        _ext: &[f64; 4],
-    ) {
-    }
-}
+impl<S: LoopState> SampledObserver<S> for SampleRecorder<'_> {}
 
 /// Largest number of recorded values one batch may hold (about 2 GB).
 pub const MAX_RECORD_VALUES: u64 = 250_000_000;

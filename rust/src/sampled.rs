@@ -320,14 +320,16 @@ pub trait SampledObserver<S: LoopState>: Observer<S> {
     /// delay line releases one: at most once per control period), before [`Observer::observe`]
     /// at that grid point: the values hold at every grid point until the next call. `ext` is
     /// the extension's state it was computed with (zeros without one), which the grid points
-    /// carry as theirs.
+    /// carry as theirs. Nothing by default (an observer of the grid points only).
+    #[inline]
     fn observe_io(
         &mut self,
-        u_cmd: &[f64; 3],
-        q_meas: &[f64; 4],
-        qd_meas: &[f64; 4],
-        ext: &[f64; 4],
-    );
+        _u_cmd: &[f64; 3],
+        _q_meas: &[f64; 4],
+        _qd_meas: &[f64; 4],
+        _ext: &[f64; 4],
+    ) {
+    }
 }
 
 /// The command in force and the measurement it was computed from.
@@ -424,17 +426,7 @@ impl<S: LoopState> SampledObserver<S> for IoRecorder {
     }
 }
 
-impl<S: LoopState> SampledObserver<S> for MetricsAcc {
-    #[inline]
-    fn observe_io(
-        &mut self,
-        _u_cmd: &[f64; 3],
-        _q_meas: &[f64; 4],
-        _qd_meas: &[f64; 4],
-        _ext: &[f64; 4],
-    ) {
-    }
-}
+impl<S: LoopState> SampledObserver<S> for MetricsAcc {}
 
 #[inline(always)]
 fn clip(u: &[f64; 3], limit: &[f64; 3]) -> [f64; 3] {
