@@ -283,20 +283,15 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         }
         let half = 0.5 * h;
         let f = |tt: f64, zz: &Z<L>| deriv(&plant, &held, tt, zz);
-        // The four stages through one copy of the derivative: a loop the compiler does not
-        // unroll (its trip count is opaque), so that the step's code fits the instruction
+        // The three later stages through one copy of the derivative: a loop the compiler does
+        // not unroll (its trip count is opaque), so that the step's code fits the instruction
         // cache.
-        let mut ks = [z; 5];
-        let (stage_t, stage_h) = ([t, t + half, t + half, (k + 1) as f64 * h], [half, half, h]);
-        for s in 0..std::hint::black_box(4usize) {
-            let arg = if s == 0 {
-                z
-            } else {
-                lanes_axpy(&z, &ks[s], stage_h[s - 1])
-            };
-            ks[s + 1] = f(stage_t[s], &arg);
+        let mut ks = [f(t, &z); 4];
+        let (stage_t, stage_h) = ([t + half, t + half, (k + 1) as f64 * h], [half, half, h]);
+        for s in 0..std::hint::black_box(3usize) {
+            ks[s + 1] = f(stage_t[s], &lanes_axpy(&z, &ks[s], stage_h[s]));
         }
-        let [_, k1, k2, k3, k4] = ks;
+        let [k1, k2, k3, k4] = ks;
         let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
         let next: Z<L> = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
         let mut park = [false; N];
