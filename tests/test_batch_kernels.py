@@ -122,3 +122,50 @@ def test_an_unknown_kernel_is_refused_by_name(traj: ppr_rs.Trajectory) -> None:
     with pytest.raises(ValueError, match="kernel") as e:
         core.batch(inp["plants"][:2], inp["x0"][:2], DT, 10, 1e6, 1, kernel="lanes16")
     assert "lanes8" in str(e.value) and "lanes4" in str(e.value)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_a_non_finite_command_in_force_ends_a_lane_in_every_kernel(
+    traj: ppr_rs.Trajectory, delay: int
+) -> None:
+    # kv = 1e308 on every other sample: its command overflows to infinity once |s| > ~1.8,
+    # while the limits clip what the plant receives to a finite input. Only the check of the
+    # command in force can end those samples, at the step the delay line releases it.
+    ctrl = ppr_rs.PassivityController(NOMINAL, traj)
+    core = core_controller(ctrl)
+    n = 11
+    plants = np.tile(NOMINAL.as_array(), (n, 1))
+    x0 = np.tile(np.asarray(ppr_rs.PAPER_X0, dtype=np.float64), (n, 1))
+    x0[:, 4] += 0.3 * np.arange(n)
+    hw = np.zeros((n, 17))
+    hw[:, 13:16] = [3.0, 2.0, 0.4]
+    gains = np.tile(np.asarray(ctrl.gains(), dtype=np.float64), (n, 1))
+    gains[::2, 4] = 1e308
+    period = 2 * DT
+
+    def run(kernel: str) -> np.ndarray[Any, Any]:
+        return np.asarray(
+            core.batch(
+                plants,
+                x0,
+                DT,
+                300,
+                math.inf,
+                1,
+                np.zeros((n, 18)),
+                kernel,
+                hardware=hw,
+                steps_per_period=2,
+                rate=1.0 / period,
+                delay=delay,
+                seed=1,
+                gains=gains,
+            )
+        )
+
+    want = run("scalar")
+    assert want[::2, 6].all() and not want[1::2, 6].any()
+    # The command comes into force `delay` periods after it was computed.
+    assert np.all(want[::2, 7] >= delay * period - 1e-12)
+    for kernel in KERNELS:
+        assert run(kernel).tobytes() == want.tobytes(), kernel

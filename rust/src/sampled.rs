@@ -236,14 +236,16 @@ struct Command {
 }
 
 /// A fixed-size ring of commands in flight (the delay line): `delay` slots, none without delay.
-struct DelayLine {
-    buf: Vec<Command>,
+/// What travels is a [`Command`] in the scalar loop, the command alone in the lanes kernel
+/// (which records nothing of the measurement).
+struct DelayLine<T> {
+    buf: Vec<T>,
     head: usize,
     len: usize,
 }
 
-impl DelayLine {
-    fn new(delay: usize, fill: Command) -> Result<Self> {
+impl<T: Copy> DelayLine<T> {
+    fn new(delay: usize, fill: T) -> Result<Self> {
         let mut buf = Vec::new();
         buf.try_reserve_exact(delay)
             .map_err(|_| Error::invalid("control_delay", "cannot allocate the delay line"))?;
@@ -258,7 +260,7 @@ impl DelayLine {
     /// Push the newest command; returns the one that now comes into force, if any: the
     /// command pushed `delay` pushes earlier (`delay` is the one the line was made with).
     #[inline(always)]
-    fn push(&mut self, c: Command, delay: usize) -> Option<Command> {
+    fn push(&mut self, c: T, delay: usize) -> Option<T> {
         debug_assert_eq!(delay, self.buf.len());
         if self.len < delay {
             let mut tail = self.head + self.len;

@@ -9,7 +9,7 @@
 
 use nalgebra::Vector4;
 
-use super::{clip, Command, DelayLine, GridRefs, Sampling};
+use super::{clip, DelayLine, GridRefs, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
@@ -155,22 +155,17 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let zero = L::splat(0.0);
     let mut z: Z<L> = [zero; 11];
     let mut ext = [Vector4::<f64>::zeros(); N];
-    let mut in_force = Vec::with_capacity(N);
+    // The commands in flight (the metrics need nothing of their measurements), and whether
+    // the one in force is finite (the zero command before the first comes into force).
     let mut lines = Vec::with_capacity(N);
+    let mut in_force_finite = [true; N];
     for i in 0..N {
         let x0 = lane(i).x0;
         for (j, v) in x0.iter().enumerate() {
             z[j].lanes_mut()[i] = *v;
         }
         ext[i] = ctrl.initial(x0).ext();
-        let first_cmd = Command {
-            u: [0.0; 3],
-            q_meas: [x0[0], x0[1], x0[2], x0[3]],
-            qd_meas: [x0[4], x0[5], x0[6], x0[7]],
-            ext: ext[i],
-        };
-        lines.push(DelayLine::new(delay, first_cmd).ok()?);
-        in_force.push(first_cmd);
+        lines.push(DelayLine::new(delay, [0.0; 3]).ok()?);
     }
     let mut target = [[0.0; 3]; N];
     let mut q_prev: [Option<[f64; 4]>; N] = [None; N];
@@ -195,7 +190,6 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         if k % n_per == 0 {
             let j = k / n_per;
             let mut zz = [zero; 12];
-            let mut meas = [([0.0; 4], [0.0; 4]); N];
             for i in 0..N {
                 let s = smp[i];
                 let mut qm: [f64; 4] = array_of(|c| z[c].lanes()[i]);
@@ -224,17 +218,11 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                     zz[4 + c].lanes_mut()[i] = qdm[c];
                     zz[8 + c].lanes_mut()[i] = ext[i][c];
                 }
-                meas[i] = (qm, qdm);
             }
             let (s, c) = zz[3].sin_cos();
             let (u, ed) = ctrl.law_with(&gains, &r, &zz, s, c);
             for i in 0..N {
-                let cmd = Command {
-                    u: [u[0].lanes()[i], u[1].lanes()[i], u[2].lanes()[i]],
-                    q_meas: meas[i].0,
-                    qd_meas: meas[i].1,
-                    ext: ext[i],
-                };
+                let cmd = [u[0].lanes()[i], u[1].lanes()[i], u[2].lanes()[i]];
                 let e = ext[i];
                 let (f1, f2) = (ed[1].lanes()[i], ed[3].lanes()[i]);
                 ext[i] = Vector4::new(
@@ -244,9 +232,9 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                     e[3] + f2 * period,
                 );
                 if let Some(cmd) = lines[i].push(cmd, delay) {
-                    in_force[i] = cmd;
+                    in_force_finite[i] = cmd.iter().all(|v| v.is_finite());
                     if alive[i] {
-                        target[i] = clip(&cmd.u, &smp[i].limit);
+                        target[i] = clip(&cmd, &smp[i].limit);
                     }
                 }
             }
@@ -262,7 +250,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 continue;
             }
             // The continuous loop's rule for a kept point, plus a finite command in force.
-            if !(point.ok(i) && in_force[i].u.iter().all(|v| v.is_finite())) {
+            if !(point.ok(i) && in_force_finite[i]) {
                 alive[i] = false;
                 outcome[i] = Outcome::Diverged { step: k, t };
                 park[i] = true;
