@@ -1,7 +1,8 @@
 """The core's batch kernels (``kernel=`` of the batch binding: ``"scalar"``, ``"lanes4"``,
 ``"lanes8"`` and ``"lanes"``, the faster lanes kernel on this CPU) give bitwise the same metrics
-per sample, continuous and sampled-data with noise, delay, limits and lags, with and without
-per-sample gains, for every group size up to 17; the recorded batch agrees with them."""
+per sample, continuous and sampled-data with noise (on some lanes of a group, not on others),
+delay, limits and lags, with and without per-sample gains, for every group size up to 17; the
+recorded batch agrees with them."""
 
 from __future__ import annotations
 
@@ -43,10 +44,12 @@ def _inputs() -> dict[str, Any]:
 
 
 def _hardware() -> np.ndarray[Any, Any]:
-    """Noise on every sample, quantisation, differenced rates, limits and lags on some."""
+    """Noise on all samples but 5 and 11, quantisation, differenced rates, limits and lags on
+    some."""
     hw = np.zeros((N, 17))
     hw[:, :4] = 1e-4 * (1 + np.arange(N) % 5)[:, None]
     hw[::2, 4:8] = 1e-3
+    hw[5::6, :8] = 0.0
     hw[1::2, 12] = 1.0
     hw[::4, 8:12] = 1e-4
     hw[:, 13:16] = [3.0, 2.0, 0.4]

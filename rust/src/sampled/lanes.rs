@@ -7,8 +7,6 @@
 // Lanes are addressed by their number across several per-lane arrays at once.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::Vector4;
-
 use super::{clip, DelayLine, GridRefs, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
@@ -65,17 +63,21 @@ struct Held<'a, L, const N: usize> {
     any_dist: bool,
 }
 
+/// `a` on the lanes of `m`, `b` on the others.
+#[inline(always)]
+fn select<L: Pack<N>, const N: usize>(m: &[bool; N], a: L, b: L) -> L {
+    let (a, b) = (a.lanes(), b.lanes());
+    L::from_fn(|i| if m[i] { a[i] } else { b[i] })
+}
+
 /// The inputs the plant receives: the lag's state on the lagged lanes, the held command on
-/// the others (a lane-wise select).
+/// the others.
 #[inline(always)]
 fn applied<L: Pack<N>, const N: usize>(held: &Held<'_, L, N>, z: &Z<L>) -> [L; 3] {
     if !held.any_lag {
         return held.target;
     }
-    array_of(|j| {
-        let (lagged, cmd) = (z[8 + j].lanes(), held.target[j].lanes());
-        L::from_fn(|i| if held.lag[i] { lagged[i] } else { cmd[i] })
-    })
+    array_of(|j| select(&held.lag, z[8 + j], held.target[j]))
 }
 
 /// Plant derivative of `N` lanes with the held commands (the scalar `plant_deriv`, lane by
@@ -150,11 +152,23 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         any_dist: (0..N).any(|i| lane(i).dist.is_active()),
     };
     let noisy: [bool; N] = std::array::from_fn(|i| smp[i].noisy());
+    let any_noisy = noisy.iter().any(|v| *v);
+    let per_lane = |f: &dyn Fn(&Sampling) -> f64| L::from_fn(|i| f(smp[i]));
+    let noise_q: [L; 4] = array_of(|c| per_lane(&|s| s.noise_q[c]));
+    let noise_qd: [L; 4] = array_of(|c| per_lane(&|s| s.noise_qd[c]));
+    let res_q: [L; 4] = array_of(|c| per_lane(&|s| s.resolution_q[c]));
+    let quantised: [[bool; N]; 4] =
+        std::array::from_fn(|c| std::array::from_fn(|i| smp[i].resolution_q[c] > 0.0));
+    let any_quantised = quantised.iter().flatten().any(|v| *v);
+    let difference: [bool; N] = std::array::from_fn(|i| smp[i].difference);
+    let any_difference = difference.iter().any(|v| *v);
+    let rate = per_lane(&|s| s.rate);
+    let (period_l, half_l) = (L::splat(period), L::splat(0.5));
     let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);
 
     let zero = L::splat(0.0);
     let mut z: Z<L> = [zero; 11];
-    let mut ext = [Vector4::<f64>::zeros(); N];
+    let mut ext = [L::splat(0.0); 4];
     // The commands in flight (the metrics need nothing of their measurements), and whether
     // the one in force is finite (the zero command before the first comes into force).
     let mut lines = Vec::with_capacity(N);
@@ -164,11 +178,15 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         for (j, v) in x0.iter().enumerate() {
             z[j].lanes_mut()[i] = *v;
         }
-        ext[i] = ctrl.initial(x0).ext();
+        let e = ctrl.initial(x0).ext();
+        for c in 0..4 {
+            ext[c].lanes_mut()[i] = e[c];
+        }
         lines.push(DelayLine::new(delay, [0.0; 3]).ok()?);
     }
     let mut target = [[0.0; 3]; N];
-    let mut q_prev: [Option<[f64; 4]>; N] = [None; N];
+    // The previous instant's measured positions (none before the first instant).
+    let mut q_prev: Option<[L; 4]> = None;
     let mut acc = LaneAcc::<L, N>::new(h, opts.settle_band);
     let mut outcome = [Outcome::Completed; N];
     let mut alive = [true; N];
@@ -189,48 +207,56 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let mut park = [false; N];
         if k % n_per == 0 {
             let j = k / n_per;
-            let mut zz = [zero; 12];
-            for i in 0..N {
-                let s = smp[i];
-                let mut qm: [f64; 4] = array_of(|c| z[c].lanes()[i]);
-                let mut qdm: [f64; 4] = array_of(|c| z[4 + c].lanes()[i]);
-                if noisy[i] {
-                    let w = noise::normals(s.seed, lane(i).index, j);
-                    for c in 0..4 {
-                        qm[c] += s.noise_q[c] * w[c];
-                        qdm[c] += s.noise_qd[c] * w[4 + c];
+            // The measurement, on all lanes at once: each lane's operations are the scalar
+            // loop's, a lane-wise select keeping what a lane's settings leave untouched.
+            let mut qm: [L; 4] = [z[0], z[1], z[2], z[3]];
+            let mut qdm: [L; 4] = [z[4], z[5], z[6], z[7]];
+            if any_noisy {
+                let mut w = [[0.0; N]; noise::CHANNELS];
+                for i in (0..N).filter(|&i| noisy[i]) {
+                    let wi = noise::normals(smp[i].seed, lane(i).index, j);
+                    for (ch, v) in w.iter_mut().zip(wi) {
+                        ch[i] = v;
                     }
                 }
-                for (v, &res) in qm.iter_mut().zip(&s.resolution_q) {
-                    if res > 0.0 {
-                        *v = res * (*v / res).round_ties_even();
-                    }
-                }
-                if s.difference {
-                    qdm = match q_prev[i] {
-                        None => [0.0; 4],
-                        Some(p) => array_of(|c| (qm[c] - p[c]) * s.rate),
-                    };
-                }
-                q_prev[i] = Some(qm);
                 for c in 0..4 {
-                    zz[c].lanes_mut()[i] = qm[c];
-                    zz[4 + c].lanes_mut()[i] = qdm[c];
-                    zz[8 + c].lanes_mut()[i] = ext[i][c];
+                    let (wq, wd) = (L::from_fn(|i| w[c][i]), L::from_fn(|i| w[4 + c][i]));
+                    qm[c] = select(&noisy, qm[c] + noise_q[c] * wq, qm[c]);
+                    qdm[c] = select(&noisy, qdm[c] + noise_qd[c] * wd, qdm[c]);
                 }
             }
+            if any_quantised {
+                for c in 0..4 {
+                    let d = qm[c] / res_q[c];
+                    let rounded = res_q[c] * L::from_fn(|i| d.lanes()[i].round_ties_even());
+                    qm[c] = select(&quantised[c], rounded, qm[c]);
+                }
+            }
+            if any_difference {
+                let differenced: [L; 4] = match &q_prev {
+                    None => [zero; 4],
+                    Some(p) => array_of(|c| (qm[c] - p[c]) * rate),
+                };
+                qdm = array_of(|c| select(&difference, differenced[c], qdm[c]));
+            }
+            q_prev = Some(qm);
+            let zz: [L; 12] = array_of(|c| match c {
+                0..=3 => qm[c],
+                4..=7 => qdm[c - 4],
+                _ => ext[c - 8],
+            });
             let (s, c) = zz[3].sin_cos();
             let (u, ed) = ctrl.law_with(&gains, &r, &zz, s, c);
+            // The extension's double integrators over the period, on all lanes at once.
+            let (e, f1, f2, p) = (ext, ed[1], ed[3], period_l);
+            ext = [
+                e[0] + e[1] * p + half_l * f1 * p * p,
+                e[1] + f1 * p,
+                e[2] + e[3] * p + half_l * f2 * p * p,
+                e[3] + f2 * p,
+            ];
             for i in 0..N {
                 let cmd = [u[0].lanes()[i], u[1].lanes()[i], u[2].lanes()[i]];
-                let e = ext[i];
-                let (f1, f2) = (ed[1].lanes()[i], ed[3].lanes()[i]);
-                ext[i] = Vector4::new(
-                    e[0] + e[1] * period + 0.5 * f1 * period * period,
-                    e[1] + f1 * period,
-                    e[2] + e[3] * period + 0.5 * f2 * period * period,
-                    e[3] + f2 * period,
-                );
                 if let Some(cmd) = lines[i].push(cmd, delay) {
                     in_force_finite[i] = cmd.iter().all(|v| v.is_finite());
                     if alive[i] {
