@@ -7,7 +7,7 @@
 // Lanes are addressed by their number across several per-lane arrays at once.
 #![allow(clippy::needless_range_loop)]
 
-use super::{clip, DelayLine, GridRefs, Sampling};
+use super::{DelayLine, GridRefs, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
@@ -164,6 +164,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let any_difference = difference.iter().any(|v| *v);
     let rate = per_lane(&|s| s.rate);
     let (period_l, half_l) = (L::splat(period), L::splat(0.5));
+    let limit: [L; 3] = array_of(|c| per_lane(&|s| s.limit[c]));
     let gains: [L; GAIN_LEN] = lane_gains(ctrl, |i| lane(i).gains);
 
     let zero = L::splat(0.0);
@@ -171,7 +172,8 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let mut ext = [L::splat(0.0); 4];
     // The commands in flight (the metrics need nothing of their measurements), and whether
     // the one in force is finite (the zero command before the first comes into force).
-    let mut lines = Vec::with_capacity(N);
+    // The sampling instants and the delay are the same on every lane: one line of lanes.
+    let mut line = DelayLine::new(delay, [zero; 3]).ok()?;
     let mut in_force_finite = [true; N];
     for i in 0..N {
         let x0 = lane(i).x0;
@@ -182,9 +184,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         for c in 0..4 {
             ext[c].lanes_mut()[i] = e[c];
         }
-        lines.push(DelayLine::new(delay, [0.0; 3]).ok()?);
     }
-    let mut target = [[0.0; 3]; N];
     // The previous instant's measured positions (none before the first instant).
     let mut q_prev: Option<[L; 4]> = None;
     let mut acc = LaneAcc::<L, N>::new(h, opts.settle_band);
@@ -255,20 +255,19 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 e[2] + e[3] * p + half_l * f2 * p * p,
                 e[3] + f2 * p,
             ];
-            for i in 0..N {
-                let cmd = [u[0].lanes()[i], u[1].lanes()[i], u[2].lanes()[i]];
-                if let Some(cmd) = lines[i].push(cmd, delay) {
-                    in_force_finite[i] = cmd.iter().all(|v| v.is_finite());
-                    if alive[i] {
-                        target[i] = clip(&cmd, &smp[i].limit);
-                    }
+            if let Some(cmd) = line.push(u, delay) {
+                for (i, f) in in_force_finite.iter_mut().enumerate() {
+                    *f = cmd.iter().all(|v| v.lanes()[i].is_finite());
+                }
+                // The scalar loop's clip, lane by lane; parked lanes keep their zero command.
+                for c in 0..3 {
+                    let (v, lim) = (cmd[c].lanes(), limit[c].lanes());
+                    let clipped = L::from_fn(|i| v[i].clamp(-lim[i], lim[i]));
+                    held.target[c] = select(&alive, clipped, held.target[c]);
                 }
             }
         }
         let q_ref = C::q_ref(&r);
-        if k % n_per == 0 {
-            held.target = lanewise(&target);
-        }
         // What the metrics take of the point, on all lanes at once.
         let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied(&held, &z));
         for i in 0..n {
@@ -286,9 +285,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         if k == opts.n_steps {
             break;
         }
-        if park_lanes(&mut z, &mut target, &mut park, n) {
-            held.target = lanewise(&target);
-        }
+        park_lanes(&mut z, &mut held.target, &mut park, n);
         for i in n..N {
             alive[i] &= !park[i];
         }
@@ -328,9 +325,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             }
         }
         z = next;
-        if park_lanes(&mut z, &mut target, &mut park, n) {
-            held.target = lanewise(&target);
-        }
+        park_lanes(&mut z, &mut held.target, &mut park, n);
         for i in n..N {
             alive[i] &= !park[i];
         }
@@ -341,21 +336,15 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     Some(finish(&acc, &outcome))
 }
 
-/// The per-lane commands as lanes.
-#[inline(always)]
-fn lanewise<L: Pack<N>, const N: usize>(target: &[[f64; 3]; N]) -> [L; 3] {
-    array_of(|j| L::from_fn(|i| target[i][j]))
-}
-
 /// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
-/// more and cannot overflow; whether any was.
+/// more and cannot overflow.
 #[inline(always)]
 fn park_lanes<L: Pack<N>, const N: usize>(
     z: &mut Z<L>,
-    target: &mut [[f64; 3]; N],
+    target: &mut [L; 3],
     park: &mut [bool; N],
     n: usize,
-) -> bool {
+) {
     // Lanes past `n` mirror the last sample: they follow it.
     for i in n..N {
         park[i] = park[n - 1];
@@ -365,10 +354,11 @@ fn park_lanes<L: Pack<N>, const N: usize>(
             for v in z.iter_mut() {
                 v.lanes_mut()[i] = 0.0;
             }
-            target[i] = [0.0; 3];
+            for v in target.iter_mut() {
+                v.lanes_mut()[i] = 0.0;
+            }
         }
     }
-    park.iter().any(|p| *p)
 }
 
 /// [`run_sampled_lanes`] compiled for AVX2.
