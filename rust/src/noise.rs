@@ -76,6 +76,14 @@ pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
 /// Box–Muller on one pair of words (see [`normals`]).
 #[inline(always)]
 fn box_muller(w0: u64, w1: u64) -> (f64, f64) {
+    let ((r, a), _) = polar(w0, w1);
+    (r * a.cos(), r * a.sin())
+}
+
+/// The radius `r` and the angle `2 pi u2` of Box–Muller on one pair of words, and the uniform
+/// `u2` in [0, 1) behind the angle.
+#[inline(always)]
+fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
     // 2^-53.
     const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
     // Both integers are below 2^53 + 1 and so fit an i64 exactly: the signed conversion (one
@@ -85,8 +93,59 @@ fn box_muller(w0: u64, w1: u64) -> (f64, f64) {
     // `ln` is a pure intrinsic that the optimiser may hoist out of a caller's `if`: the opaque
     // copy keeps a pair that is not drawn from costing its logarithm anyway.
     let r = (-2.0 * std::hint::black_box(u1).ln()).sqrt();
-    let a = std::f64::consts::TAU * u2;
-    (r * a.cos(), r * a.sin())
+    ((r, std::f64::consts::TAU * u2), u2)
+}
+
+/// Largest number of samples [`normals_lanes`] draws for at once.
+pub const MAX_LANES: usize = 8;
+
+/// [`normals`] of up to [`MAX_LANES`] samples at once: `out[i]` is
+/// `normals(seeds[i], samples[i], period)` bitwise where `draw[i]`, zeros elsewhere. The
+/// cosines and sines of all the angles are taken in ascending order of angle (sorted into
+/// eight buckets): the platform's `sincos` branches on its argument's range, and angles in
+/// order keep those branches predicted (about 16 against 22 ns per call here,
+/// `benches/sincos_order.c`). The values do not depend on the order of the calls.
+#[inline(always)]
+pub fn normals_lanes<const N: usize>(
+    seeds: &[u64; N],
+    samples: &[u64; N],
+    period: u64,
+    draw: &[bool; N],
+) -> [[f64; CHANNELS]; N] {
+    const PAIRS: usize = CHANNELS / 2;
+    const BUCKETS: usize = 8;
+    assert!(N <= MAX_LANES, "at most {MAX_LANES} samples at once");
+    let mut out = [[0.0; CHANNELS]; N];
+    // (lane, pair) of each angle, its radius and angle, and its bucket.
+    let mut polars = [(0usize, 0usize, 0.0, 0.0); MAX_LANES * PAIRS];
+    let mut bucket = [0usize; MAX_LANES * PAIRS];
+    let mut start = [0usize; BUCKETS + 1];
+    let mut m = 0;
+    for i in (0..N).filter(|&i| draw[i]) {
+        let w = words_of(seeds[i], samples[i], period, ALL_PAIRS);
+        for p in 0..PAIRS {
+            let ((r, a), u2) = polar(w[2 * p], w[2 * p + 1]);
+            // u2 < 1, so the bucket is below BUCKETS.
+            let b = (u2 * BUCKETS as f64) as usize;
+            polars[m] = (i, p, r, a);
+            bucket[m] = b;
+            start[b + 1] += 1;
+            m += 1;
+        }
+    }
+    for b in 1..=BUCKETS {
+        start[b] += start[b - 1];
+    }
+    let mut order = [0usize; MAX_LANES * PAIRS];
+    for (k, &b) in bucket[..m].iter().enumerate() {
+        order[start[b]] = k;
+        start[b] += 1;
+    }
+    for &k in &order[..m] {
+        let (i, p, r, a) = polars[k];
+        (out[i][2 * p], out[i][2 * p + 1]) = (r * a.cos(), r * a.sin());
+    }
+    out
 }
 
 /// Eight independent standard normals for `(seed, sample, period)`, channel `j` at index `j`.
@@ -307,6 +366,33 @@ mod tests {
         assert_eq!(
             pairs_needed(&[0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
             0b0110
+        );
+    }
+
+    #[test]
+    fn normals_of_several_samples_are_each_samples_bitwise() {
+        let seeds = [7, 7, 9, 7, 1, 7, 7, 3];
+        let samples = [0, 1, 2, 3, 4, 5, 6, 7];
+        let draw = [true, true, false, true, true, true, false, true];
+        for period in [0, 1, 17, 1 << 40] {
+            let got = normals_lanes(&seeds, &samples, period, &draw);
+            for i in 0..8 {
+                let want = if draw[i] {
+                    normals(seeds[i], samples[i], period)
+                } else {
+                    [0.0; CHANNELS]
+                };
+                assert_eq!(
+                    got[i].map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "{i} {period}"
+                );
+            }
+        }
+        let four = normals_lanes(&[5; 4], &[0, 1, 2, 3], 3, &[true; 4]);
+        assert_eq!(
+            four[2].map(f64::to_bits),
+            normals(5, 2, 3).map(f64::to_bits)
         );
     }
 

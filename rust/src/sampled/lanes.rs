@@ -153,6 +153,8 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     };
     let noisy: [bool; N] = std::array::from_fn(|i| smp[i].noisy());
     let any_noisy = noisy.iter().any(|v| *v);
+    let seeds: [u64; N] = std::array::from_fn(|i| smp[i].seed);
+    let samples: [u64; N] = std::array::from_fn(|i| lane(i).index);
     let per_lane = |f: &dyn Fn(&Sampling) -> f64| L::from_fn(|i| f(smp[i]));
     let noise_q: [L; 4] = array_of(|c| per_lane(&|s| s.noise_q[c]));
     let noise_qd: [L; 4] = array_of(|c| per_lane(&|s| s.noise_qd[c]));
@@ -212,15 +214,9 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             let mut qm: [L; 4] = [z[0], z[1], z[2], z[3]];
             let mut qdm: [L; 4] = [z[4], z[5], z[6], z[7]];
             if any_noisy {
-                let mut w = [[0.0; N]; noise::CHANNELS];
-                for i in (0..N).filter(|&i| noisy[i]) {
-                    let wi = noise::normals(smp[i].seed, lane(i).index, j);
-                    for (ch, v) in w.iter_mut().zip(wi) {
-                        ch[i] = v;
-                    }
-                }
+                let w = noise::normals_lanes(&seeds, &samples, j, &noisy);
                 for c in 0..4 {
-                    let (wq, wd) = (L::from_fn(|i| w[c][i]), L::from_fn(|i| w[4 + c][i]));
+                    let (wq, wd) = (L::from_fn(|i| w[i][c]), L::from_fn(|i| w[i][4 + c]));
                     qm[c] = select(&noisy, qm[c] + noise_q[c] * wq, qm[c]);
                     qdm[c] = select(&noisy, qdm[c] + noise_qd[c] * wd, qdm[c]);
                 }
