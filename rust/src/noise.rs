@@ -77,6 +77,12 @@ pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
 #[inline(always)]
 fn box_muller(w0: u64, w1: u64) -> (f64, f64) {
     let ((r, a), _) = polar(w0, w1);
+    from_polar(r, a)
+}
+
+/// The pair of normals `(r cos a, r sin a)` of Box–Muller's radius `r` and angle `a`.
+#[inline(always)]
+fn from_polar(r: f64, a: f64) -> (f64, f64) {
     (r * a.cos(), r * a.sin())
 }
 
@@ -143,7 +149,7 @@ pub fn normals_lanes<const N: usize>(
     }
     for &k in &order[..m] {
         let (i, p, r, a) = polars[k];
-        (out[i][2 * p], out[i][2 * p + 1]) = (r * a.cos(), r * a.sin());
+        (out[i][2 * p], out[i][2 * p + 1]) = from_polar(r, a);
     }
     out
 }

@@ -236,8 +236,8 @@ struct Command {
 }
 
 /// A fixed-size ring of commands in flight (the delay line): `delay` slots, none without delay.
-/// What travels is a [`Command`] in the scalar loop, the command alone in the lanes kernel
-/// (which records nothing of the measurement).
+/// What travels is a [`Command`] in the scalar loop; in the lanes kernel, which records
+/// nothing of the measurement, the three inputs of all its lanes as lane vectors.
 struct DelayLine<T> {
     buf: Vec<T>,
     head: usize,

@@ -171,7 +171,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
 
     let zero = L::splat(0.0);
     let mut z: Z<L> = [zero; 11];
-    let mut ext = [L::splat(0.0); 4];
+    let mut ext = [zero; 4];
     // The commands in flight (the metrics need nothing of their measurements), and whether
     // the one in force is finite (the zero command before the first comes into force).
     // The sampling instants and the delay are the same on every lane: one line of lanes.
