@@ -646,6 +646,22 @@ impl<L: Real> LanePoint<L> {
             && self.phi.lane(i).abs() <= MAX
     }
 
+    /// Whether every lane's point may be kept: [`Self::ok`] of all lanes at once, without a
+    /// branch per lane.
+    #[inline(always)]
+    pub(crate) fn all_ok<const N: usize>(&self) -> bool
+    where
+        L: Pack<N>,
+    {
+        const MAX: f64 = f64::MAX;
+        let (e2, u2, phi) = (self.e2.lanes(), self.u2.lanes(), self.phi.lanes());
+        let mut ok = self.ref_ok;
+        for i in 0..N {
+            ok &= (e2[i] <= MAX) & (u2[i] <= MAX) & (phi[i].abs() <= MAX);
+        }
+        ok
+    }
+
     /// What the metrics take of the point, on every lane.
     #[inline(always)]
     pub(crate) fn input(&self) -> LaneInput<L> {
@@ -669,7 +685,12 @@ impl<L: Real> LanePoint<L> {
         n: usize,
         k: u64,
         t: f64,
-    ) {
+    ) where
+        L: Pack<N>,
+    {
+        if self.all_ok() {
+            return;
+        }
         for i in 0..n {
             let ok = self.ok(i);
             if alive[i] && !ok {

@@ -57,6 +57,8 @@ struct Held<'a, L, const N: usize> {
     target: [L; 3],
     lag: [bool; N],
     any_lag: bool,
+    /// Every lane lagged: no select needed.
+    all_lag: bool,
     /// 1 / tau on the lagged lanes, 0 on the others.
     inv_tau: L,
     dists: [&'a Disturbance; N],
@@ -76,6 +78,9 @@ fn select<L: Pack<N>, const N: usize>(m: &[bool; N], a: L, b: L) -> L {
 fn applied<L: Pack<N>, const N: usize>(held: &Held<'_, L, N>, z: &Z<L>) -> [L; 3] {
     if !held.any_lag {
         return held.target;
+    }
+    if held.all_lag {
+        return [z[8], z[9], z[10]];
     }
     array_of(|j| select(&held.lag, z[8 + j], held.target[j]))
 }
@@ -114,8 +119,12 @@ fn deriv<L: Pack<N>, const N: usize>(
         // (target - u_a) / tau on the lagged lanes, zero on the others (a lane-wise select).
         for j in 0..3 {
             let d = (held.target[j] - z[8 + j]) * held.inv_tau;
-            let d = d.lanes();
-            out[8 + j] = L::from_fn(|i| if held.lag[i] { d[i] } else { 0.0 });
+            out[8 + j] = if held.all_lag {
+                d
+            } else {
+                let d = d.lanes();
+                L::from_fn(|i| if held.lag[i] { d[i] } else { 0.0 })
+            };
         }
     }
     out
@@ -147,6 +156,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         target: [L::splat(0.0); 3],
         lag,
         any_lag: lag.iter().any(|l| *l),
+        all_lag: lag.iter().all(|l| *l),
         inv_tau: L::from_fn(|i| if lag[i] { 1.0 / smp[i].tau } else { 0.0 }),
         dists: std::array::from_fn(|i| lane(i).dist),
         any_dist: (0..N).any(|i| lane(i).dist.is_active()),
@@ -266,26 +276,26 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let q_ref = C::q_ref(&r);
         // What the metrics take of the point, on all lanes at once.
         let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied(&held, &z));
-        for i in 0..n {
-            if !alive[i] {
-                continue;
-            }
-            // The continuous loop's rule for a kept point, plus a finite command in force.
-            if !(point.ok(i) && in_force_finite[i]) {
-                alive[i] = false;
-                outcome[i] = Outcome::Diverged { step: k, t };
-                park[i] = true;
+        // Lane by lane only when some lane's point or command is not to be kept.
+        let refused = !(point.all_ok() && in_force_finite.iter().all(|f| *f));
+        if refused {
+            for i in 0..n {
+                if !alive[i] {
+                    continue;
+                }
+                // The continuous loop's rule for a kept point, plus a finite command in force.
+                if !(point.ok(i) && in_force_finite[i]) {
+                    alive[i] = false;
+                    outcome[i] = Outcome::Diverged { step: k, t };
+                    park[i] = true;
+                }
             }
         }
         acc.push_lanes(&point.input());
         if k == opts.n_steps {
             break;
         }
-        park_lanes(&mut z, &mut held.target, &mut park, n);
-        for i in n..N {
-            alive[i] &= !park[i];
-        }
-        if !alive[..n].iter().any(|a| *a) {
+        if refused && !park_and_count(&mut z, &mut held.target, &mut park, &mut alive, n) {
             break;
         }
         let half = 0.5 * h;
@@ -293,43 +303,66 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         // The three later stages through one copy of the derivative: a loop the compiler does
         // not unroll (its trip count is opaque), so that the step's code fits the instruction
         // cache.
-        let mut ks = [f(t, &z); 4];
+        // Each stage's derivative is carried to the next, and RK4's combination
+        // `z + (k1 + (k2 + k3) 2 + k4) h / 6` is formed as the stages come, in that order:
+        // `acc` is k1, then k1 + (k2 + k3) 2 once k3 is known.
+        let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
+        let mut acc = f(t, &z);
+        let mut k_last = acc;
         let (stage_t, stage_h) = ([t + half, t + half, (k + 1) as f64 * h], [half, half, h]);
         for s in 0..std::hint::black_box(3usize) {
-            ks[s + 1] = f(stage_t[s], &lanes_axpy(&z, &ks[s], stage_h[s]));
+            let k_s = f(stage_t[s], &lanes_axpy(&z, &k_last, stage_h[s]));
+            if s == 1 {
+                acc = array_of(|j| acc[j] + (k_last[j] + k_s[j]) * two);
+            }
+            k_last = k_s;
         }
-        let [k1, k2, k3, k4] = ks;
-        let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
-        let next: Z<L> = array_of(|j| z[j] + (k1[j] + (k2[j] + k3[j]) * two + k4[j]) * h6);
-        let mut park = [false; N];
-        // Coordinate-major, so that the comparisons run on all lanes at once.
+        z = array_of(|j| z[j] + (acc[j] + k_last[j]) * h6);
+        // Capped at the largest float, so that an infinite bound admits no infinity (and NaN
+        // fails every comparison): one comparison per entry. Coordinate-major, so that the
+        // comparisons run on all lanes at once.
+        let bound = opts.state_bound.min(f64::MAX);
         let mut within = [true; N];
-        for v in &next {
+        for v in &z {
             for (w, x) in within.iter_mut().zip(v.lanes()) {
-                *w &= x.is_finite() && x.abs() <= opts.state_bound;
+                *w &= x.abs() <= bound;
             }
         }
-        for i in 0..n {
-            let ok = within[i];
-            if alive[i] && !ok {
-                alive[i] = false;
-                outcome[i] = Outcome::Diverged {
-                    step: k + 1,
-                    t: (k + 1) as f64 * h,
-                };
-                park[i] = true;
+        if !within.iter().all(|w| *w) {
+            let mut park = [false; N];
+            for i in 0..n {
+                if alive[i] && !within[i] {
+                    alive[i] = false;
+                    outcome[i] = Outcome::Diverged {
+                        step: k + 1,
+                        t: (k + 1) as f64 * h,
+                    };
+                    park[i] = true;
+                }
             }
-        }
-        z = next;
-        park_lanes(&mut z, &mut held.target, &mut park, n);
-        for i in n..N {
-            alive[i] &= !park[i];
-        }
-        if !alive[..n].iter().any(|a| *a) {
-            break;
+            if !park_and_count(&mut z, &mut held.target, &mut park, &mut alive, n) {
+                break;
+            }
         }
     }
     Some(finish(&acc, &outcome))
+}
+
+/// [`park_lanes`], the lanes past `n` following the last sample out of the run: whether a
+/// sample's lane still runs.
+#[inline(always)]
+fn park_and_count<L: Pack<N>, const N: usize>(
+    z: &mut Z<L>,
+    target: &mut [L; 3],
+    park: &mut [bool; N],
+    alive: &mut [bool; N],
+    n: usize,
+) -> bool {
+    park_lanes(z, target, park, n);
+    for i in n..N {
+        alive[i] &= !park[i];
+    }
+    alive[..n].iter().any(|a| *a)
 }
 
 /// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
