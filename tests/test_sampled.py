@@ -5,6 +5,7 @@ continuous loop, limits, noise statistics, the Python law, and bad input."""
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -211,24 +212,28 @@ def test_python_law_exception_stops_with_partial_result() -> None:
     assert ok.status == "ok"
 
 
-def test_a_non_finite_measurement_ends_the_kept_records() -> None:
+@pytest.mark.parametrize("sim", [ppr_rs.simulate, ref.simulate], ids=["core", "reference"])
+def test_a_non_finite_measurement_ends_the_kept_records(sim: Any) -> None:
     # A law that ignores its measurement keeps the command finite while a quantisation step
     # too fine for xB makes the measured xB infinite (x / 1e-320 overflows): the records end
-    # before the first point where that measurement is in force (one period of delay here).
+    # before the first point where that measurement is in force (one period of delay here),
+    # in the core and in the reference alike.
     def law(t: float, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         return np.zeros(3)
 
     sensor = ppr_rs.Sensor(resolution_q=(1e-320, 0.0, 0.0, 0.0))
     kw: dict[str, Any] = {"x0": X0, "t_final": 0.1, "control_rate": 100.0}
     mine = ppr_rs.PythonController(PARAMS, law)
-    res = ppr_rs.simulate(mine, sensor=sensor, control_delay=1, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # handled divergence, not a numerical warning
+        res = sim(mine, sensor=sensor, control_delay=1, **kw)
     assert res.status == "diverged" and len(res) == 10
     assert res.t_diverged == pytest.approx(0.01)
     for f in FIELDS:
         assert np.all(np.isfinite(getattr(res, f))), f
     # The same run with a representable step keeps every point.
     fine = ppr_rs.Sensor(resolution_q=(1e-300, 0.0, 0.0, 0.0))
-    ok = ppr_rs.simulate(mine, sensor=fine, control_delay=1, **kw)
+    ok = sim(mine, sensor=fine, control_delay=1, **kw)
     assert ok.status == "ok" and len(ok) == 101
 
 

@@ -245,13 +245,16 @@ def run_reference(
             t_j = k * dt
             qm = z[:4].copy()
             qdm = z[4:8].copy()
-            if sensor.noisy:
-                w = normals(sc.seed, sample, j)
-                qm = qm + noise_q * w[:4]
-                qdm = qdm + noise_qdot * w[4:]
-            qm = _quantize(qm, res_q)
-            if sensor.velocity == "difference":
-                qdm = np.zeros(4) if q_prev is None else (qm - q_prev) * f
+            # A measurement that overflows is kept (as the core keeps it) and ends the records
+            # where it comes into force (below), not with a warning.
+            with np.errstate(all="ignore"):
+                if sensor.noisy:
+                    w = normals(sc.seed, sample, j)
+                    qm = qm + noise_q * w[:4]
+                    qdm = qdm + noise_qdot * w[4:]
+                qm = _quantize(qm, res_q)
+                if sensor.velocity == "difference":
+                    qdm = np.zeros(4) if q_prev is None else (qm - q_prev) * f
             q_prev = qm
             x_meas = np.concatenate([qm, qdm])
             u_k, ext_k, ext = _command(controller, t_j, x_meas, ext, period)
@@ -287,6 +290,20 @@ def run_reference(
             message = f"the closed-loop state {what} at t = {t_div:g} s (step {k + 1})"
             break
         z = z_new
+    # The loop keeps only points whose state, applied input, reference and command are finite;
+    # a non-finite measurement or extension state in force ends the records too (the core's
+    # rule, `ppr_rs.sim.finish`): the run diverged at the first record holding one.
+    from .sim import _first_non_finite
+
+    held = [rec["qm"][:kept], rec["qdm"][:kept]]
+    if ext_rec is not None:
+        held.append(ext_rec[:kept])
+    cut = _first_non_finite(held)
+    if cut is not None:
+        t_cut = cut * dt * record_every
+        kept = cut
+        status, t_div = "diverged", t_cut if t_div is None else min(t_div, t_cut)
+        message = f"a measurement or the extension's state became non-finite at t = {t_cut:g} s"
     t_grid: FloatArray = np.arange(kept, dtype=np.float64) * dt * record_every
     return SimResult(
         t=t_grid,
