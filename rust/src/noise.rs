@@ -67,6 +67,58 @@ fn philox_two(a: [u64; 4], b: [u64; 4], key: [u64; 2]) -> ([u64; 4], [u64; 4]) {
     (a, b)
 }
 
+/// [`mulhilo`] of `m` with every lane of `a`, in 32-bit halves: the four partial products are
+/// 32 x 32 -> 64-bit multiplications, which SIMD builds run on all lanes at once (a
+/// 64 x 64 -> 128-bit one has no vector instruction). The same 128-bit product exactly.
+#[inline(always)]
+fn mulhilo_lanes<const N: usize>(m: u64, a: &[u64; N]) -> ([u64; N], [u64; N]) {
+    const LOW: u64 = 0xFFFF_FFFF;
+    let (m0, m1) = (m & LOW, m >> 32);
+    let mut hi = [0; N];
+    let mut lo = [0; N];
+    for i in 0..N {
+        let (a0, a1) = (a[i] & LOW, a[i] >> 32);
+        let (p00, p01, p10, p11) = (a0 * m0, a0 * m1, a1 * m0, a1 * m1);
+        // Below 3 * 2^32: the carry into the high word and the low word's upper half.
+        let mid = (p00 >> 32) + (p01 & LOW) + (p10 & LOW);
+        hi[i] = p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+        lo[i] = (mid << 32) | (p00 & LOW);
+    }
+    (hi, lo)
+}
+
+/// [`philox4x64_10`] of `N` lanes at once, coordinate-major (`counter[j][i]` is word `j` of
+/// lane `i`'s counter): the same words, lane by lane.
+#[inline(always)]
+fn philox_lanes<const N: usize>(counter: [[u64; N]; 4], key: [[u64; N]; 2]) -> [[u64; N]; 4] {
+    let mut k = key;
+    let mut c = round_lanes(&counter, &k);
+    for _ in 1..10 {
+        for v in &mut k[0] {
+            *v = v.wrapping_add(W0);
+        }
+        for v in &mut k[1] {
+            *v = v.wrapping_add(W1);
+        }
+        c = round_lanes(&c, &k);
+    }
+    c
+}
+
+/// [`round`] of `N` lanes at once.
+#[inline(always)]
+fn round_lanes<const N: usize>(c: &[[u64; N]; 4], k: &[[u64; N]; 2]) -> [[u64; N]; 4] {
+    let (hi0, lo0) = mulhilo_lanes(M0, &c[0]);
+    let (hi1, lo1) = mulhilo_lanes(M1, &c[2]);
+    let mut x0 = [0; N];
+    let mut x2 = [0; N];
+    for i in 0..N {
+        x0[i] = hi1[i] ^ c[1][i] ^ k[0][i];
+        x2[i] = hi0[i] ^ c[3][i] ^ k[1][i];
+    }
+    [x0, lo1, x2, lo0]
+}
+
 /// The eight raw 64-bit words behind the normals of `(seed, sample, period)`.
 #[inline]
 pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
@@ -127,8 +179,14 @@ pub fn normals_lanes<const N: usize>(
     let mut bucket = [0usize; MAX_LANES * PAIRS];
     let mut start = [0usize; BUCKETS + 1];
     let mut m = 0;
+    // The two Philox blocks of every lane at once ([`words_of`] lane by lane).
+    let key = [*seeds, *samples];
+    let counter = |block: u64| [[block; N], [period; N], [SENSOR_STREAM; N], [0; N]];
+    let (a, b) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
     for i in (0..N).filter(|&i| draw[i]) {
-        let w = words_of(seeds[i], samples[i], period, ALL_PAIRS);
+        let w = [
+            a[0][i], a[1][i], a[2][i], a[3][i], b[0][i], b[1][i], b[2][i], b[3][i],
+        ];
         for p in 0..PAIRS {
             let ((r, a), u2) = polar(w[2 * p], w[2 * p + 1]);
             // u2 < 1, so the bucket is below BUCKETS.
@@ -373,6 +431,35 @@ mod tests {
             pairs_needed(&[0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
             0b0110
         );
+    }
+
+    #[test]
+    fn philox_of_several_lanes_is_each_lanes_bitwise() {
+        // Inputs spread over the whole 64-bit range (a xorshift sequence), extremes included.
+        let mut x = 0x1234_5678_9ABC_DEF0_u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for _ in 0..200 {
+            let counter: [[u64; 8]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| next()));
+            let mut key: [[u64; 8]; 2] = std::array::from_fn(|_| std::array::from_fn(|_| next()));
+            key[0][0] = u64::MAX;
+            key[1][1] = 0;
+            let got = philox_lanes(counter, key);
+            for i in 0..8 {
+                let want = philox4x64_10(counter.map(|c| c[i]), key.map(|k| k[i]));
+                assert_eq!(got.map(|w| w[i]), want, "lane {i}");
+            }
+        }
+        for a in [0, 1, u64::MAX, 1 << 32, (1 << 32) - 1, M0, M1] {
+            for m in [M0, M1, u64::MAX, 1] {
+                let (hi, lo) = mulhilo_lanes(m, &[a]);
+                assert_eq!((hi[0], lo[0]), mulhilo(m, a), "{a:#x} {m:#x}");
+            }
+        }
     }
 
     #[test]
