@@ -302,10 +302,12 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         let f = |tt: f64, zz: &Z<L>| deriv(&plant, &held, tt, zz);
         // The three later stages through one copy of the derivative: a loop the compiler does
         // not unroll (its trip count is opaque), so that the step's code fits the instruction
-        // cache.
-        // Each stage's derivative is carried to the next, and RK4's combination
-        // `z + (k1 + (k2 + k3) 2 + k4) h / 6` is formed as the stages come, in that order:
-        // `acc` is k1, then k1 + (k2 + k3) 2 once k3 is known.
+        // cache. Each stage's derivative is carried to the next, and RK4's combination
+        // `z + (k1 + (k2 + k3) 2 + k4) h / 6` is formed as the stages come, in that order
+        // (`acc` is k1, then k1 + (k2 + k3) 2 once k3 is known): no array of the four
+        // derivatives is kept. (Written in place into `z`, as the continuous kernel's
+        // `lanes_rk4_update` does, this kernel ran nearly twice as slow; the continuous
+        // kernel in this form too: each keeps its own, docs/benchmarks.md.)
         let (two, h6) = (L::splat(2.0), L::splat(h / 6.0));
         let mut acc = f(t, &z);
         let mut k_last = acc;
