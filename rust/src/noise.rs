@@ -182,10 +182,17 @@ pub fn normals_lanes<const N: usize>(
     // The two Philox blocks of every lane at once ([`words_of`] lane by lane).
     let key = [*seeds, *samples];
     let counter = |block: u64| [[block; N], [period; N], [SENSOR_STREAM; N], [0; N]];
-    let (a, b) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
+    let (first, second) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
     for i in (0..N).filter(|&i| draw[i]) {
         let w = [
-            a[0][i], a[1][i], a[2][i], a[3][i], b[0][i], b[1][i], b[2][i], b[3][i],
+            first[0][i],
+            first[1][i],
+            first[2][i],
+            first[3][i],
+            second[0][i],
+            second[1][i],
+            second[2][i],
+            second[3][i],
         ];
         for p in 0..PAIRS {
             let ((r, a), u2) = polar(w[2 * p], w[2 * p + 1]);

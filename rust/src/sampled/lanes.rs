@@ -72,6 +72,16 @@ fn select<L: Pack<N>, const N: usize>(m: &[bool; N], a: L, b: L) -> L {
     L::from_fn(|i| if m[i] { a[i] } else { b[i] })
 }
 
+/// `a` on the lagged lanes, `b` on the others (no select when every lane lags).
+#[inline(always)]
+fn lag_select<L: Pack<N>, const N: usize>(held: &Held<'_, L, N>, a: L, b: L) -> L {
+    if held.all_lag {
+        a
+    } else {
+        select(&held.lag, a, b)
+    }
+}
+
 /// The inputs the plant receives: the lag's state on the lagged lanes, the held command on
 /// the others.
 #[inline(always)]
@@ -79,10 +89,7 @@ fn applied<L: Pack<N>, const N: usize>(held: &Held<'_, L, N>, z: &Z<L>) -> [L; 3
     if !held.any_lag {
         return held.target;
     }
-    if held.all_lag {
-        return [z[8], z[9], z[10]];
-    }
-    array_of(|j| select(&held.lag, z[8 + j], held.target[j]))
+    array_of(|j| lag_select(held, z[8 + j], held.target[j]))
 }
 
 /// Plant derivative of `N` lanes with the held commands (the scalar `plant_deriv`, lane by
@@ -119,12 +126,7 @@ fn deriv<L: Pack<N>, const N: usize>(
         // (target - u_a) / tau on the lagged lanes, zero on the others (a lane-wise select).
         for j in 0..3 {
             let d = (held.target[j] - z[8 + j]) * held.inv_tau;
-            out[8 + j] = if held.all_lag {
-                d
-            } else {
-                let d = d.lanes();
-                L::from_fn(|i| if held.lag[i] { d[i] } else { 0.0 })
-            };
+            out[8 + j] = lag_select(held, d, zero);
         }
     }
     out
@@ -295,7 +297,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
         if k == opts.n_steps {
             break;
         }
-        if refused && !park_and_count(&mut z, &mut held.target, &mut park, &mut alive, n) {
+        if refused && !park_lanes(&mut z, &mut held.target, &mut park, &mut alive, n) {
             break;
         }
         let half = 0.5 * h;
@@ -342,7 +344,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                     park[i] = true;
                 }
             }
-            if !park_and_count(&mut z, &mut held.target, &mut park, &mut alive, n) {
+            if !park_lanes(&mut z, &mut held.target, &mut park, &mut alive, n) {
                 break;
             }
         }
@@ -350,32 +352,17 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     Some(finish(&acc, &outcome))
 }
 
-/// [`park_lanes`], the lanes past `n` following the last sample out of the run: whether a
-/// sample's lane still runs.
+/// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
+/// more and cannot overflow, the lanes past `n` following the last sample out of the run:
+/// whether a sample's lane still runs.
 #[inline(always)]
-fn park_and_count<L: Pack<N>, const N: usize>(
+fn park_lanes<L: Pack<N>, const N: usize>(
     z: &mut Z<L>,
     target: &mut [L; 3],
     park: &mut [bool; N],
     alive: &mut [bool; N],
     n: usize,
 ) -> bool {
-    park_lanes(z, target, park, n);
-    for i in n..N {
-        alive[i] &= !park[i];
-    }
-    alive[..n].iter().any(|a| *a)
-}
-
-/// Park the flagged lanes on a harmless state (zero state and command) so they cost nothing
-/// more and cannot overflow.
-#[inline(always)]
-fn park_lanes<L: Pack<N>, const N: usize>(
-    z: &mut Z<L>,
-    target: &mut [L; 3],
-    park: &mut [bool; N],
-    n: usize,
-) {
     // Lanes past `n` mirror the last sample: they follow it.
     for i in n..N {
         park[i] = park[n - 1];
@@ -390,6 +377,10 @@ fn park_lanes<L: Pack<N>, const N: usize>(
             }
         }
     }
+    for i in n..N {
+        alive[i] &= !park[i];
+    }
+    alive[..n].iter().any(|a| *a)
 }
 
 /// [`run_sampled_lanes`] compiled for AVX2.
