@@ -43,6 +43,22 @@ def fingerprint() -> dict[str, Any]:
     }
 
 
+# Cases whose plan is solved by numpy's and scipy's linear algebra (``plan.through``: a
+# B-spline interpolation and a dense solve), whose BLAS/LAPACK kernels are chosen by the CPU:
+# their bits need the recorded CPU's vector extensions, AVX-512 included. The other cases only
+# need AVX2 and FMA besides the machine, libc and numpy: the core's one-trajectory loop runs its
+# AVX2 build on both, and its eight-lane batch kernel (AVX-512F) gives bitwise the four-lane
+# kernel's results (``tests/test_batch_kernels.py``).
+LAPACK_CASES = frozenset({"pbc/through_matched", "flatness/through_matched"})
+
+
+def needed(fp: dict[str, Any], name: str) -> dict[str, Any]:
+    """What of the fingerprint ``fp`` the bits of case ``name`` depend on."""
+    if name in LAPACK_CASES:
+        return fp
+    return {**fp, "cpu_flags": [f for f in fp["cpu_flags"] if f != "avx512f"]}
+
+
 def _digest(*arrays: Any) -> str:
     h = hashlib.sha256()
     for a in arrays:

@@ -1,6 +1,7 @@
 """Results keep their bits: ``simulate`` and ``monte_carlo`` on fixed cases against digests
-recorded before any speed work (``tests/digests.py``). Skipped on a platform other than the one
-they were recorded on (the bits of sin/cos and of vector code may differ there)."""
+recorded before any speed work (``tests/digests.py``). A case is skipped on a platform that differs
+from the recording one in what its bits depend on (``digests.needed``: sin/cos, vector code, and
+for the plans solved by linear algebra the CPU's BLAS/LAPACK kernels)."""
 
 from __future__ import annotations
 
@@ -19,12 +20,13 @@ CASES = digests.cases()
 
 def test_every_recorded_case_exists() -> None:
     assert set(RECORDED["digests"]) == set(CASES)
+    assert digests.LAPACK_CASES <= set(CASES)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_results_have_the_recorded_bits(name: str) -> None:
-    if digests.fingerprint() != RECORDED["fingerprint"]:
-        pytest.skip(
-            f"digests recorded on {RECORDED['fingerprint']}, this is {digests.fingerprint()}"
-        )
+    recorded = digests.needed(RECORDED["fingerprint"], name)
+    here = digests.needed(digests.fingerprint(), name)
+    if here != recorded:
+        pytest.skip(f"digests recorded on {recorded}, this is {here}")
     assert CASES[name]() == RECORDED["digests"][name]
