@@ -289,8 +289,8 @@ pub enum Kernel {
     /// One sample at a time.
     Scalar,
     /// The faster lanes kernel for the law on this CPU: [`Kernel::Lanes8`] where it has
-    /// AVX-512F and the law asks for it ([`Controller::WIDE_LANES`]), [`Kernel::Lanes4`]
-    /// otherwise.
+    /// AVX-512F or AVX2 and the law asks for it ([`Controller::WIDE_LANES`]),
+    /// [`Kernel::Lanes4`] otherwise.
     Lanes,
     /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
     /// chosen at run time), in continuous and in sampled-data mode.
@@ -321,11 +321,14 @@ impl Kernel {
     }
 }
 
-/// Whether this CPU runs eight lanes in one register (AVX-512F).
+/// Whether eight lanes run faster than four on this CPU: in one register with AVX-512F, or as
+/// two independent AVX2 vectors, whose two chains of dependent operations the CPU overlaps
+/// (measured on a Zen 3 without AVX-512: the flatness law 77 -> 67 ns per trajectory-step, the
+/// PBC 56 -> 55).
 fn has_wide_lanes() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        crate::real::has_avx512f()
+        crate::real::has_avx512f() || crate::real::has_avx2_fma()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -109,7 +109,7 @@ pub trait Controller: Sync {
     /// What the law needs from the plan at one time.
     type Ref: Copy;
     /// Whether the batch's default lanes kernel runs eight lanes for this law on CPUs with
-    /// AVX-512F (measured faster for both laws of this crate), four otherwise.
+    /// AVX-512F or AVX2 (measured faster for both laws of this crate), four otherwise.
     const WIDE_LANES: bool = false;
     /// How the one-trajectory loop evaluates the references ahead: four stage times at once
     /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
