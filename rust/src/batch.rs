@@ -54,6 +54,7 @@ impl<C: Controller> Controller for Gained<'_, C> {
     type State = C::State;
     type Ref = C::Ref;
     const WIDE_LANES: bool = C::WIDE_LANES;
+    const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
     fn params(&self) -> &Params {
         self.ctrl.params()
@@ -289,8 +290,8 @@ pub enum Kernel {
     /// One sample at a time.
     Scalar,
     /// The faster lanes kernel for the law on this CPU: [`Kernel::Lanes8`] where it has
-    /// AVX-512F or AVX2 and the law asks for it ([`Controller::WIDE_LANES`]),
-    /// [`Kernel::Lanes4`] otherwise.
+    /// AVX-512F and the law asks for it ([`Controller::WIDE_LANES`]) or only AVX2 and the law
+    /// asks for that ([`Controller::WIDE_LANES_AVX2`]), [`Kernel::Lanes4`] otherwise.
     Lanes,
     /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
     /// chosen at run time), in continuous and in sampled-data mode.
@@ -305,7 +306,8 @@ impl Kernel {
     /// for themselves).
     pub fn resolve<C: Controller>(self) -> Kernel {
         match self {
-            Kernel::Lanes if C::WIDE_LANES && has_wide_lanes() => Kernel::Lanes8,
+            Kernel::Lanes if C::WIDE_LANES && has_avx512() => Kernel::Lanes8,
+            Kernel::Lanes if C::WIDE_LANES_AVX2 && has_avx2() => Kernel::Lanes8,
             Kernel::Lanes => Kernel::Lanes4,
             k => k,
         }
@@ -321,14 +323,24 @@ impl Kernel {
     }
 }
 
-/// Whether eight lanes run faster than four on this CPU: in one register with AVX-512F, or as
-/// two independent AVX2 vectors, whose two chains of dependent operations the CPU overlaps
-/// (measured on a Zen 3 without AVX-512: the flatness law 77 -> 67 ns per trajectory-step, the
-/// PBC 56 -> 55).
-fn has_wide_lanes() -> bool {
+/// Whether this CPU runs eight lanes in one register (AVX-512F).
+fn has_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        crate::real::has_avx512f() || crate::real::has_avx2_fma()
+        crate::real::has_avx512f()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Whether this CPU runs the AVX2 builds (eight lanes as two independent four-lane vectors,
+/// whose chains of dependent operations the CPU overlaps).
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        crate::real::has_avx2_fma()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

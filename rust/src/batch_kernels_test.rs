@@ -148,13 +148,16 @@ fn lanes_stand_for_the_faster_kernel_of_the_law() {
     assert_eq!(Kernel::Scalar.width::<P>(), 1);
     assert_eq!(Kernel::Lanes4.width::<P>(), LANES);
     assert_eq!(Kernel::Lanes8.width::<P>(), LANES8);
-    let wide = if has_wide_lanes() {
-        Kernel::Lanes8
-    } else {
-        Kernel::Lanes4
+    let pick = |eight: bool| {
+        if eight {
+            Kernel::Lanes8
+        } else {
+            Kernel::Lanes4
+        }
     };
-    assert_eq!(Kernel::Lanes.resolve::<P>(), wide);
-    assert_eq!(Kernel::Lanes.resolve::<Flatness>(), wide);
-    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, Flatness>>(), wide);
-    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, P>>(), wide);
+    let (pbc, flat) = (pick(has_avx512()), pick(has_avx512() || has_avx2()));
+    assert_eq!(Kernel::Lanes.resolve::<P>(), pbc);
+    assert_eq!(Kernel::Lanes.resolve::<Flatness>(), flat);
+    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, Flatness>>(), flat);
+    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, P>>(), pbc);
 }

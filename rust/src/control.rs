@@ -109,8 +109,11 @@ pub trait Controller: Sync {
     /// What the law needs from the plan at one time.
     type Ref: Copy;
     /// Whether the batch's default lanes kernel runs eight lanes for this law on CPUs with
-    /// AVX-512F or AVX2 (measured faster for both laws of this crate), four otherwise.
+    /// AVX-512F (measured faster for both laws of this crate), four otherwise.
     const WIDE_LANES: bool = false;
+    /// Whether it also runs eight lanes, as two AVX2 vectors, on CPUs with AVX2 but not
+    /// AVX-512F (measured faster for the flatness law on a Zen 3; not for the PBC).
+    const WIDE_LANES_AVX2: bool = false;
     /// How the one-trajectory loop evaluates the references ahead: four stage times at once
     /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
     /// second and the fourth stage of every step (`false`); and the one-trajectory
@@ -516,6 +519,7 @@ impl Controller for Flatness {
     type State = SVector<f64, 12>;
     type Ref = FlatRef;
     const WIDE_LANES: bool = true;
+    const WIDE_LANES_AVX2: bool = true;
     const REF_AHEAD_FOUR: bool = false;
 
     fn params(&self) -> &Params {
