@@ -53,9 +53,9 @@ shares no stream with any sampled quantity, so turning the noise on changes no p
 each sample instead: sample ``i`` draws from ``(noise_seed, noise_streams[i])``, so samples
 given the same stream and the same inputs see the same noise, bit for bit (common random
 numbers across the trials of a tuning run, say); it is kept as ``MCResult.noise_streams``.
-The core's SIMD lanes kernel runs sampled-data samples four or eight (the faster on this CPU) at a time,
-bitwise each sample's own run; results stay bitwise the same whatever threads, chunks or
-executor.
+The core's SIMD lanes kernel runs sampled-data samples four or eight (the faster on this
+CPU) at a time, bitwise each sample's own run; results stay bitwise the same whatever
+threads, chunks or executor.
 
 ``x0="matched"`` starts every sample at rest on the controller's plan at t = 0 (the exact
 flatness state, ``ppr_rs.flatness.matched_state``).
