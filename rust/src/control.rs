@@ -199,8 +199,9 @@ pub trait Controller: Sync {
 
 /// The plan's flat derivatives and theta_d (4.2) with its two derivatives at four times `tt`,
 /// the four evaluations of (4.2) sharing SIMD lanes (the same IEEE operations per time as
-/// [`desired_q`]); `None` when no time is in motion (`t0 <= t < t1`). Entries of held times are
-/// meaningless.
+/// [`desired_q`]), and so the plan's when all four times are in one segment in motion
+/// ([`Trajectory::eval_f4`]; one time after the other otherwise); `None` when no time is in
+/// motion (`t0 <= t < t1`). Entries of held times are meaningless.
 #[inline(always)]
 fn flat4(
     traj: &Trajectory,
@@ -211,18 +212,17 @@ fn flat4(
     if !tt.iter().any(|&t| t >= t0 && t < t1) {
         return None;
     }
-    let mut f = [[[0.0; 3]; 5]; LANES];
-    for j in 0..LANES {
-        f[j] = traj.eval(tt[j]);
-    }
-    let mut fl = [[F4::default(); 3]; 5];
-    for d in 0..5 {
-        for o in 0..3 {
-            for (j, fj) in f.iter().enumerate() {
-                fl[d][o].0[j] = fj[d][o];
-            }
+    let (f, fl) = match traj.eval_f4(tt) {
+        Some(fl) => {
+            let f: [Flat; LANES] = std::array::from_fn(|j| fl.map(|row| row.map(|v| v.0[j])));
+            (f, fl)
         }
-    }
+        None => {
+            let f: [Flat; LANES] = std::array::from_fn(|j| traj.eval(tt[j]));
+            let fl = std::array::from_fn(|d| std::array::from_fn(|o| F4(f.map(|fj| fj[d][o]))));
+            (f, fl)
+        }
+    };
     let (s, c) = fl[0][2].sin_cos();
     let th = theta_d_g(&k.splat::<F4>(), &fl, s, c);
     let mut out = [[0.0; 3]; LANES];

@@ -5,6 +5,7 @@
 //! its start value, after `breaks[last]` its goal, with zero derivatives.
 
 use crate::error::{Error, Result};
+use crate::real::{Real, F4};
 
 /// Highest derivative the core evaluates.
 pub const ORDER: usize = 4;
@@ -27,6 +28,30 @@ const TOP_WIDTHS: [usize; 4] = [4, 8, 12, 12];
 fn horner_row(acc: &mut [f64], row: &[f64], g: f64) {
     for (a, c) in acc.iter_mut().zip(row) {
         *a = *a * g + c;
+    }
+}
+
+/// Horner's rule over a segment's `rows` for the chains `first..first + acc.len()`, the times
+/// across the lanes of [`F4`] (each coefficient broadcast), the top rows on the chains that can
+/// be non-zero there ([`TOP_WIDTHS`]), as [`Trajectory::eval`] runs them.
+#[inline(always)]
+fn horner_lanes(acc: &mut [F4], rows: &[[f64; LANES]], first: usize, g: F4) {
+    let n = rows.len();
+    let mut full = n;
+    if n > TOP_WIDTHS.len() {
+        for (i, &w) in TOP_WIDTHS.iter().enumerate() {
+            let row = &rows[n - 1 - i][first..];
+            let live = w.saturating_sub(first).min(acc.len());
+            for (a, &c) in acc[..live].iter_mut().zip(row) {
+                *a = *a * g + F4::splat(c);
+            }
+        }
+        full = n - TOP_WIDTHS.len();
+    }
+    for row in rows[..full].iter().rev() {
+        for (a, &c) in acc.iter_mut().zip(&row[first..]) {
+            *a = *a * g + F4::splat(c);
+        }
     }
 }
 
@@ -187,6 +212,38 @@ impl Trajectory {
             row.copy_from_slice(&acc[d * 3..d * 3 + 3]);
         }
         out
+    }
+
+    /// [`Trajectory::eval`] at four times of one segment, time `j` in lane `j`:
+    /// `out[order][output]`, bitwise `eval` at each time. `None` unless all four times are in
+    /// motion (`t0 <= t < t1`) in the same segment.
+    ///
+    /// The 15 Horner chains run with the times across the lanes, each coefficient broadcast
+    /// to all four: no per-time chain to wait for and no transposition of the results.
+    #[inline(always)]
+    pub fn eval_f4(&self, tt: &[f64; 4]) -> Option<[[F4; 3]; ORDER + 1]> {
+        let last = self.breaks.len() - 1;
+        let (t0, t1) = (self.breaks[0], self.breaks[last]);
+        if !tt.iter().all(|&t| t >= t0 && t < t1) {
+            return None;
+        }
+        let seg = |t: f64| (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
+        let k = seg(tt[0]);
+        if tt[1..].iter().any(|&t| seg(t) != k) {
+            return None;
+        }
+        let (bk, bk1) = (self.breaks[k], self.breaks[k + 1]);
+        let g = F4(tt.map(|t| (t - bk) / (bk1 - bk)));
+        let n = self.ncoef;
+        let rows = &self.table[k * n..(k + 1) * n];
+        // Chains 0..8 and 8..15 in two passes, each within the vector registers.
+        let mut acc = [F4::splat(0.0); 3 * (ORDER + 1)];
+        let (lo, hi) = acc.split_at_mut(8);
+        horner_lanes(lo, rows, 0, g);
+        horner_lanes(hi, rows, 8, g);
+        Some(std::array::from_fn(|d| {
+            [acc[d * 3], acc[d * 3 + 1], acc[d * 3 + 2]]
+        }))
     }
 }
 
@@ -369,6 +426,64 @@ mod tests {
                         );
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn four_times_in_lanes_are_each_times_eval_bitwise() {
+        // Every degree, three segments; groups inside one segment (at its start, g = 0, and
+        // just below its end) give `eval`'s bits lane by lane; groups across a break, at rest,
+        // past the end or with NaN give None.
+        for ncoef in 1..=MAX_COEFFS {
+            let breaks = [0.5, 1.25, 4.0, 4.5];
+            let coeffs: Vec<f64> = (0..3 * 3 * ncoef)
+                .map(|i| match i % 5 {
+                    0 => -0.0,
+                    r => (r as f64 - 2.5) * (1.0 + 0.31 * i as f64),
+                })
+                .collect();
+            let tr = Trajectory::new(&breaks, &coeffs, ncoef).unwrap();
+            let mut groups = vec![
+                [0.5, 0.5 + 1e-12, 0.9, 1.25 - 1e-15],
+                [1.25, 2.0, 3.0, 4.0 - 1e-12],
+                [4.0, 4.1, 4.2, 4.5 - 1e-12],
+            ];
+            groups.extend((0..300).map(|i| {
+                let t = 0.5 + 3.9 * f64::from(i) / 300.0;
+                [t, t + 5e-4, t + 1e-3, t + 1.5e-3]
+            }));
+            let mut some = 0;
+            for tt in groups {
+                let seg = |t: f64| breaks.iter().rposition(|&b| b <= t);
+                match tr.eval_f4(&tt) {
+                    Some(got) => {
+                        some += 1;
+                        assert!(tt.iter().all(|&t| seg(t) == seg(tt[0])), "{tt:?}");
+                        for (j, &t) in tt.iter().enumerate() {
+                            let want = tr.eval(t);
+                            for d in 0..=ORDER {
+                                for i in 0..3 {
+                                    assert_eq!(
+                                        got[d][i].0[j].to_bits(),
+                                        want[d][i].to_bits(),
+                                        "ncoef={ncoef} t={t} d={d} i={i}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                    None => assert!(tt.iter().any(|&t| seg(t) != seg(tt[0])), "{tt:?}"),
+                }
+            }
+            assert!(some > 280, "{some} groups in one segment");
+            for tt in [
+                [0.4, 0.6, 0.7, 0.8],
+                [4.4, 4.49, 4.5, 4.6],
+                [1.0, 1.1, f64::NAN, 1.2],
+                [1.2, 1.25, 1.3, 1.4],
+            ] {
+                assert!(tr.eval_f4(&tt).is_none(), "{tt:?}");
             }
         }
     }
