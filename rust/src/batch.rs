@@ -71,6 +71,10 @@ impl<C: Controller> Controller for Gained<'_, C> {
         self.ctrl.reference(t)
     }
     #[inline(always)]
+    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+        self.ctrl.reference_block(ts, out)
+    }
+    #[inline(always)]
     fn q_ref(r: &Self::Ref) -> nalgebra::Vector4<f64> {
         C::q_ref(r)
     }
