@@ -1,0 +1,139 @@
+//! The one-trajectory loop's two schedules of the references evaluated ahead
+//! (`Controller::REF_AHEAD_FOUR`: four stage times at once every two steps, or one at a time
+//! after the second and the fourth stage of every step), alternated in one process so that a
+//! noisy machine treats both alike: `ref_ahead <pbc|flatness> [reps] [steps]`.
+//!
+//! The paper scenario (40,000 steps of 1 ms, metrics only), or its first `steps`; prints the median and the minimum wall time per RK4 step of
+//! each schedule over `reps` alternations (default 21), and the law's own choice.
+
+use std::f64::consts::FRAC_PI_4;
+use std::time::Instant;
+
+use _core::control::{Controller, Flatness, Passivity, GAIN_LEN};
+use _core::disturbance::Disturbance;
+use _core::metrics::{Metrics, Outcome};
+use _core::model::Consts;
+use _core::real::Real;
+use _core::sim::{run, MetricsAcc, Options};
+use _core::trajectory::rest_to_rest_tour;
+use _core::{Params, Result};
+use nalgebra::Vector4;
+
+/// `C` with the schedule `FOUR` instead of its own: everything else forwarded.
+struct Schedule<'a, C, const FOUR: bool>(&'a C);
+
+impl<C: Controller, const FOUR: bool> Controller for Schedule<'_, C, FOUR> {
+    type State = C::State;
+    type Ref = C::Ref;
+    const REF_AHEAD_FOUR: bool = FOUR;
+    fn params(&self) -> &Params {
+        self.0.params()
+    }
+    #[inline(always)]
+    fn model_consts(&self) -> Option<&Consts<f64>> {
+        self.0.model_consts()
+    }
+    fn initial(&self, x0: &[f64; 8]) -> Self::State {
+        self.0.initial(x0)
+    }
+    #[inline(always)]
+    fn reference(&self, t: f64) -> Self::Ref {
+        self.0.reference(t)
+    }
+    #[inline(always)]
+    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+        self.0.reference_block(ts, out)
+    }
+    #[inline(always)]
+    fn q_ref(r: &Self::Ref) -> Vector4<f64> {
+        C::q_ref(r)
+    }
+    #[inline(always)]
+    fn law_with<T: Real>(
+        &self,
+        g: &[T; GAIN_LEN],
+        r: &Self::Ref,
+        z: &[T; 12],
+        s: T,
+        c: T,
+    ) -> ([T; 3], [T; 4]) {
+        self.0.law_with(g, r, z, s, c)
+    }
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        self.0.gains()
+    }
+    fn gain_len(&self) -> usize {
+        self.0.gain_len()
+    }
+    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
+        self.0.check_gains(g)
+    }
+}
+
+/// Wall seconds of one run (metrics only), and its metrics (so the run cannot be elided).
+fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metrics::COUNT]) {
+    let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
+    let t0 = Instant::now();
+    let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
+    let out = run(c, p, &Disturbance::none(), &x0, opts, &mut acc);
+    let m = acc.finish(out);
+    let dt = t0.elapsed().as_secs_f64();
+    assert!(matches!(out, Outcome::Completed), "{out:?}");
+    (dt, m.to_array())
+}
+
+fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
+    let p = *c.params();
+    let (four, one) = (Schedule::<C, true>(c), Schedule::<C, false>(c));
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let mut check = 0.0;
+    for _ in 0..reps {
+        let (ta, ma) = timed(&four, &p, opts);
+        let (tb, mb) = timed(&one, &p, opts);
+        assert_eq!(
+            ma.map(f64::to_bits),
+            mb.map(f64::to_bits),
+            "the schedules differ"
+        );
+        a.push(ta);
+        b.push(tb);
+        check += ma[0];
+    }
+    let ns = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let per = 1e9 / opts.n_steps as f64;
+        (v[v.len() / 2] * per, v[0] * per)
+    };
+    let ((am, a0), (bm, b0)) = (ns(&mut a), ns(&mut b));
+    println!(
+        "{name}: four at once {am:.1} ns/step (min {a0:.1}), one at a time {bm:.1} (min {b0:.1}): \
+         one at a time / four at once = {:.3} (medians); the law's own: {} [{check:.3}]",
+        bm / am,
+        if C::REF_AHEAD_FOUR {
+            "four at once"
+        } else {
+            "one at a time"
+        },
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let kind = args.get(1).map(String::as_str).unwrap_or("flatness");
+    let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(21);
+    let steps: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(40_000);
+    let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);
+    let traj = rest_to_rest_tour(&[a, b], &[10.0, 30.0]).expect("valid plan");
+    let p = Params::default();
+    let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
+    match kind {
+        "pbc" => {
+            let c = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).expect("gains");
+            ab("pbc", &c, reps.max(1), &opts);
+        }
+        _ => {
+            let c = Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).expect("gains");
+            ab("flatness", &c, reps.max(1), &opts);
+        }
+    }
+}
