@@ -218,8 +218,18 @@ fn flat4(
             (f, fl)
         }
         None => {
-            let f: [Flat; LANES] = std::array::from_fn(|j| traj.eval(tt[j]));
-            let fl = std::array::from_fn(|d| std::array::from_fn(|o| F4(f.map(|fj| fj[d][o]))));
+            let mut f = [[[0.0; 3]; 5]; LANES];
+            for j in 0..LANES {
+                f[j] = traj.eval(tt[j]);
+            }
+            let mut fl = [[F4::default(); 3]; 5];
+            for d in 0..5 {
+                for o in 0..3 {
+                    for (j, fj) in f.iter().enumerate() {
+                        fl[d][o].0[j] = fj[d][o];
+                    }
+                }
+            }
             (f, fl)
         }
     };
