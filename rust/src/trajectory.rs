@@ -170,6 +170,20 @@ impl Trajectory {
         self.breaks.len() - 1
     }
 
+    /// The segment `k` with `breaks[k] <= t < breaks[k + 1]`, for `t` in motion
+    /// (`breaks[0] <= t < breaks[last]`).
+    #[inline(always)]
+    fn segment(&self, t: f64) -> usize {
+        let last = self.breaks.len() - 1;
+        (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1)
+    }
+
+    /// The local time `g` in [0, 1) of `t` in segment `k`.
+    #[inline(always)]
+    fn local_time(&self, k: usize, t: f64) -> f64 {
+        (t - self.breaks[k]) / (self.breaks[k + 1] - self.breaks[k])
+    }
+
     /// Flat outputs and their derivatives 0..=4 at time t (rest outside the breaks).
     #[inline(always)]
     pub fn eval(&self, t: f64) -> Flat {
@@ -186,9 +200,8 @@ impl Trajectory {
         if t.is_nan() {
             return [[f64::NAN; 3]; ORDER + 1];
         }
-        // breaks[k] <= t < breaks[k+1]
-        let k = (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
-        let g = (t - self.breaks[k]) / (self.breaks[k + 1] - self.breaks[k]);
+        let k = self.segment(t);
+        let g = self.local_time(k, t);
         let n = self.ncoef;
         let rows = &self.table[k * n..(k + 1) * n];
         let mut acc = [0.0; LANES];
@@ -222,18 +235,15 @@ impl Trajectory {
     /// to all four: no per-time chain to wait for and no transposition of the results.
     #[inline(always)]
     pub fn eval_f4(&self, tt: &[f64; 4]) -> Option<[[F4; 3]; ORDER + 1]> {
-        let last = self.breaks.len() - 1;
-        let (t0, t1) = (self.breaks[0], self.breaks[last]);
+        let (t0, t1) = self.bounds();
         if !tt.iter().all(|&t| t >= t0 && t < t1) {
             return None;
         }
-        let seg = |t: f64| (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
-        let k = seg(tt[0]);
-        if tt[1..].iter().any(|&t| seg(t) != k) {
+        let k = self.segment(tt[0]);
+        if tt[1..].iter().any(|&t| self.segment(t) != k) {
             return None;
         }
-        let (bk, bk1) = (self.breaks[k], self.breaks[k + 1]);
-        let g = F4(tt.map(|t| (t - bk) / (bk1 - bk)));
+        let g = F4(tt.map(|t| self.local_time(k, t)));
         let n = self.ncoef;
         let rows = &self.table[k * n..(k + 1) * n];
         // Chains 0..8 and 8..15 in two passes, each within the vector registers.
@@ -386,9 +396,8 @@ mod tests {
 
     /// Horner's rule on every row of the table, zero rows included.
     fn eval_full_horner(tr: &Trajectory, t: f64) -> Flat {
-        let last = tr.breaks.len() - 1;
-        let k = (tr.breaks.partition_point(|&b| b <= t) - 1).min(last - 1);
-        let g = (t - tr.breaks[k]) / (tr.breaks[k + 1] - tr.breaks[k]);
+        let k = tr.segment(t);
+        let g = tr.local_time(k, t);
         let n = tr.ncoef;
         let mut acc = [0.0; LANES];
         for row in tr.table[k * n..(k + 1) * n].iter().rev() {
