@@ -5,7 +5,10 @@
 //! the sampled-data loop at 1 kHz with sensor noise, a one-period delay, input limits and an
 //! actuator lag, its command and measurement recorded too; `sampled_metrics`: that loop with
 //! metrics only, as one Monte-Carlo sample runs it; a `_qnoise` or `_quiet` suffix (before
-//! `_metrics`) keeps the noise on the positions only, or none). Prints the metrics so the work cannot be
+//! `_metrics`) keeps the noise on the positions only, or none; `batch_hw<rate>`: the eight samples
+//! through the batch's sampled-data lanes kernel at `rate` Hz with that hardware model and a
+//! one-period delay, `batch_quiet<rate>` the same without the noise, `batch4_`/`batch8_` forcing
+//! four or eight lanes). Prints the metrics so the work cannot be
 //! optimised away. Used by `benches/callgrind.sh`. A fourth argument `reps` repeats the run and
 //! prints the median wall time per RK4 step (per trajectory) to stderr.
 
@@ -37,7 +40,9 @@ fn main() {
         .collect();
     if reps > 1 {
         times.sort_by(f64::total_cmp);
-        let per = if matches!(mode, "scalar" | "lanes" | "lanes4" | "lanes8") {
+        let per = if matches!(mode, "scalar" | "lanes" | "lanes4" | "lanes8")
+            || mode.starts_with("batch")
+        {
             SAMPLES as f64
         } else {
             1.0
@@ -68,6 +73,41 @@ fn once(kind: &str, steps: u64, mode: &str) {
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
+    if let Some(rest) = mode.strip_prefix("batch") {
+        let (kernel, rest) = match rest.split_once('_') {
+            Some(("4", r)) => (Kernel::Lanes4, r),
+            Some(("8", r)) => (Kernel::Lanes8, r),
+            Some(("", r)) => (Kernel::Lanes, r),
+            _ => panic!("batch[4|8]_hw<rate> or batch[4|8]_quiet<rate>"),
+        };
+        let (noise, rate) = match rest.strip_prefix("hw") {
+            Some(r) => (8, r),
+            None => (
+                0,
+                rest.strip_prefix("quiet")
+                    .expect("batch_hw<rate> or batch_quiet<rate>"),
+            ),
+        };
+        let rate: f64 = rate.parse().expect("a control rate [Hz]");
+        let mut s = s;
+        let hw: Vec<f64> = (0..SAMPLES).flat_map(|_| hardware(noise)).collect();
+        let per = (1.0 / (rate * opts.dt)).round() as u64;
+        _core::batch::with_sampling(&mut s, &hw, per, rate, 1, 3, 0).expect("valid sampling");
+        let m = match kind {
+            "flatness" => {
+                let ctl =
+                    Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).expect("gains");
+                run_batch(&ctl, &s, &opts, 1, kernel)
+            }
+            _ => {
+                let ctl = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).expect("gains");
+                run_batch(&ctl, &s, &opts, 1, kernel)
+            }
+        }
+        .expect("batch");
+        println!("{:?}", m[0].to_array());
+        return;
+    }
     if let Some(rest) = mode.strip_prefix("sampled") {
         let noise = if rest.starts_with("_quiet") {
             0
@@ -127,14 +167,7 @@ fn sampled(
     let p = Params::default();
     let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
     let none = Disturbance::none();
-    let mut hw = [0.0; HARDWARE_LEN];
-    hw[..4].copy_from_slice(&[1e-3, 1e-3, 2e-3, 2e-3]);
-    hw[4..8].copy_from_slice(&[1e-2, 1e-2, 2e-2, 2e-2]);
-    hw[channels..8].fill(0.0);
-    hw[8..12].copy_from_slice(&[1e-4, 1e-4, 1e-3, 1e-3]);
-    hw[13..16].copy_from_slice(&[5.0, 5.0, 2.0]);
-    hw[16] = 0.02;
-    let smp = Sampling::from_slice(1, 1000.0, 1, &hw, 3).expect("valid sampling");
+    let smp = Sampling::from_slice(1, 1000.0, 1, &hardware(channels), 3).expect("valid sampling");
     macro_rules! go {
         ($ctl:expr, $ext:expr) => {{
             let ctl = $ctl;
@@ -164,4 +197,17 @@ fn sampled(
             false
         ),
     }
+}
+
+/// The hardware model of the sampled modes: noise on the first `channels` of the eight
+/// measured channels, quantised positions, limits and a 20 ms lag.
+fn hardware(channels: usize) -> [f64; HARDWARE_LEN] {
+    let mut hw = [0.0; HARDWARE_LEN];
+    hw[..4].copy_from_slice(&[1e-3, 1e-3, 2e-3, 2e-3]);
+    hw[4..8].copy_from_slice(&[1e-2, 1e-2, 2e-2, 2e-2]);
+    hw[channels..8].fill(0.0);
+    hw[8..12].copy_from_slice(&[1e-4, 1e-4, 1e-3, 1e-3]);
+    hw[13..16].copy_from_slice(&[5.0, 5.0, 2.0]);
+    hw[16] = 0.02;
+    hw
 }
