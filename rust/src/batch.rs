@@ -55,6 +55,7 @@ impl<C: Controller> Controller for Gained<'_, C> {
     type Ref = C::Ref;
     const WIDE_LANES: bool = C::WIDE_LANES;
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
+    const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
     const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
     fn params(&self) -> &Params {
         self.ctrl.params()
@@ -295,7 +296,8 @@ pub enum Kernel {
     Scalar,
     /// The faster lanes kernel for the law on this CPU: [`Kernel::Lanes8`] where it has
     /// AVX-512F and the law asks for it ([`Controller::WIDE_LANES`]) or only AVX2 and the law
-    /// asks for that ([`Controller::WIDE_LANES_AVX2`]), [`Kernel::Lanes4`] otherwise.
+    /// asks for that ([`Controller::WIDE_LANES_AVX2`], in sampled-data mode
+    /// [`Controller::WIDE_LANES_AVX2_SAMPLED`]), [`Kernel::Lanes4`] otherwise.
     Lanes,
     /// Four samples in SIMD lanes sharing each reference evaluation (AVX2 when the CPU has it,
     /// chosen at run time), in continuous and in sampled-data mode.
@@ -306,20 +308,26 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    /// The kernel [`Kernel::Lanes`] stands for with the law `C` on this CPU (the others stand
-    /// for themselves).
-    pub fn resolve<C: Controller>(self) -> Kernel {
+    /// The kernel [`Kernel::Lanes`] stands for with the law `C` on this CPU, for a batch in
+    /// sampled-data mode (`sampled`) or not (the others stand for themselves).
+    pub fn resolve<C: Controller>(self, sampled: bool) -> Kernel {
+        let avx2_wide = if sampled {
+            C::WIDE_LANES_AVX2_SAMPLED
+        } else {
+            C::WIDE_LANES_AVX2
+        };
         match self {
             Kernel::Lanes if C::WIDE_LANES && has_avx512() => Kernel::Lanes8,
-            Kernel::Lanes if C::WIDE_LANES_AVX2 && has_avx2() => Kernel::Lanes8,
+            Kernel::Lanes if avx2_wide && has_avx2() => Kernel::Lanes8,
             Kernel::Lanes => Kernel::Lanes4,
             k => k,
         }
     }
 
-    /// Samples per group of the kernel with the law `C` (1 for [`Kernel::Scalar`]).
-    pub fn width<C: Controller>(self) -> usize {
-        match self.resolve::<C>() {
+    /// Samples per group of the kernel with the law `C` (1 for [`Kernel::Scalar`]), for a
+    /// batch in sampled-data mode (`sampled`) or not.
+    pub fn width<C: Controller>(self, sampled: bool) -> usize {
+        match self.resolve::<C>(sampled) {
             Kernel::Scalar => 1,
             Kernel::Lanes8 => LANES8,
             _ => LANES,
@@ -809,8 +817,10 @@ pub fn run_batch_polled<C: Controller, P: FnMut() -> bool>(
     kernel: Kernel,
     poll: P,
 ) -> Result<Vec<Metrics>> {
-    let kernel = kernel.resolve::<C>();
-    let width = kernel.width::<C>();
+    // A batch with sampled-data samples groups them by the sampled mode's width.
+    let sampled = samples.iter().any(|x| x.sampled.is_some());
+    let kernel = kernel.resolve::<C>(sampled);
+    let width = kernel.width::<C>(sampled);
     let wide = kernel == Kernel::Lanes8;
     let scalar = |s: &[Sample]| -> Result<Vec<Metrics>> {
         s.iter().map(|x| run_one(ctrl, x, opts)).collect()

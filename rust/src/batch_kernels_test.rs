@@ -145,9 +145,11 @@ fn every_kernel_gives_the_scalar_runs_bitwise() {
 #[test]
 fn lanes_stand_for_the_faster_kernel_of_the_law() {
     type P = Passivity;
-    assert_eq!(Kernel::Scalar.width::<P>(), 1);
-    assert_eq!(Kernel::Lanes4.width::<P>(), LANES);
-    assert_eq!(Kernel::Lanes8.width::<P>(), LANES8);
+    for sampled in [false, true] {
+        assert_eq!(Kernel::Scalar.width::<P>(sampled), 1);
+        assert_eq!(Kernel::Lanes4.width::<P>(sampled), LANES);
+        assert_eq!(Kernel::Lanes8.width::<P>(sampled), LANES8);
+    }
     let pick = |eight: bool| {
         if eight {
             Kernel::Lanes8
@@ -155,9 +157,18 @@ fn lanes_stand_for_the_faster_kernel_of_the_law() {
             Kernel::Lanes4
         }
     };
-    let (pbc, flat) = (pick(has_avx512()), pick(has_avx512() || has_avx2()));
-    assert_eq!(Kernel::Lanes.resolve::<P>(), pbc);
-    assert_eq!(Kernel::Lanes.resolve::<Flatness>(), flat);
-    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, Flatness>>(), flat);
-    assert_eq!(Kernel::Lanes.resolve::<Gained<'_, P>>(), pbc);
+    let wide = has_avx512() || has_avx2();
+    // Continuous: the PBC takes eight lanes with AVX-512F only; sampled-data: both laws
+    // wherever there is AVX2.
+    for (sampled, pbc) in [(false, pick(has_avx512())), (true, pick(wide))] {
+        let flat = pick(wide);
+        assert_eq!(Kernel::Lanes.resolve::<P>(sampled), pbc);
+        assert_eq!(Kernel::Lanes.resolve::<Flatness>(sampled), flat);
+        assert_eq!(Kernel::Lanes.resolve::<Gained<'_, Flatness>>(sampled), flat);
+        assert_eq!(Kernel::Lanes.resolve::<Gained<'_, P>>(sampled), pbc);
+        assert_eq!(
+            Kernel::Lanes.width::<P>(sampled),
+            if pbc == Kernel::Lanes8 { LANES8 } else { LANES }
+        );
+    }
 }

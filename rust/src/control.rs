@@ -114,6 +114,9 @@ pub trait Controller: Sync {
     /// Whether it also runs eight lanes, as two AVX2 vectors, on CPUs with AVX2 but not
     /// AVX-512F (measured faster for the flatness law on a Zen 3; not for the PBC).
     const WIDE_LANES_AVX2: bool = false;
+    /// The same for the batch's sampled-data mode (measured faster with eight lanes for both
+    /// laws on a Zen 3, though the PBC's continuous loop is not).
+    const WIDE_LANES_AVX2_SAMPLED: bool = Self::WIDE_LANES_AVX2;
     /// How the one-trajectory loop evaluates the references ahead: four stage times at once
     /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
     /// second and the fourth stage of every step (`false`); and the one-trajectory
@@ -384,6 +387,7 @@ impl Controller for Passivity {
     /// (q_d, qd_d, qdd_d) from (4.2).
     type Ref = [Vector4<f64>; 3];
     const WIDE_LANES: bool = true;
+    const WIDE_LANES_AVX2_SAMPLED: bool = true;
 
     fn params(&self) -> &Params {
         &self.params
