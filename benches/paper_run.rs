@@ -10,7 +10,8 @@
 //! one-period delay, `batch_quiet<rate>` the same without the noise, `batch4_`/`batch8_` forcing
 //! four or eight lanes). Prints the metrics so the work cannot be
 //! optimised away. Used by `benches/callgrind.sh`. A fourth argument `reps` repeats the run and
-//! prints the median wall time per RK4 step (per trajectory) to stderr.
+//! prints the median wall time per RK4 step (per trajectory) to stderr; with several modes
+//! separated by commas, the modes alternate run after run in the one process.
 
 use std::f64::consts::FRAC_PI_4;
 
@@ -29,30 +30,39 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let kind = args.get(1).map(String::as_str).unwrap_or("pbc");
     let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(40_000);
-    let mode = args.get(3).map(String::as_str).unwrap_or("scalar");
+    let modes: Vec<&str> = args
+        .get(3)
+        .map(String::as_str)
+        .unwrap_or("scalar")
+        .split(',')
+        .collect();
     let reps: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let mut times: Vec<f64> = (0..reps.max(1))
-        .map(|_| {
+    // Several modes alternate, run after run, in this one process.
+    let mut times = vec![Vec::with_capacity(reps.max(1)); modes.len()];
+    for _ in 0..reps.max(1) {
+        for (mode, t) in modes.iter().zip(&mut times) {
             let t0 = std::time::Instant::now();
             once(kind, steps, mode);
-            t0.elapsed().as_secs_f64()
-        })
-        .collect();
+            t.push(t0.elapsed().as_secs_f64());
+        }
+    }
     if reps > 1 {
-        times.sort_by(f64::total_cmp);
-        let per = if matches!(mode, "scalar" | "lanes" | "lanes4" | "lanes8")
-            || mode.starts_with("batch")
-        {
-            SAMPLES as f64
-        } else {
-            1.0
-        };
-        let ns = |t: f64| t / (per * steps as f64) * 1e9;
-        eprintln!(
-            "{kind} {mode}: {:.0} ns per RK4 step (median of {reps}), min {:.0}",
-            ns(times[reps / 2]),
-            ns(times[0])
-        );
+        for (mode, t) in modes.iter().zip(&mut times) {
+            t.sort_by(f64::total_cmp);
+            let per = if matches!(*mode, "scalar" | "lanes" | "lanes4" | "lanes8")
+                || mode.starts_with("batch")
+            {
+                SAMPLES as f64
+            } else {
+                1.0
+            };
+            let ns = |t: f64| t / (per * steps as f64) * 1e9;
+            eprintln!(
+                "{kind} {mode}: {:.1} ns per RK4 step (median of {reps}), min {:.1}",
+                ns(t[reps / 2]),
+                ns(t[0])
+            );
+        }
     }
 }
 
