@@ -908,8 +908,9 @@ impl CoreController {
     /// Metrics of many runs, (n, 9): rms_error, max_error, final_error, effort_l2, effort_peak,
     /// max_deflection, diverged (0/1), t_diverged, t_settle_theta2 (band `settle_band` [rad]).
     /// `plants` (n, 5), `x0` (n, 8), `disturbance` (n, 18) or None.
-    /// `kernel` is `"lanes"` (the faster SIMD kernel for the law on this CPU, the default:
-    /// eight samples per group with AVX-512F, four otherwise), `"lanes8"`,
+    /// `kernel` is `"lanes"` (the faster SIMD kernel for the law and the mode on this CPU, the
+    /// default: eight samples per group with AVX-512F; with AVX2 only, eight for the flatness
+    /// law and for sampled-data mode, four for the PBC's continuous loop), `"lanes8"`,
     /// `"lanes4"` or `"scalar"`; all give bitwise-identical results (`"lanes8"` runs on any
     /// CPU, compiled for the widest instruction set it has).
     ///
