@@ -12,12 +12,9 @@ use std::time::Instant;
 use _core::control::{Controller, Flatness, Passivity, GAIN_LEN};
 use _core::disturbance::Disturbance;
 use _core::metrics::{Metrics, Outcome};
-use _core::model::Consts;
-use _core::real::Real;
 use _core::sim::{run, MetricsAcc, Options};
 use _core::trajectory::rest_to_rest_tour;
-use _core::{Params, Result};
-use nalgebra::Vector4;
+use _core::Params;
 
 /// `C` with the schedule `FOUR` instead of its own: everything else forwarded.
 struct Schedule<'a, C, const FOUR: bool>(&'a C);
@@ -26,47 +23,12 @@ impl<C: Controller, const FOUR: bool> Controller for Schedule<'_, C, FOUR> {
     type State = C::State;
     type Ref = C::Ref;
     const REF_AHEAD_FOUR: bool = FOUR;
-    fn params(&self) -> &Params {
-        self.0.params()
-    }
-    #[inline(always)]
-    fn model_consts(&self) -> Option<&Consts<f64>> {
-        self.0.model_consts()
-    }
-    fn initial(&self, x0: &[f64; 8]) -> Self::State {
-        self.0.initial(x0)
-    }
-    #[inline(always)]
-    fn reference(&self, t: f64) -> Self::Ref {
-        self.0.reference(t)
-    }
-    #[inline(always)]
-    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
-        self.0.reference_block(ts, out)
-    }
-    #[inline(always)]
-    fn q_ref(r: &Self::Ref) -> Vector4<f64> {
-        C::q_ref(r)
-    }
-    #[inline(always)]
-    fn law_with<T: Real>(
-        &self,
-        g: &[T; GAIN_LEN],
-        r: &Self::Ref,
-        z: &[T; 12],
-        s: T,
-        c: T,
-    ) -> ([T; 3], [T; 4]) {
-        self.0.law_with(g, r, z, s, c)
-    }
+    const WIDE_LANES: bool = C::WIDE_LANES;
+    const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
+    const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
+    _core::forward_controller!(C, 0);
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.0.gains()
-    }
-    fn gain_len(&self) -> usize {
-        self.0.gain_len()
-    }
-    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
-        self.0.check_gains(g)
     }
 }
 

@@ -57,47 +57,9 @@ impl<C: Controller> Controller for Gained<'_, C> {
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
     const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
-    fn params(&self) -> &Params {
-        self.ctrl.params()
-    }
-    #[inline(always)]
-    fn model_consts(&self) -> Option<&crate::model::Consts<f64>> {
-        self.ctrl.model_consts()
-    }
-    fn initial(&self, x0: &[f64; 8]) -> Self::State {
-        self.ctrl.initial(x0)
-    }
-    #[inline(always)]
-    fn reference(&self, t: f64) -> Self::Ref {
-        self.ctrl.reference(t)
-    }
-    #[inline(always)]
-    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
-        self.ctrl.reference_block(ts, out)
-    }
-    #[inline(always)]
-    fn q_ref(r: &Self::Ref) -> nalgebra::Vector4<f64> {
-        C::q_ref(r)
-    }
-    #[inline(always)]
-    fn law_with<T: Real>(
-        &self,
-        g: &[T; GAIN_LEN],
-        r: &Self::Ref,
-        z: &[T; 12],
-        s: T,
-        c: T,
-    ) -> ([T; 3], [T; 4]) {
-        self.ctrl.law_with(g, r, z, s, c)
-    }
+    crate::forward_controller!(C, ctrl);
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.gains
-    }
-    fn gain_len(&self) -> usize {
-        self.ctrl.gain_len()
-    }
-    fn check_gains(&self, g: &[f64; GAIN_LEN]) -> Result<()> {
-        self.ctrl.check_gains(g)
     }
 }
 

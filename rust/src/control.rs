@@ -258,6 +258,57 @@ fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
     }
 }
 
+/// The [`Controller`] methods of a wrapper around the controller `self.$inner` of type `$c`,
+/// forwarded: every method but [`Controller::gains`] and the trait's provided compositions
+/// (`law`, `eval_ref`, `eval`), which the wrapper states or inherits, and the associated types
+/// and constants, which it states. One list for every wrapper, so that a method the trait gains
+/// is forwarded by all of them at once.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! forward_controller {
+    ($c:ty, $inner:tt) => {
+        fn params(&self) -> &$crate::Params {
+            self.$inner.params()
+        }
+        #[inline(always)]
+        fn model_consts(&self) -> Option<&$crate::model::Consts<f64>> {
+            self.$inner.model_consts()
+        }
+        fn initial(&self, x0: &[f64; 8]) -> Self::State {
+            self.$inner.initial(x0)
+        }
+        #[inline(always)]
+        fn reference(&self, t: f64) -> Self::Ref {
+            self.$inner.reference(t)
+        }
+        #[inline(always)]
+        fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+            self.$inner.reference_block(ts, out)
+        }
+        #[inline(always)]
+        fn q_ref(r: &Self::Ref) -> ::nalgebra::Vector4<f64> {
+            <$c as $crate::Controller>::q_ref(r)
+        }
+        #[inline(always)]
+        fn law_with<T: $crate::real::Real>(
+            &self,
+            g: &[T; $crate::control::GAIN_LEN],
+            r: &Self::Ref,
+            z: &[T; 12],
+            s: T,
+            c: T,
+        ) -> ([T; 3], [T; 4]) {
+            self.$inner.law_with(g, r, z, s, c)
+        }
+        fn gain_len(&self) -> usize {
+            self.$inner.gain_len()
+        }
+        fn check_gains(&self, g: &[f64; $crate::control::GAIN_LEN]) -> $crate::Result<()> {
+            self.$inner.check_gains(g)
+        }
+    };
+}
+
 /// The passivity-based controller (3.2) with q_d from the flatness map (4.2).
 #[derive(Clone, Debug)]
 pub struct Passivity {
