@@ -83,41 +83,6 @@ fn once(kind: &str, steps: u64, mode: &str) {
         .collect();
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
-    if let Some(rest) = mode.strip_prefix("batch") {
-        let (kernel, rest) = match rest.split_once('_') {
-            Some(("4", r)) => (Kernel::Lanes4, r),
-            Some(("8", r)) => (Kernel::Lanes8, r),
-            Some(("", r)) => (Kernel::Lanes, r),
-            _ => panic!("batch[4|8]_hw<rate> or batch[4|8]_quiet<rate>"),
-        };
-        let (noise, rate) = match rest.strip_prefix("hw") {
-            Some(r) => (8, r),
-            None => (
-                0,
-                rest.strip_prefix("quiet")
-                    .expect("batch_hw<rate> or batch_quiet<rate>"),
-            ),
-        };
-        let rate: f64 = rate.parse().expect("a control rate [Hz]");
-        let mut s = s;
-        let hw: Vec<f64> = (0..SAMPLES).flat_map(|_| hardware(noise)).collect();
-        let per = (1.0 / (rate * opts.dt)).round() as u64;
-        _core::batch::with_sampling(&mut s, &hw, per, rate, 1, 3, 0).expect("valid sampling");
-        let m = match kind {
-            "flatness" => {
-                let ctl =
-                    Flatness::new(p, traj, [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]).expect("gains");
-                run_batch(&ctl, &s, &opts, 1, kernel)
-            }
-            _ => {
-                let ctl = Passivity::new(p, traj, [1.0; 4], [10.0, 10.0, 2.0]).expect("gains");
-                run_batch(&ctl, &s, &opts, 1, kernel)
-            }
-        }
-        .expect("batch");
-        println!("{:?}", m[0].to_array());
-        return;
-    }
     if let Some(rest) = mode.strip_prefix("sampled") {
         let noise = if rest.starts_with("_quiet") {
             0
@@ -150,6 +115,32 @@ fn once(kind: &str, steps: u64, mode: &str) {
         println!("{n}");
         return;
     }
+    // The batch modes: the eight samples through the sampled-data lanes kernel.
+    let (kernel, s) = match mode.strip_prefix("batch") {
+        Some(rest) => {
+            let (kernel, rest) = match rest.split_once('_') {
+                Some(("4", r)) => (Kernel::Lanes4, r),
+                Some(("8", r)) => (Kernel::Lanes8, r),
+                Some(("", r)) => (Kernel::Lanes, r),
+                _ => panic!("batch[4|8]_hw<rate> or batch[4|8]_quiet<rate>"),
+            };
+            let (noise, rate) = match rest.strip_prefix("hw") {
+                Some(r) => (8, r),
+                None => (
+                    0,
+                    rest.strip_prefix("quiet")
+                        .expect("batch_hw<rate> or batch_quiet<rate>"),
+                ),
+            };
+            let rate: f64 = rate.parse().expect("a control rate [Hz]");
+            let mut s = s;
+            let hw: Vec<f64> = (0..SAMPLES).flat_map(|_| hardware(noise)).collect();
+            let per = (1.0 / (rate * opts.dt)).round() as u64;
+            _core::batch::with_sampling(&mut s, &hw, per, rate, 1, 3, 0).expect("valid sampling");
+            (kernel, s)
+        }
+        None => (kernel, s),
+    };
     let m = match kind {
         "flatness" => {
             let ctl =
