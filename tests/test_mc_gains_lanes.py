@@ -155,6 +155,19 @@ def test_run_chunk_takes_packed_gains(case: tuple[Any, dict[str, Any]]) -> None:
     assert same.tobytes() == run_chunk(ctrl, plants, x0, None, DT, 400, 1e6).tobytes()
 
 
+def test_run_chunk_kernels_are_bitwise_the_default(case: tuple[Any, dict[str, Any]]) -> None:
+    ctrl, _ = case
+    plants, x0 = _core_inputs(N)
+    want = run_chunk(ctrl, plants, x0, None, DT, 400, 1e6).tobytes()
+    for kernel in ("lanes4", "lanes8", "scalar"):
+        got = run_chunk(ctrl, plants, x0, None, DT, 400, 1e6, kernel=kernel)
+        assert got.tobytes() == want, kernel
+    with pytest.raises(ValueError, match="kernel"):
+        run_chunk(ctrl, plants, x0, None, DT, 400, 1e6, record_every=10, kernel="lanes8")
+    with pytest.raises(ValueError, match="kernel"):
+        run_chunk(ctrl, plants, x0, None, DT, 400, 1e6, kernel="lanes16")
+
+
 def test_core_refuses_bad_gains_naming_the_sample(case: tuple[Any, dict[str, Any]]) -> None:
     ctrl, _ = case
     core = core_controller(ctrl)

@@ -187,6 +187,7 @@ def run_chunk(
     settle_band: float = SETTLE_BAND,
     gains: FloatArray | None = None,
     noise_index: npt.NDArray[np.uint64] | None = None,
+    kernel: str = "lanes",
 ) -> Any:
     """Integrate one chunk of samples with the Rust batch runner (picklable: executor tasks).
 
@@ -227,6 +228,10 @@ def run_chunk(
     noise_index : ndarray of uint64, shape (k,), optional
         Sample ``j`` draws its sensor noise from the stream ``(sampled.seed, noise_index[j])``
         instead (sampled-data mode only).
+    kernel : str
+        The core's batch kernel: ``"lanes"`` (the faster SIMD kernel for the law and the mode
+        on this CPU), ``"lanes8"``, ``"lanes4"`` or ``"scalar"``; bitwise the same results
+        (for benchmarks). Metrics-only runs: with ``record_every`` only ``"lanes"``.
 
     Returns
     -------
@@ -255,6 +260,8 @@ def run_chunk(
         smp["noise_index"] = np.require(noise_index, dtype=np.uint64, requirements=["C", "A"])
     if gains is not None:
         smp["gains"] = core_array(gains)
+    if record_every is not None and kernel != "lanes":
+        raise ValueError(f"kernel: runs with record_every take the default kernel, got {kernel!r}")
     if record_every is not None:
         rec: dict[str, Any] = core.batch_record(
             core_array(plant),
@@ -277,6 +284,7 @@ def run_chunk(
         float(state_bound),
         int(threads),
         dist,
+        kernel=kernel,
         **smp,
         settle_band=float(settle_band),
     )
