@@ -1,28 +1,34 @@
-//! The one-trajectory loop's two schedules of the references evaluated ahead
-//! (`Controller::REF_AHEAD_FOUR`: four stage times at once every two steps, or one at a time
-//! after the second and the fourth stage of every step), alternated in one process so that a
-//! noisy machine treats both alike: `ref_ahead <pbc|flatness> [reps] [steps]`.
+//! The one-trajectory loop's schedules of the references evaluated ahead, alternated in one
+//! process so that a noisy machine treats them alike (`ref_ahead <pbc|flatness> [reps]
+//! [steps]`): without pieces (`Controller::REF_PIECES = 0`) four stage times at once every
+//! two steps or one at a time after the second and the fourth stage of every step
+//! (`Controller::REF_AHEAD_FOUR`), and the law's own schedule (in pieces where in motion).
 //!
-//! The paper scenario (40,000 steps of 1 ms, metrics only), or its first `steps`; prints the median and the minimum wall time per RK4 step of
+//! The paper scenario (40,000 steps of 1 ms, metrics only; with `REC=1` in the environment,
+//! every step recorded instead), or its first `steps`; prints the median and the minimum wall time per RK4 step of
 //! each schedule over `reps` alternations (default 21), and the law's own choice.
 
 use std::f64::consts::FRAC_PI_4;
 use std::time::Instant;
 
-use _core::control::{Controller, Flatness, Passivity, GAIN_LEN};
+use _core::control::{Controller, Flatness, LoopState, Passivity, GAIN_LEN};
 use _core::disturbance::Disturbance;
 use _core::metrics::{Metrics, Outcome};
-use _core::sim::{run, MetricsAcc, Options};
+use _core::sim::{run, MetricsAcc, Options, Recorder};
 use _core::trajectory::rest_to_rest_tour;
 use _core::Params;
 
-/// `C` with the schedule `FOUR` instead of its own: everything else forwarded.
-struct Schedule<'a, C, const FOUR: bool>(&'a C);
+/// `C` with the schedule `FOUR` instead of its own, in the law's pieces where in motion or
+/// not (`PIECES`): everything else forwarded.
+struct Schedule<'a, C, const FOUR: bool, const PIECES: bool>(&'a C);
 
-impl<C: Controller, const FOUR: bool> Controller for Schedule<'_, C, FOUR> {
+impl<C: Controller, const FOUR: bool, const PIECES: bool> Controller
+    for Schedule<'_, C, FOUR, PIECES>
+{
     type State = C::State;
     type Ref = C::Ref;
     const REF_AHEAD_FOUR: bool = FOUR;
+    const REF_PIECES: usize = if PIECES { C::REF_PIECES } else { 0 };
     const WIDE_LANES: bool = C::WIDE_LANES;
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
@@ -37,6 +43,15 @@ fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metric
     let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
     let t0 = Instant::now();
     let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
+    if std::env::var_os("REC").is_some() {
+        let mut rec = Recorder::new(opts, 1, C::State::DIM == 12).unwrap();
+        let out = run(c, p, &Disturbance::none(), &x0, opts, &mut rec);
+        let dt = t0.elapsed().as_secs_f64();
+        let mut m = [0.0; Metrics::COUNT];
+        m[0] = rec.q[rec.q.len() - 1];
+        assert!(matches!(out, Outcome::Completed));
+        return (dt, m);
+    }
     let out = run(c, p, &Disturbance::none(), &x0, opts, &mut acc);
     let m = acc.finish(out);
     let dt = t0.elapsed().as_secs_f64();
@@ -46,8 +61,12 @@ fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metric
 
 fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
     let p = *c.params();
-    let (four, one) = (Schedule::<C, true>(c), Schedule::<C, false>(c));
-    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let (four, one) = (
+        Schedule::<C, true, false>(c),
+        Schedule::<C, false, false>(c),
+    );
+    let with_pieces = C::REF_PIECES > 0;
+    let (mut a, mut b, mut d) = (Vec::new(), Vec::new(), Vec::new());
     let mut check = 0.0;
     for _ in 0..reps {
         let (ta, ma) = timed(&four, &p, opts);
@@ -57,6 +76,15 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
             mb.map(f64::to_bits),
             "the schedules differ"
         );
+        if with_pieces {
+            let (td, md) = timed(c, &p, opts);
+            assert_eq!(
+                ma.map(f64::to_bits),
+                md.map(f64::to_bits),
+                "the pieces differ"
+            );
+            d.push(td);
+        }
         a.push(ta);
         b.push(tb);
         check += ma[0];
@@ -67,15 +95,27 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
         (v[v.len() / 2] * per, v[0] * per)
     };
     let ((am, a0), (bm, b0)) = (ns(&mut a), ns(&mut b));
+    let outside = if C::REF_AHEAD_FOUR {
+        "four at once"
+    } else {
+        "one at a time"
+    };
+    let own = if with_pieces {
+        let (dm, d0) = ns(&mut d);
+        format!(
+            "the law's own, {} pieces where in motion and {outside} elsewhere, {dm:.1} (min \
+             {d0:.1}): four at once / own = {:.3}, one at a time / own = {:.3}",
+            C::REF_PIECES,
+            am / dm,
+            bm / dm,
+        )
+    } else {
+        format!("the law's own: {outside}")
+    };
     println!(
         "{name}: four at once {am:.1} ns/step (min {a0:.1}), one at a time {bm:.1} (min {b0:.1}): \
-         one at a time / four at once = {:.3} (medians); the law's own: {} [{check:.3}]",
+         one at a time / four at once = {:.3} (medians); {own} [{check:.3}]",
         bm / am,
-        if C::REF_AHEAD_FOUR {
-            "four at once"
-        } else {
-            "one at a time"
-        },
     );
 }
 

@@ -10,7 +10,7 @@ use crate::flatness::{
 use crate::model::Consts;
 use crate::params::Params;
 use crate::real::{sin_cos, Real, F4, LANES};
-use crate::trajectory::{Flat, Trajectory};
+use crate::trajectory::{Flat, Lanes4, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
 pub trait LoopState:
@@ -117,14 +117,23 @@ pub trait Controller: Sync {
     /// The same for the batch's sampled-data mode (measured faster with eight lanes for both
     /// laws on a Zen 3, though the PBC's continuous loop is not).
     const WIDE_LANES_AVX2_SAMPLED: bool = Self::WIDE_LANES_AVX2;
-    /// How the one-trajectory loop evaluates the references ahead: four stage times at once
-    /// every two steps ([`Controller::reference_block`]; `true`), or one at a time, after the
-    /// second and the fourth stage of every step (`false`); and the one-trajectory
+    /// How the one-trajectory loop evaluates the references ahead outside the pieces of
+    /// [`Controller::REF_PIECES`]: four stage times at once every two steps
+    /// ([`Controller::reference_block`]; `true`), or one at a time, after the second and the
+    /// fourth stage of every step (`false`); and the one-trajectory
     /// sampled-data loop its grid points' references: a block of them at once (`true`) or
     /// each at its grid point (`false`). Either way bitwise the same references; which is
     /// faster depends on the law (measured: at once for the PBC, one at a time for the
     /// flatness law).
     const REF_AHEAD_FOUR: bool = true;
+    /// Into how many pieces the one-trajectory loop splits the references of four stage times
+    /// where they may be in motion ([`Controller::reference_piece`], at most
+    /// [`REF_PIECES_MAX`]; 0: not split): four stage times every two steps, a piece after the
+    /// second and after the fourth RK4 stage of each, short runs of independent work that the
+    /// CPU overlaps with the RK4 chain better than the whole block at once every two steps or
+    /// one time at a time (measured for both laws). Where the references are copies of the
+    /// held ones, and with 0, the loop keeps [`Controller::REF_AHEAD_FOUR`]'s schedule.
+    const REF_PIECES: usize = 0;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The constants of [`Controller::params`] with which the law computes terms of the plant's
@@ -149,6 +158,30 @@ pub trait Controller: Sync {
         for (r, &t) in out.iter_mut().zip(ts) {
             *r = self.reference(t);
         }
+    }
+    /// Piece `piece` (`0..REF_PIECES`, called in order) of [`Controller::reference_block`] at
+    /// the four times `ts` into `out` (four long), `work` carrying what one piece leaves to the
+    /// next: once the last piece has run, `out` holds `reference_block`'s references bitwise.
+    /// The default evaluates them all in piece 0.
+    #[inline(always)]
+    fn reference_piece(
+        &self,
+        ts: &[f64; LANES],
+        out: &mut [Self::Ref],
+        _work: &mut RefPieces,
+        piece: usize,
+    ) {
+        if piece == 0 {
+            self.reference_block(ts, out);
+        }
+    }
+    /// Whether a reference at the times `ts` (ascending) may need more than a copy (a time in
+    /// the plan's motion): where not, the one-trajectory loop evaluates them at once, without
+    /// pieces, whose mere presence in the loop measured a few per cent dearer at rest. The
+    /// default: `true`.
+    #[inline]
+    fn reference_may_move(&self, _ts: &[f64]) -> bool {
+        true
     }
     /// The desired q in a reference.
     fn q_ref(r: &Self::Ref) -> Vector4<f64>;
@@ -245,6 +278,64 @@ fn flat4(
     Some((f, out))
 }
 
+/// Most pieces of [`Controller::REF_PIECES`]: two in each of two RK4 steps.
+pub const REF_PIECES_MAX: usize = 4;
+
+/// What the pieces of [`Controller::reference_piece`] pass on: the plan at the four times in
+/// progress (`None`: evaluated at once, or not begun) and theta_d (4.2) with its two
+/// derivatives across the lanes.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RefPieces {
+    plan: Option<Lanes4>,
+    th: [F4; 3],
+}
+
+/// Piece `piece` of a law's references at the four times `ts` ([`Controller::reference_piece`]
+/// for [`REF_PIECES_MAX`] pieces): 0, the plan's start and its chains 0..8
+/// ([`Trajectory::eval_f4_piece`]), or `block` (every reference at once) where
+/// [`Trajectory::eval_f4_start`] declines (a time at rest or in another segment); 1, the chains
+/// 8..15; 2, theta_d (4.2) and its derivatives across the lanes; 3, the four references, `of`
+/// each time's flat derivatives and theta_d: `flat4`'s operations, so `block`'s bitwise.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn reference_piece4<R>(
+    traj: &Trajectory,
+    params: &Params,
+    ts: &[f64; LANES],
+    out: &mut [R],
+    work: &mut RefPieces,
+    piece: usize,
+    block: impl FnOnce(&[f64; LANES], &mut [R]),
+    of: impl Fn(&Flat, &[f64; 3]) -> R,
+) {
+    if piece == 0 {
+        work.plan = traj.eval_f4_start(ts);
+        if work.plan.is_none() {
+            block(ts, out);
+            return;
+        }
+    }
+    let Some(plan) = work.plan.as_mut() else {
+        return;
+    };
+    match piece {
+        0 | 1 => traj.eval_f4_piece(plan, piece),
+        2 => {
+            let fl = plan.flat();
+            let (s, c) = fl[0][2].sin_cos();
+            let k = ThetaConsts::new(params).splat::<F4>();
+            work.th = theta_d_g(&k, &fl, s, c);
+        }
+        _ => {
+            let fl = plan.flat();
+            for (j, r) in out.iter_mut().enumerate().take(LANES) {
+                let f: Flat = fl.map(|row| row.map(|v| v.0[j]));
+                *r = of(&f, &work.th.map(|v| v.0[j]));
+            }
+        }
+    }
+}
+
 /// The held reference of a time outside the motion, `None` in motion.
 #[inline(always)]
 fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
@@ -284,6 +375,19 @@ macro_rules! forward_controller {
         #[inline(always)]
         fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
             self.$inner.reference_block(ts, out)
+        }
+        #[inline(always)]
+        fn reference_piece(
+            &self,
+            ts: &[f64; $crate::real::LANES],
+            out: &mut [Self::Ref],
+            work: &mut $crate::control::RefPieces,
+            piece: usize,
+        ) {
+            self.$inner.reference_piece(ts, out, work, piece)
+        }
+        fn reference_may_move(&self, ts: &[f64]) -> bool {
+            self.$inner.reference_may_move(ts)
         }
         #[inline(always)]
         fn q_ref(r: &Self::Ref) -> ::nalgebra::Vector4<f64> {
@@ -439,6 +543,7 @@ impl Controller for Passivity {
     type Ref = [Vector4<f64>; 3];
     const WIDE_LANES: bool = true;
     const WIDE_LANES_AVX2_SAMPLED: bool = true;
+    const REF_PIECES: usize = REF_PIECES_MAX;
 
     fn params(&self) -> &Params {
         &self.params
@@ -480,6 +585,24 @@ impl Controller for Passivity {
         for j in i..n {
             out[j] = self.reference(ts[j]);
         }
+    }
+
+    #[inline(always)]
+    fn reference_piece(
+        &self,
+        ts: &[f64; LANES],
+        out: &mut [Self::Ref],
+        work: &mut RefPieces,
+        piece: usize,
+    ) {
+        let block = |ts: &[f64; LANES], out: &mut [Self::Ref]| self.reference_block(ts, out);
+        let of = desired_q_th;
+        reference_piece4(&self.traj, &self.params, ts, out, work, piece, block, of);
+    }
+
+    #[inline]
+    fn reference_may_move(&self, ts: &[f64]) -> bool {
+        self.traj.may_move_within(ts)
     }
 
     #[inline]
@@ -586,6 +709,7 @@ impl Controller for Flatness {
     const WIDE_LANES: bool = true;
     const WIDE_LANES_AVX2: bool = true;
     const REF_AHEAD_FOUR: bool = false;
+    const REF_PIECES: usize = REF_PIECES_MAX;
 
     fn params(&self) -> &Params {
         &self.params
@@ -638,6 +762,27 @@ impl Controller for Flatness {
         for j in i..n {
             out[j] = self.reference(ts[j]);
         }
+    }
+
+    #[inline(always)]
+    fn reference_piece(
+        &self,
+        ts: &[f64; LANES],
+        out: &mut [FlatRef],
+        work: &mut RefPieces,
+        piece: usize,
+    ) {
+        let block = |ts: &[f64; LANES], out: &mut [FlatRef]| self.reference_block(ts, out);
+        let of = |f: &Flat, th: &[f64; 3]| FlatRef {
+            star: *f,
+            q_ref: desired_q_th(f, th)[0],
+        };
+        reference_piece4(&self.traj, &self.params, ts, out, work, piece, block, of);
+    }
+
+    #[inline]
+    fn reference_may_move(&self, ts: &[f64]) -> bool {
+        self.traj.may_move_within(ts)
     }
 
     #[inline]
@@ -792,6 +937,63 @@ mod tests {
         pbc.reference_block(&[0.0, 31.0], &mut a);
         assert_eq!(bits_pbc(&a[0]), bits_pbc(&pbc.held[0]));
         assert_eq!(bits_pbc(&a[1]), bits_pbc(&pbc.held[1]));
+    }
+
+    /// `c`'s references in pieces at every four consecutive times of [`block_times`] (from
+    /// each of four offsets) against its block, bitwise; how many went in pieces.
+    fn pieces_against_block<C: Controller>(
+        c: &C,
+        held: C::Ref,
+        bits: impl Fn(&C::Ref) -> Vec<u64>,
+    ) -> usize {
+        let ts = block_times();
+        let (mut split, mut whole) = (0, 0);
+        let mut work = RefPieces::default();
+        for start in 0..4 {
+            for tt in ts[start..].chunks_exact(LANES) {
+                let tt: &[f64; LANES] = tt.try_into().unwrap();
+                // Stale buffers and work from the times before must not leak into the result.
+                let mut a = [held; LANES];
+                for piece in 0..C::REF_PIECES {
+                    c.reference_piece(tt, &mut a, &mut work, piece);
+                }
+                let mut b = [held; LANES];
+                c.reference_block(tt, &mut b);
+                for ((x, y), t) in a.iter().zip(&b).zip(tt) {
+                    assert_eq!(bits(x), bits(y), "t={t}");
+                }
+                if work.plan.is_some() {
+                    split += 1;
+                } else {
+                    whole += 1;
+                }
+            }
+        }
+        // Both ways were taken: in motion in one segment, and held or across segments.
+        assert!(whole > 5, "{split} in pieces, {whole} at once");
+        split
+    }
+
+    #[test]
+    fn references_in_pieces_equal_the_block_bitwise() {
+        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
+        let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        assert!(pieces_against_block(&pbc, pbc.held[1], bits_pbc) > 500);
+        let flat = Flatness::new(p, two_leg_plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]);
+        let flat = flat.unwrap();
+        assert!(pieces_against_block(&flat, flat.held[1], bits_flat) > 500);
+    }
+
+    #[test]
+    fn references_may_move_only_where_a_time_is_in_motion() {
+        let p = Params::default();
+        let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        assert!(!pbc.reference_may_move(&[0.0, 5.0, 9.9995]));
+        assert!(!pbc.reference_may_move(&[30.0, 31.0]));
+        assert!(!pbc.reference_may_move(&[]));
+        assert!(pbc.reference_may_move(&[9.9995, 10.0]));
+        assert!(pbc.reference_may_move(&[29.0, 29.9995, 30.0]));
+        assert!(pbc.reference_may_move(&[9.0, 31.0]));
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use nalgebra::Vector4;
 
-use crate::control::{ControlEval, Controller, LoopState};
+use crate::control::{ControlEval, Controller, LoopState, RefPieces};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
 pub use crate::metrics::{Metrics, MetricsAcc, Outcome};
@@ -240,6 +240,10 @@ unsafe fn run_avx2<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
 
 /// Steps whose references are evaluated ahead, together, before the state loop consumes them.
 pub const REF_BLOCK: usize = 64;
+const _: () = assert!(
+    REF_BLOCK % 2 == 0,
+    "the references' pieces span pairs of steps"
+);
 
 /// The stage times of steps `k0 .. k0 + m` (`m <= REF_BLOCK`), two per step: `t_k + h/2` at
 /// `2 j` and `t_{k+1}` at `2 j + 1`, computed exactly as the state loop computes them.
@@ -277,9 +281,9 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     // The state-independent part of every stage (the reference at t + h/2 and t + h) is
     // evaluated ahead, out of the RK4 dependency chain: while the state loop runs through one
     // block of steps, the references of the next block are evaluated four stage times every
-    // two steps, or one after the second and the fourth stage of each step
-    // (`Controller::REF_AHEAD_FOUR`): independent work the CPU overlaps with the chain, into
-    // the other buffer.
+    // two steps (at once, or in pieces between the stages: `Controller::REF_PIECES`), or one
+    // after the second and the fourth stage of each step (`Controller::REF_AHEAD_FOUR`):
+    // independent work the CPU overlaps with the chain, into the other buffer.
     let n = opts.n_steps;
     let block_len = |k0: u64| (n - k0).min(REF_BLOCK as u64) as usize;
     let mut ts = [[0.0; 2 * REF_BLOCK]; 2];
@@ -288,6 +292,7 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     stage_times(&mut ts[0], 0, block_len(0), h);
     let m0 = 2 * block_len(0);
     ctrl.reference_block(&ts[0][..m0], &mut refs[0][..m0]);
+    let mut work = RefPieces::default();
     let mut k0 = 0;
     while k0 < n {
         let m = block_len(k0);
@@ -308,55 +313,95 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
         if ahead > 0 {
             stage_times(next_ts, k1, ahead / 2, h);
         }
-        for j in 0..m {
-            let k = k0 + j as u64;
-            if opts.cancelled_at(k) {
-                return Outcome::Cancelled { step: k };
-            }
-            // Four stage times of the next block every two steps, or one after the second and
-            // one after the fourth stage of every step (`Controller::REF_AHEAD_FOUR`).
-            let a = 2 * (j & !1);
-            if C::REF_AHEAD_FOUR && j & 1 == 0 && a < ahead {
-                let e = (a + 4).min(ahead);
-                ctrl.reference_block(&next_ts[a..e], &mut next_refs[a..e]);
-            }
-            // Stage times t, t + h/2 (twice) and t + h; the reference at t + h is the next
-            // step's at t.
-            let t = k as f64 * h;
-            let t_mid = now_ts[2 * j];
-            let t_next = now_ts[2 * j + 1];
-            let r_now = if j == 0 {
-                &r_first
-            } else {
-                &now_refs[2 * j - 1]
+        // The references of the next block in pieces (`Controller::REF_PIECES`) where they
+        // may be in motion, at once where they are copies of the held one.
+        let in_pieces =
+            C::REF_PIECES > 0 && ahead > 0 && ctrl.reference_may_move(&next_ts[..ahead]);
+        // The steps of the block, written once and compiled twice, with and without the
+        // pieces: at rest the loop runs the code that has none (their mere presence measured a
+        // few per cent dearer there).
+        macro_rules! block_steps {
+            ($in_pieces:expr) => {
+                for j in 0..m {
+                    let k = k0 + j as u64;
+                    if opts.cancelled_at(k) {
+                        return Outcome::Cancelled { step: k };
+                    }
+                    // Four stage times of the next block every two steps in pieces, after the
+                    // second and the fourth stage of steps j and j + 1; or else at once, or
+                    // one after the second and one after the fourth stage of every step
+                    // (`Controller::REF_AHEAD_FOUR`).
+                    let a = 2 * (j & !1);
+                    let pieces = $in_pieces && a + 4 <= ahead;
+                    // Each call with its piece known where it is compiled, so that it inlines
+                    // to that piece alone.
+                    macro_rules! piece {
+                        ($p:expr) => {
+                            if pieces {
+                                let ts4 = next_ts[a..a + 4].try_into().expect("four times");
+                                let out = &mut next_refs[a..a + 4];
+                                if j & 1 == 0 {
+                                    ctrl.reference_piece(ts4, out, &mut work, $p);
+                                } else {
+                                    ctrl.reference_piece(ts4, out, &mut work, 2 + $p);
+                                }
+                            }
+                        };
+                    }
+                    if C::REF_AHEAD_FOUR && !pieces && j & 1 == 0 && a < ahead {
+                        let e = (a + 4).min(ahead);
+                        ctrl.reference_block(&next_ts[a..e], &mut next_refs[a..e]);
+                    }
+                    // Stage times t, t + h/2 (twice) and t + h; the reference at t + h is the
+                    // next step's at t.
+                    let t = k as f64 * h;
+                    let t_mid = now_ts[2 * j];
+                    let t_next = now_ts[2 * j + 1];
+                    let r_now = if j == 0 {
+                        &r_first
+                    } else {
+                        &now_refs[2 * j - 1]
+                    };
+                    let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, r_now, &z);
+                    if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
+                        return Outcome::Diverged { step: k, t };
+                    }
+                    obs.observe(k, t, &z, &ev);
+                    let r_mid = &now_refs[2 * j];
+                    let r_next = &now_refs[2 * j + 1];
+                    let z2 = z + k1 * half;
+                    let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &z2);
+                    piece!(0);
+                    if !C::REF_AHEAD_FOUR && !pieces && 2 * j < ahead {
+                        next_refs[2 * j] = ctrl.reference(next_ts[2 * j]);
+                    }
+                    let z3 = z + k2 * half;
+                    let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &z3);
+                    let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, r_next, &(z + k3 * h));
+                    piece!(1);
+                    if !C::REF_AHEAD_FOUR && !pieces && 2 * j + 1 < ahead {
+                        next_refs[2 * j + 1] = ctrl.reference(next_ts[2 * j + 1]);
+                    }
+                    let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+                    if !next.within(opts.state_bound) {
+                        return Outcome::Diverged {
+                            step: k + 1,
+                            t: (k + 1) as f64 * h,
+                        };
+                    }
+                    z = next;
+                }
             };
-            let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, r_now, &z);
-            if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
-                return Outcome::Diverged { step: k, t };
-            }
-            obs.observe(k, t, &z, &ev);
-            let r_mid = &now_refs[2 * j];
-            let r_next = &now_refs[2 * j + 1];
-            let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k1 * half));
-            if !C::REF_AHEAD_FOUR && 2 * j < ahead {
-                next_refs[2 * j] = ctrl.reference(next_ts[2 * j]);
-            }
-            let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &(z + k2 * half));
-            let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, r_next, &(z + k3 * h));
-            if !C::REF_AHEAD_FOUR && 2 * j + 1 < ahead {
-                next_refs[2 * j + 1] = ctrl.reference(next_ts[2 * j + 1]);
-            }
-            let next = z + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-            if !next.within(opts.state_bound) {
-                return Outcome::Diverged {
-                    step: k + 1,
-                    t: (k + 1) as f64 * h,
-                };
-            }
-            z = next;
         }
-        // A short last block leaves references of the next block still to do.
-        let done_ahead = if C::REF_AHEAD_FOUR {
+        if in_pieces {
+            block_steps!(true);
+        } else {
+            block_steps!(false);
+        }
+        // A short last block leaves references of the next block still to do. (The pieces of
+        // a pair of steps never straddle the end of a block: a block with a next one is
+        // `REF_BLOCK` steps long, an even number.)
+        let done_ahead = if C::REF_AHEAD_FOUR || in_pieces {
             2 * m.div_ceil(2) * 2
         } else {
             2 * m

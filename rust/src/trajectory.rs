@@ -235,6 +235,19 @@ impl Trajectory {
     /// to all four: no per-time chain to wait for and no transposition of the results.
     #[inline(always)]
     pub fn eval_f4(&self, tt: &[f64; 4]) -> Option<[[F4; 3]; ORDER + 1]> {
+        let mut w = self.eval_f4_start(tt)?;
+        for piece in 0..F4_PIECES {
+            self.eval_f4_piece(&mut w, piece);
+        }
+        Some(w.flat())
+    }
+
+    /// [`Trajectory::eval_f4`] in pieces, so that a caller may put other work between them
+    /// (the one-trajectory loop its RK4 stages): the start (`None` where `eval_f4` is), then
+    /// [`Trajectory::eval_f4_piece`] for the pieces `0..F4_PIECES` in order, then
+    /// [`Lanes4::flat`].
+    #[inline(always)]
+    pub fn eval_f4_start(&self, tt: &[f64; 4]) -> Option<Lanes4> {
         let (t0, t1) = self.bounds();
         if !tt.iter().all(|&t| t >= t0 && t < t1) {
             return None;
@@ -243,17 +256,58 @@ impl Trajectory {
         if tt[1..].iter().any(|&t| self.segment(t) != k) {
             return None;
         }
-        let g = F4(tt.map(|t| self.local_time(k, t)));
+        Some(Lanes4 {
+            seg: k,
+            g: F4(tt.map(|t| self.local_time(k, t))),
+            acc: [F4::splat(0.0); 3 * (ORDER + 1)],
+        })
+    }
+
+    /// Piece `piece` (`< F4_PIECES`) of an evaluation begun by [`Trajectory::eval_f4_start`]:
+    /// Horner's rule on the chains 0..8 (piece 0) or 8..15 (piece 1), each pass within the
+    /// vector registers (one pass of 15 spilled accumulators to the stack).
+    #[inline(always)]
+    pub fn eval_f4_piece(&self, w: &mut Lanes4, piece: usize) {
         let n = self.ncoef;
-        let rows = &self.table[k * n..(k + 1) * n];
-        // Chains 0..8 and 8..15 in two passes, each within the vector registers.
-        let mut acc = [F4::splat(0.0); 3 * (ORDER + 1)];
-        let (lo, hi) = acc.split_at_mut(8);
-        horner_lanes(lo, rows, 0, g);
-        horner_lanes(hi, rows, 8, g);
-        Some(std::array::from_fn(|d| {
-            [acc[d * 3], acc[d * 3 + 1], acc[d * 3 + 2]]
-        }))
+        let rows = &self.table[w.seg * n..(w.seg + 1) * n];
+        let (lo, hi) = w.acc.split_at_mut(8);
+        if piece == 0 {
+            horner_lanes(lo, rows, 0, w.g);
+        } else {
+            horner_lanes(hi, rows, 8, w.g);
+        }
+    }
+
+    /// Whether a time of `ts` (ascending) may be in motion (`t0 <= t < t1`): `false` when none
+    /// is, from the first and the last time alone.
+    #[inline]
+    pub fn may_move_within(&self, ts: &[f64]) -> bool {
+        let (t0, t1) = self.bounds();
+        match (ts.first(), ts.last()) {
+            (Some(&first), Some(&last)) => last >= t0 && first < t1,
+            _ => false,
+        }
+    }
+}
+
+/// Pieces of [`Trajectory::eval_f4_piece`].
+pub const F4_PIECES: usize = 2;
+
+/// A plan's evaluation at four times of one segment in progress
+/// ([`Trajectory::eval_f4_start`]): the segment, the local times across the lanes and the 15
+/// Horner accumulators.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Lanes4 {
+    seg: usize,
+    g: F4,
+    acc: [F4; 3 * (ORDER + 1)],
+}
+
+impl Lanes4 {
+    /// The derivatives `[order][output]` once every piece has run: `eval_f4`'s.
+    #[inline(always)]
+    pub fn flat(&self) -> [[F4; 3]; ORDER + 1] {
+        std::array::from_fn(|d| [self.acc[d * 3], self.acc[d * 3 + 1], self.acc[d * 3 + 2]])
     }
 }
 
