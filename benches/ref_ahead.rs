@@ -1,6 +1,6 @@
 //! The one-trajectory loop's schedules of the references evaluated ahead, alternated in one
 //! process so that a noisy machine treats them alike (`ref_ahead <pbc|flatness> [reps]
-//! [steps]`): without pieces (`Controller::REF_PIECES = 0`) four stage times at once every
+//! [steps]`): without pieces (`Controller::REF_PIECES = false`) four stage times at once every
 //! two steps or one at a time after the second and the fourth stage of every step
 //! (`Controller::REF_AHEAD_FOUR`), and the law's own schedule (in pieces where in motion).
 //!
@@ -11,7 +11,7 @@
 use std::f64::consts::FRAC_PI_4;
 use std::time::Instant;
 
-use _core::control::{Controller, Flatness, LoopState, Passivity, GAIN_LEN};
+use _core::control::{Controller, Flatness, LoopState, Passivity, GAIN_LEN, REF_PIECE_COUNT};
 use _core::disturbance::Disturbance;
 use _core::metrics::{Metrics, Outcome};
 use _core::sim::{run, MetricsAcc, Options, Recorder};
@@ -28,7 +28,7 @@ impl<C: Controller, const FOUR: bool, const PIECES: bool> Controller
     type State = C::State;
     type Ref = C::Ref;
     const REF_AHEAD_FOUR: bool = FOUR;
-    const REF_PIECES: usize = if PIECES { C::REF_PIECES } else { 0 };
+    const REF_PIECES: bool = PIECES && C::REF_PIECES;
     const WIDE_LANES: bool = C::WIDE_LANES;
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
@@ -42,7 +42,6 @@ impl<C: Controller, const FOUR: bool, const PIECES: bool> Controller
 fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metrics::COUNT]) {
     let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
     let t0 = Instant::now();
-    let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
     if std::env::var_os("REC").is_some() {
         let mut rec = Recorder::new(opts, 1, C::State::DIM == 12).unwrap();
         let out = run(c, p, &Disturbance::none(), &x0, opts, &mut rec);
@@ -52,6 +51,7 @@ fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metric
         assert!(matches!(out, Outcome::Completed));
         return (dt, m);
     }
+    let mut acc = MetricsAcc::new(opts.dt, opts.settle_band);
     let out = run(c, p, &Disturbance::none(), &x0, opts, &mut acc);
     let m = acc.finish(out);
     let dt = t0.elapsed().as_secs_f64();
@@ -65,7 +65,7 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
         Schedule::<C, true, false>(c),
         Schedule::<C, false, false>(c),
     );
-    let with_pieces = C::REF_PIECES > 0;
+    let with_pieces = C::REF_PIECES;
     let (mut a, mut b, mut d) = (Vec::new(), Vec::new(), Vec::new());
     let mut check = 0.0;
     for _ in 0..reps {
@@ -103,9 +103,8 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
     let own = if with_pieces {
         let (dm, d0) = ns(&mut d);
         format!(
-            "the law's own, {} pieces where in motion and {outside} elsewhere, {dm:.1} (min \
-             {d0:.1}): four at once / own = {:.3}, one at a time / own = {:.3}",
-            C::REF_PIECES,
+            "the law's own, {REF_PIECE_COUNT} pieces where in motion and {outside} elsewhere, \
+             {dm:.1} (min {d0:.1}): four at once / own = {:.3}, one at a time / own = {:.3}",
             am / dm,
             bm / dm,
         )

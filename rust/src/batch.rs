@@ -57,7 +57,7 @@ impl<C: Controller> Controller for Gained<'_, C> {
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
     const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
-    const REF_PIECES: usize = C::REF_PIECES;
+    const REF_PIECES: bool = C::REF_PIECES;
     crate::forward_controller!(C, ctrl);
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.gains

@@ -126,14 +126,14 @@ pub trait Controller: Sync {
     /// faster depends on the law (measured: at once for the PBC, one at a time for the
     /// flatness law).
     const REF_AHEAD_FOUR: bool = true;
-    /// Into how many pieces the one-trajectory loop splits the references of four stage times
-    /// where they may be in motion ([`Controller::reference_piece`], at most
-    /// [`REF_PIECES_MAX`]; 0: not split): four stage times every two steps, a piece after the
-    /// second and after the fourth RK4 stage of each, short runs of independent work that the
-    /// CPU overlaps with the RK4 chain better than the whole block at once every two steps or
-    /// one time at a time (measured for both laws). Where the references are copies of the
-    /// held ones, and with 0, the loop keeps [`Controller::REF_AHEAD_FOUR`]'s schedule.
-    const REF_PIECES: usize = 0;
+    /// Whether the one-trajectory loop splits the references of four stage times where they
+    /// may be in motion into [`REF_PIECE_COUNT`] pieces ([`Controller::reference_piece`]):
+    /// four stage times every two steps, a piece after the second and after the fourth RK4
+    /// stage of each, short runs of independent work that the CPU overlaps with the RK4 chain
+    /// better than the whole block at once every two steps or one time at a time (measured for
+    /// both laws). Where the references are copies of the held ones, and with `false`, the
+    /// loop keeps [`Controller::REF_AHEAD_FOUR`]'s schedule.
+    const REF_PIECES: bool = false;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The constants of [`Controller::params`] with which the law computes terms of the plant's
@@ -159,7 +159,7 @@ pub trait Controller: Sync {
             *r = self.reference(t);
         }
     }
-    /// Piece `piece` (`0..REF_PIECES`, called in order) of [`Controller::reference_block`] at
+    /// Piece `piece` (`0..REF_PIECE_COUNT`, called in order) of [`Controller::reference_block`] at
     /// the four times `ts` into `out` (four long), `work` carrying what one piece leaves to the
     /// next: once the last piece has run, `out` holds `reference_block`'s references bitwise.
     /// The default evaluates them all in piece 0.
@@ -278,8 +278,8 @@ fn flat4(
     Some((f, out))
 }
 
-/// Most pieces of [`Controller::REF_PIECES`]: two in each of two RK4 steps.
-pub const REF_PIECES_MAX: usize = 4;
+/// Pieces of [`Controller::REF_PIECES`]: two in each of two RK4 steps.
+pub const REF_PIECE_COUNT: usize = 4;
 
 /// What the pieces of [`Controller::reference_piece`] pass on: the plan at the four times in
 /// progress (`None`: evaluated at once, or not begun) and theta_d (4.2) with its two
@@ -291,7 +291,7 @@ pub struct RefPieces {
 }
 
 /// Piece `piece` of a law's references at the four times `ts` ([`Controller::reference_piece`]
-/// for [`REF_PIECES_MAX`] pieces): 0, the plan's start and its chains 0..8
+/// for [`REF_PIECE_COUNT`] pieces): 0, the plan's start and its chains 0..8
 /// ([`Trajectory::eval_f4_piece`]), or `block` (every reference at once) where
 /// [`Trajectory::eval_f4_start`] declines (a time at rest or in another segment); 1, the chains
 /// 8..15; 2, theta_d (4.2) and its derivatives across the lanes; 3, the four references, `of`
@@ -543,7 +543,7 @@ impl Controller for Passivity {
     type Ref = [Vector4<f64>; 3];
     const WIDE_LANES: bool = true;
     const WIDE_LANES_AVX2_SAMPLED: bool = true;
-    const REF_PIECES: usize = REF_PIECES_MAX;
+    const REF_PIECES: bool = true;
 
     fn params(&self) -> &Params {
         &self.params
@@ -709,7 +709,7 @@ impl Controller for Flatness {
     const WIDE_LANES: bool = true;
     const WIDE_LANES_AVX2: bool = true;
     const REF_AHEAD_FOUR: bool = false;
-    const REF_PIECES: usize = REF_PIECES_MAX;
+    const REF_PIECES: bool = true;
 
     fn params(&self) -> &Params {
         &self.params
@@ -954,7 +954,7 @@ mod tests {
                 let tt: &[f64; LANES] = tt.try_into().unwrap();
                 // Stale buffers and work from the times before must not leak into the result.
                 let mut a = [held; LANES];
-                for piece in 0..C::REF_PIECES {
+                for piece in 0..REF_PIECE_COUNT {
                     c.reference_piece(tt, &mut a, &mut work, piece);
                 }
                 let mut b = [held; LANES];

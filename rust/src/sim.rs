@@ -315,8 +315,7 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
         }
         // The references of the next block in pieces (`Controller::REF_PIECES`) where they
         // may be in motion, at once where they are copies of the held one.
-        let in_pieces =
-            C::REF_PIECES > 0 && ahead > 0 && ctrl.reference_may_move(&next_ts[..ahead]);
+        let in_pieces = C::REF_PIECES && ahead > 0 && ctrl.reference_may_move(&next_ts[..ahead]);
         // The steps of the block, written once and compiled twice, with and without the
         // pieces: at rest the loop runs the code that has none (their mere presence measured a
         // few per cent dearer there).
