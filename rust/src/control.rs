@@ -9,7 +9,7 @@ use crate::flatness::{
 };
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::{sin_cos, Real, F4, LANES};
+use crate::real::{array_of, sin_cos, Real, F4, LANES};
 use crate::trajectory::{Flat, Lanes4, Trajectory};
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
@@ -211,7 +211,11 @@ pub trait Controller: Sync {
     /// [`Controller::law_with`] the controller's own gains.
     #[inline(always)]
     fn law<T: Real>(&self, r: &Self::Ref, z: &[T; 12], s: T, c: T) -> ([T; 3], [T; 4]) {
-        self.law_with(&self.gains().map(T::splat), r, z, s, c)
+        let mut g = [T::splat(0.0); GAIN_LEN];
+        for (gi, &v) in g.iter_mut().zip(&self.gains()) {
+            *gi = T::splat(v);
+        }
+        self.law_with(&g, r, z, s, c)
     }
     /// The law at state `z` given the reference and `(sin theta2, cos theta2)` of `z`.
     #[inline(always)]
@@ -250,7 +254,7 @@ fn flat4(
     }
     let (f, fl) = match traj.eval_f4(tt) {
         Some(fl) => {
-            let f: [Flat; LANES] = std::array::from_fn(|j| fl.map(|row| row.map(|v| v.0[j])));
+            let f: [Flat; LANES] = array_of(|j| lane_of(&fl, j));
             (f, fl)
         }
         None => {
@@ -276,6 +280,15 @@ fn flat4(
         *o = [th[0].0[j], th[1].0[j], th[2].0[j]];
     }
     Some((f, out))
+}
+
+/// Lane `j` of the plan's flat derivatives at four times. Written with [`array_of`], always
+/// inlined, as every array built on these paths: `std::array::from_fn` and an array's `map` were
+/// left out of line in the extension's build, a call per use that copied the arrays through
+/// memory without the SIMD build's instructions.
+#[inline(always)]
+fn lane_of(fl: &[[F4; 3]; 5], j: usize) -> Flat {
+    array_of(|d| array_of(|o| fl[d][o].0[j]))
 }
 
 /// Pieces of [`Controller::REF_PIECES`]: two in each of two RK4 steps.
@@ -329,8 +342,7 @@ fn reference_piece4<R>(
         _ => {
             let fl = plan.flat();
             for (j, r) in out.iter_mut().enumerate().take(LANES) {
-                let f: Flat = fl.map(|row| row.map(|v| v.0[j]));
-                *r = of(&f, &work.th.map(|v| v.0[j]));
+                *r = of(&lane_of(&fl, j), &array_of(|i| work.th[i].0[j]));
             }
         }
     }

@@ -5,7 +5,7 @@
 //! its start value, after `breaks[last]` its goal, with zero derivatives.
 
 use crate::error::{Error, Result};
-use crate::real::{Real, F4};
+use crate::real::{array_of, Real, F4};
 
 /// Highest derivative the core evaluates.
 pub const ORDER: usize = 4;
@@ -258,7 +258,7 @@ impl Trajectory {
         }
         Some(Lanes4 {
             seg: k,
-            g: F4(tt.map(|t| self.local_time(k, t))),
+            g: F4(array_of(|j| self.local_time(k, tt[j]))),
             acc: [F4::splat(0.0); 3 * (ORDER + 1)],
         })
     }
@@ -307,7 +307,7 @@ impl Lanes4 {
     /// The derivatives `[order][output]` once every piece has run: `eval_f4`'s.
     #[inline(always)]
     pub fn flat(&self) -> [[F4; 3]; ORDER + 1] {
-        std::array::from_fn(|d| [self.acc[d * 3], self.acc[d * 3 + 1], self.acc[d * 3 + 2]])
+        array_of(|d| [self.acc[d * 3], self.acc[d * 3 + 1], self.acc[d * 3 + 2]])
     }
 }
 
