@@ -2,7 +2,8 @@
 //! process so that a noisy machine treats them alike (`ref_ahead <pbc|flatness> [reps]
 //! [steps]`): without pieces (`Controller::REF_PIECES = false`) four stage times at once every
 //! two steps or one at a time after the second and the fourth stage of every step
-//! (`Controller::REF_AHEAD_FOUR`), and the law's own schedule (in pieces where in motion).
+//! (`Controller::REF_AHEAD_FOUR`), and the law's own schedule (in pieces where in motion),
+//! also with the sin and cos of theta2 computed the other way (`Controller::SINCOS_AHEAD`).
 //!
 //! The paper scenario (40,000 steps of 1 ms, metrics only; with `REC=1` in the environment,
 //! every step recorded instead), or its first `steps`; prints the median and the minimum wall time per RK4 step of
@@ -29,6 +30,26 @@ impl<C: Controller, const FOUR: bool, const PIECES: bool> Controller
     type Ref = C::Ref;
     const REF_AHEAD_FOUR: bool = FOUR;
     const REF_PIECES: bool = PIECES && C::REF_PIECES;
+    const SINCOS_AHEAD: bool = C::SINCOS_AHEAD;
+    const WIDE_LANES: bool = C::WIDE_LANES;
+    const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
+    const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
+    _core::forward_controller!(C, 0);
+    fn gains(&self) -> [f64; GAIN_LEN] {
+        self.0.gains()
+    }
+}
+
+/// `C` with its sin and cos of theta2 computed the other way (`Controller::SINCOS_AHEAD`):
+/// everything else forwarded.
+struct SinCosFlipped<'a, C>(&'a C);
+
+impl<C: Controller> Controller for SinCosFlipped<'_, C> {
+    type State = C::State;
+    type Ref = C::Ref;
+    const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
+    const REF_PIECES: bool = C::REF_PIECES;
+    const SINCOS_AHEAD: bool = !C::SINCOS_AHEAD;
     const WIDE_LANES: bool = C::WIDE_LANES;
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
@@ -66,7 +87,8 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
         Schedule::<C, false, false>(c),
     );
     let with_pieces = C::REF_PIECES;
-    let (mut a, mut b, mut d) = (Vec::new(), Vec::new(), Vec::new());
+    let flipped = SinCosFlipped(c);
+    let (mut a, mut b, mut d, mut f) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut check = 0.0;
     for _ in 0..reps {
         let (ta, ma) = timed(&four, &p, opts);
@@ -85,6 +107,13 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
             );
             d.push(td);
         }
+        let (tf, mf) = timed(&flipped, &p, opts);
+        assert_eq!(
+            ma.map(f64::to_bits),
+            mf.map(f64::to_bits),
+            "the sin/cos schedules differ"
+        );
+        f.push(tf);
         a.push(ta);
         b.push(tb);
         check += ma[0];
@@ -100,6 +129,18 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
     } else {
         "one at a time"
     };
+    let (fm, f0) = ns(&mut f);
+    let own_sc = if C::SINCOS_AHEAD {
+        "one stage ahead"
+    } else {
+        "at the stage"
+    };
+    let flip =
+        format!(
+        "; with sin/cos of theta2 the other way {fm:.1} (min {f0:.1}): other / own ({own_sc}) = \
+         {:.3}",
+        fm / if with_pieces { ns(&mut d).0 } else if C::REF_AHEAD_FOUR { am } else { bm }
+    );
     let own = if with_pieces {
         let (dm, d0) = ns(&mut d);
         format!(
@@ -113,7 +154,7 @@ fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
     };
     println!(
         "{name}: four at once {am:.1} ns/step (min {a0:.1}), one at a time {bm:.1} (min {b0:.1}): \
-         one at a time / four at once = {:.3} (medians); {own} [{check:.3}]",
+         one at a time / four at once = {:.3} (medians); {own}{flip} [{check:.3}]",
         bm / am,
     );
 }

@@ -58,6 +58,7 @@ impl<C: Controller> Controller for Gained<'_, C> {
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
     const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
     const REF_PIECES: bool = C::REF_PIECES;
+    const SINCOS_AHEAD: bool = C::SINCOS_AHEAD;
     crate::forward_controller!(C, ctrl);
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.gains

@@ -134,6 +134,12 @@ pub trait Controller: Sync {
     /// both laws). Where the references are copies of the held ones, and with `false`, the
     /// loop keeps [`Controller::REF_AHEAD_FOUR`]'s schedule.
     const REF_PIECES: bool = false;
+    /// Whether the one-trajectory loop computes the sin and cos of each RK4 stage's theta2 one
+    /// stage ahead, as soon as that theta2 is known (it is the step's plus a multiple of the
+    /// stage before's theta2'), so that the CPU overlaps them with the stage before's law
+    /// instead of starting the stage's law on them; or at the stage (`false`). Bitwise the
+    /// same either way; measured faster for the flatness law, slower for the PBC.
+    const SINCOS_AHEAD: bool = false;
     /// The controller's own model.
     fn params(&self) -> &Params;
     /// The constants of [`Controller::params`] with which the law computes terms of the plant's
@@ -722,6 +728,7 @@ impl Controller for Flatness {
     const WIDE_LANES_AVX2: bool = true;
     const REF_AHEAD_FOUR: bool = false;
     const REF_PIECES: bool = true;
+    const SINCOS_AHEAD: bool = true;
 
     fn params(&self) -> &Params {
         &self.params

@@ -170,9 +170,22 @@ pub fn closed_loop_ref<C: Controller>(
     r: &C::Ref,
     z: &C::State,
 ) -> (C::State, ControlEval) {
+    closed_loop_sc(ctrl, plant, dist, t, r, z, sin_cos(z.q()[3]))
+}
+
+/// [`closed_loop_ref`] with `(sin, cos)` of theta2 of `z` already computed.
+#[inline(always)]
+pub fn closed_loop_sc<C: Controller>(
+    ctrl: &C,
+    plant: &Consts<f64>,
+    dist: &Disturbance,
+    t: f64,
+    r: &C::Ref,
+    z: &C::State,
+    (s, c): (f64, f64),
+) -> (C::State, ControlEval) {
     let q = z.q();
     let qd = z.qd();
-    let (s, c) = sin_cos(q[3]);
     let ev = ctrl.eval_ref(r, z, s, c);
     let u = if dist.is_active() {
         ev.u + dist.eval(t)
@@ -257,6 +270,19 @@ pub(crate) fn stage_times(ts: &mut [f64; 2 * REF_BLOCK], k0: u64, m: usize, h: f
     }
 }
 
+/// `(sin, cos)` of the theta2 `theta2()` of a later stage's argument, computed now where the law
+/// computes them one stage ahead (`Controller::SINCOS_AHEAD`); `None` (left to the stage) else.
+#[inline(always)]
+fn sc_ahead<C: Controller>(theta2: impl FnOnce() -> f64) -> Option<(f64, f64)> {
+    C::SINCOS_AHEAD.then(|| sin_cos(theta2()))
+}
+
+/// The stage's `(sin, cos)` of theta2 of its argument `z`: computed ahead, or now.
+#[inline(always)]
+fn sc_of<S: LoopState>(ahead: Option<(f64, f64)>, z: &S) -> (f64, f64) {
+    ahead.unwrap_or_else(|| sin_cos(z.q()[3]))
+}
+
 /// The loop of [`run`] with the plant's constants; `NOMINAL`: they are the law's own model's
 /// ([`Controller::model_consts`]) and `dist` is inactive.
 #[inline(always)]
@@ -293,6 +319,7 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
     let m0 = 2 * block_len(0);
     ctrl.reference_block(&ts[0][..m0], &mut refs[0][..m0]);
     let mut work = RefPieces::default();
+    let mut sc_now = sc_ahead::<C>(|| z.q()[3]);
     let mut k0 = 0;
     while k0 < n {
         let m = block_len(k0);
@@ -361,7 +388,15 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
                     } else {
                         &now_refs[2 * j - 1]
                     };
-                    let (k1, ev) = closed_loop_ref(ctrl, plant, dist, t, r_now, &z);
+                    // The sin and cos of theta2 of each stage's argument, one stage ahead where
+                    // the law says so (`Controller::SINCOS_AHEAD`): that theta2 is z's plus a
+                    // multiple of the theta2' of the stage before's argument (the derivative
+                    // copies qd), known before that stage's law runs. The same operations as
+                    // the argument's own entry, so the same bits.
+                    let th2 = z.q()[3];
+                    let sc2 = sc_ahead::<C>(|| th2 + z.qd()[3] * half);
+                    let sc1 = sc_of(sc_now, &z);
+                    let (k1, ev) = closed_loop_sc(ctrl, plant, dist, t, r_now, &z, sc1);
                     if !point_ok(&z.q().into(), &ev.u.into(), &ev.q_ref.into()) {
                         return Outcome::Diverged { step: k, t };
                     }
@@ -369,14 +404,24 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
                     let r_mid = &now_refs[2 * j];
                     let r_next = &now_refs[2 * j + 1];
                     let z2 = z + k1 * half;
-                    let (k2, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &z2);
+                    let sc3 = sc_ahead::<C>(|| th2 + z2.qd()[3] * half);
+                    let sc2 = sc_of(sc2, &z2);
+                    let (k2, _) = closed_loop_sc(ctrl, plant, dist, t_mid, r_mid, &z2, sc2);
                     piece!(0);
                     if !C::REF_AHEAD_FOUR && !pieces && 2 * j < ahead {
                         next_refs[2 * j] = ctrl.reference(next_ts[2 * j]);
                     }
                     let z3 = z + k2 * half;
-                    let (k3, _) = closed_loop_ref(ctrl, plant, dist, t_mid, r_mid, &z3);
-                    let (k4, _) = closed_loop_ref(ctrl, plant, dist, t_next, r_next, &(z + k3 * h));
+                    let sc4 = sc_ahead::<C>(|| th2 + z3.qd()[3] * h);
+                    let sc3 = sc_of(sc3, &z3);
+                    let (k3, _) = closed_loop_sc(ctrl, plant, dist, t_mid, r_mid, &z3, sc3);
+                    let z4 = z + k3 * h;
+                    let sc_next = sc_ahead::<C>(|| {
+                        let w = [z.qd()[3], z2.qd()[3], z3.qd()[3], z4.qd()[3]];
+                        th2 + (w[0] + (w[1] + w[2]) * 2.0 + w[3]) * (h / 6.0)
+                    });
+                    let sc4 = sc_of(sc4, &z4);
+                    let (k4, _) = closed_loop_sc(ctrl, plant, dist, t_next, r_next, &z4, sc4);
                     piece!(1);
                     if !C::REF_AHEAD_FOUR && !pieces && 2 * j + 1 < ahead {
                         next_refs[2 * j + 1] = ctrl.reference(next_ts[2 * j + 1]);
@@ -389,6 +434,7 @@ fn run_impl<C: Controller, O: Observer<C::State>, const NOMINAL: bool>(
                         };
                     }
                     z = next;
+                    sc_now = sc_next;
                 }
             };
         }
