@@ -52,17 +52,20 @@ impl Real for f64 {
 
 /// Beyond this magnitude [`sin_cos`] defers to the C library's range reduction.
 const SINCOS_DIRECT: f64 = 1.0e8;
-// pi/2 split in three parts for Cody-Waite reduction (twice Cephes' DP1..DP3), so that
-// j * PIO2_1 is exact for the quadrant counts reached below SINCOS_DIRECT.
-const PIO2_1: f64 = 1.570_796_251_296_997_070_31;
-const PIO2_2: f64 = 7.549_789_415_861_596_353_36e-8;
-const PIO2_3: f64 = 5.390_302_858_158_119_052_90e-15;
-const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
+/// pi/2 split in three parts for Cody-Waite reduction (twice Cephes' DP1..DP3), so that
+/// j * PIO2_1 is exact for the quadrant counts reached below SINCOS_DIRECT: the first part.
+pub const PIO2_1: f64 = 1.570_796_251_296_997_070_31;
+/// The second part of pi/2 ([`PIO2_1`]).
+pub const PIO2_2: f64 = 7.549_789_415_861_596_353_36e-8;
+/// The third part of pi/2 ([`PIO2_1`]).
+pub const PIO2_3: f64 = 5.390_302_858_158_119_052_90e-15;
+/// 2 / pi.
+pub const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// 1.5 * 2^52: adding it rounds a double below 2^51 to the nearest integer, whose low bits
 /// then sit in the low bits of the sum's representation.
-const ROUNDER: f64 = 6_755_399_441_055_744.0;
-// Minimax polynomials on [-pi/4, pi/4] (Cephes sin.c).
-const SIN_C: [f64; 6] = [
+pub const ROUNDER: f64 = 6_755_399_441_055_744.0;
+/// Minimax polynomial of sin on [-pi/4, pi/4] (Cephes sin.c), highest power first.
+pub const SIN_C: [f64; 6] = [
     1.589_623_015_765_465_680_60e-10,
     -2.505_074_776_285_780_728_66e-8,
     2.755_731_362_138_572_452_13e-6,
@@ -70,7 +73,8 @@ const SIN_C: [f64; 6] = [
     8.333_333_333_322_118_588_78e-3,
     -1.666_666_666_666_663_072_95e-1,
 ];
-const COS_C: [f64; 6] = [
+/// Minimax polynomial of cos on [-pi/4, pi/4] (Cephes sin.c), highest power first.
+pub const COS_C: [f64; 6] = [
     -1.135_853_652_138_768_173_00e-11,
     2.087_570_084_197_473_167_78e-9,
     -2.755_731_417_929_673_881_12e-7,
