@@ -19,37 +19,29 @@ use _core::sim::{run, MetricsAcc, Options, Recorder};
 use _core::trajectory::rest_to_rest_tour;
 use _core::Params;
 
-/// `C` with the schedule `FOUR` instead of its own, in the law's pieces where in motion or
-/// not (`PIECES`): everything else forwarded.
-struct Schedule<'a, C, const FOUR: bool, const PIECES: bool>(&'a C);
+/// [`Schedule`]'s `FOUR`: the references outside the pieces one at a time, four at once, or
+/// as the law has it.
+const ONE: u8 = 0;
+const FOUR_AT_ONCE: u8 = 1;
+const OWN: u8 = 2;
 
-impl<C: Controller, const FOUR: bool, const PIECES: bool> Controller
-    for Schedule<'_, C, FOUR, PIECES>
+/// `C` with the schedule `FOUR` ([`ONE`], [`FOUR_AT_ONCE`], [`OWN`]), in the law's pieces
+/// where in motion or not (`PIECES`), its sin and cos of theta2 computed the other way
+/// (`Controller::SINCOS_AHEAD`) or not (`FLIP`): everything else forwarded.
+struct Schedule<'a, C, const FOUR: u8, const PIECES: bool, const FLIP: bool>(&'a C);
+
+impl<C: Controller, const FOUR: u8, const PIECES: bool, const FLIP: bool> Controller
+    for Schedule<'_, C, FOUR, PIECES, FLIP>
 {
     type State = C::State;
     type Ref = C::Ref;
-    const REF_AHEAD_FOUR: bool = FOUR;
+    const REF_AHEAD_FOUR: bool = if FOUR == OWN {
+        C::REF_AHEAD_FOUR
+    } else {
+        FOUR == FOUR_AT_ONCE
+    };
     const REF_PIECES: bool = PIECES && C::REF_PIECES;
-    const SINCOS_AHEAD: bool = C::SINCOS_AHEAD;
-    const WIDE_LANES: bool = C::WIDE_LANES;
-    const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
-    const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
-    _core::forward_controller!(C, 0);
-    fn gains(&self) -> [f64; GAIN_LEN] {
-        self.0.gains()
-    }
-}
-
-/// `C` with its sin and cos of theta2 computed the other way (`Controller::SINCOS_AHEAD`):
-/// everything else forwarded.
-struct SinCosFlipped<'a, C>(&'a C);
-
-impl<C: Controller> Controller for SinCosFlipped<'_, C> {
-    type State = C::State;
-    type Ref = C::Ref;
-    const REF_AHEAD_FOUR: bool = C::REF_AHEAD_FOUR;
-    const REF_PIECES: bool = C::REF_PIECES;
-    const SINCOS_AHEAD: bool = !C::SINCOS_AHEAD;
+    const SINCOS_AHEAD: bool = C::SINCOS_AHEAD != FLIP;
     const WIDE_LANES: bool = C::WIDE_LANES;
     const WIDE_LANES_AVX2: bool = C::WIDE_LANES_AVX2;
     const WIDE_LANES_AVX2_SAMPLED: bool = C::WIDE_LANES_AVX2_SAMPLED;
@@ -83,11 +75,11 @@ fn timed<C: Controller>(c: &C, p: &Params, opts: &Options) -> (f64, [f64; Metric
 fn ab<C: Controller>(name: &str, c: &C, reps: usize, opts: &Options) {
     let p = *c.params();
     let (four, one) = (
-        Schedule::<C, true, false>(c),
-        Schedule::<C, false, false>(c),
+        Schedule::<C, FOUR_AT_ONCE, false, false>(c),
+        Schedule::<C, ONE, false, false>(c),
     );
     let with_pieces = C::REF_PIECES;
-    let flipped = SinCosFlipped(c);
+    let flipped = Schedule::<C, OWN, true, true>(c);
     let (mut a, mut b, mut d, mut f) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut check = 0.0;
     for _ in 0..reps {
