@@ -10,6 +10,10 @@ A second table splits ``simulate``'s CPU time per step into the loop at rest (th
 until 10 s), the loop in motion (10 s to 30 s) and the recording (every step against one
 record per run), with the fixed cost of a call (a 1-step run) removed.
 
+A third table (with numba) times ``simulate`` in a loop of its own calls and with numba's loop
+run between its calls (wall time, medians), with the minor page faults of each ``simulate``
+call after the first: what the interleaving of a side-by-side run costs it.
+
 Run:  python benches/bench_simulate.py [--reps 7] [--ref-horizon 0.5] [--no-reference]
 """
 
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import resource
 import statistics
 import time
 from collections.abc import Callable
@@ -57,6 +62,33 @@ def _phases(
     }
 
 
+def _interleaving(
+    ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController, reps: int
+) -> dict[str, float]:
+    """Wall ns per step of ``simulate`` alone and with numba's loop between its calls.
+
+    Also the largest number of minor page faults of one ``simulate`` call (after the first).
+    """
+    dt, x0, n = 1e-3, ppr_rs.PAPER_X0, 40_000
+    peer = peers_numba.NumbaPeer(ctrl)
+    peer.compile(parallel=False)
+    out: dict[str, float] = {"faults": 0.0}
+    for mode in ("alone", "with numba"):
+        wall = []
+        for i in range(reps + 1):
+            f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            t0 = time.perf_counter()
+            ppr_rs.simulate(ctrl, x0, n * dt, dt)
+            wall.append(time.perf_counter() - t0)
+            if i > 0:
+                faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+                out["faults"] = max(out["faults"], float(faults))
+            if mode == "with numba":
+                peer.simulate(x0, n, dt)
+        out[mode] = statistics.median(wall[1:]) / n * 1e9
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--reps", type=int, default=7)
@@ -69,6 +101,7 @@ def main() -> None:
     x0 = ppr_rs.PAPER_X0
     rows = []
     phases = []
+    between = []
     for kind in ("pbc", "flatness"):
         ctrl = make_controller(kind)
         tasks: dict[str, tuple[Callable[[], object], int]] = {
@@ -94,6 +127,8 @@ def main() -> None:
         per = {k: (statistics.median(wall[k]), statistics.median(cpu[k])) for k in tasks}
         rows.append((kind, {k: (w / tasks[k][1], c / tasks[k][1]) for k, (w, c) in per.items()}))
         phases.append((kind, _phases(ctrl, args.reps)))
+        if peers_numba.HAVE_NUMBA:
+            between.append((kind, _interleaving(ctrl, args.reps)))
     print(
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
         f"Python {platform.python_version()}; medians of {args.reps} interleaved repetitions\n"
@@ -123,6 +158,17 @@ def main() -> None:
             f"| {kind} | {p['rest']:,.0f} | {p['motion']:,.0f} | {p['record']:,.0f} "
             f"| {p['call_us']:,.0f} |"
         )
+    if between:
+        print(
+            "\n| controller | simulate alone, ns/step (wall) | with numba's loop between calls "
+            "| with / alone | minor page faults per call (max) |"
+        )
+        print("|---|---:|---:|---:|---:|")
+        for kind, b in between:
+            print(
+                f"| {kind} | {b['alone']:,.0f} | {b['with numba']:,.0f} "
+                f"| {b['with numba'] / b['alone']:.2f}x | {b['faults']:,.0f} |"
+            )
 
 
 if __name__ == "__main__":
