@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use _core::control::{Controller, Flatness, LoopState, Passivity};
 use _core::disturbance::Disturbance;
+use _core::integrate::{lanes_axpy, lanes_rk4_update};
 use _core::metrics::Outcome;
 use _core::model::Consts;
 use _core::real::{sin_cos, Real, COS_C, PIO2_1, PIO2_2, PIO2_3, ROUNDER, SIN_C, TWO_OVER_PI};
@@ -49,8 +50,8 @@ struct Count {
 }
 
 /// A value and the earliest time [ns] it can be ready, with the operations on the path that
-/// makes it so. Constants are ready at time zero.
-#[derive(Clone, Copy, Debug)]
+/// makes it so. Constants are ready at time zero (`Default`: zero, ready at time zero).
+#[derive(Clone, Copy, Debug, Default)]
 struct Lat {
     v: f64,
     ready: f64,
@@ -216,8 +217,9 @@ fn measure_latency(reps: usize) -> Latency {
 }
 
 /// The loop's steps over `Lat`, as `sim::run_impl` computes them on the nominal plant without
-/// a disturbance (`closed_loop_ref`, RK4 in `rk4_step_with_k1`'s order), from `x0` for `steps`
-/// steps; returns the final state and the critical path at every step boundary in `marks`.
+/// a disturbance (`closed_loop_ref`, RK4 in `rk4_step_with_k1`'s order, through the lanes
+/// kernels' stage helpers), from `x0` for `steps` steps: the entry of the state ready last at
+/// each step boundary in `marks` and at the end, then the final state.
 fn lat_run<C: Controller>(c: &C, x0: &[f64; 8], h: f64, steps: u64, marks: &[u64]) -> Vec<Lat> {
     let model = match c.model_consts() {
         Some(m) => *m,
@@ -238,13 +240,6 @@ fn lat_run<C: Controller>(c: &C, x0: &[f64; 8], h: f64, steps: u64, marks: &[u64
         d[8..].copy_from_slice(&ext_dot);
         d
     };
-    let axpy = |z: &[Lat; 12], k: &[Lat; 12], a: f64| -> [Lat; 12] {
-        let mut o = *z;
-        for i in 0..dim {
-            o[i] = z[i] + k[i] * Lat::input(a);
-        }
-        o
-    };
     let z0 = c.initial(x0);
     let mut z = [Lat::input(0.0); 12];
     for (zi, &v) in z.iter_mut().zip(z0.as_slice()) {
@@ -259,13 +254,10 @@ fn lat_run<C: Controller>(c: &C, x0: &[f64; 8], h: f64, steps: u64, marks: &[u64
         let t = step as f64 * h;
         let (t_mid, t_next) = (t + half, (step + 1) as f64 * h);
         let k1 = f(t, &z);
-        let k2 = f(t_mid, &axpy(&z, &k1, half));
-        let k3 = f(t_mid, &axpy(&z, &k2, half));
-        let k4 = f(t_next, &axpy(&z, &k3, h));
-        let (two, h6) = (Lat::input(2.0), Lat::input(h / 6.0));
-        for i in 0..dim {
-            z[i] = z[i] + (k1[i] + (k2[i] + k3[i]) * two + k4[i]) * h6;
-        }
+        let k2 = f(t_mid, &lanes_axpy(&z, &k1, half));
+        let k3 = f(t_mid, &lanes_axpy(&z, &k2, half));
+        let k4 = f(t_next, &lanes_axpy(&z, &k3, h));
+        lanes_rk4_update(&mut z, [&k1, &k2, &k3, &k4], h);
     }
     at_marks.push(latest(&z[..dim]));
     at_marks.extend(z[..dim].iter().copied());
