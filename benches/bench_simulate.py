@@ -63,28 +63,25 @@ def _phases(
 
 
 def _interleaving(
-    ctrl: ppr_rs.PassivityController | ppr_rs.FlatnessController, reps: int
+    sim: Callable[[], object], numba: Callable[[], object], n: int, reps: int
 ) -> dict[str, float]:
-    """Wall ns per step of ``simulate`` alone and with numba's loop between its calls.
+    """Wall ns per step of ``sim`` (``n`` steps) alone and with ``numba`` between its calls.
 
-    Also the largest number of minor page faults of one ``simulate`` call (after the first).
+    Also the largest number of minor page faults of one ``sim`` call (after the first).
     """
-    dt, x0, n = 1e-3, ppr_rs.PAPER_X0, 40_000
-    peer = peers_numba.NumbaPeer(ctrl)
-    peer.compile(parallel=False)
     out: dict[str, float] = {"faults": 0.0}
     for mode in ("alone", "with numba"):
         wall = []
         for i in range(reps + 1):
             f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             t0 = time.perf_counter()
-            ppr_rs.simulate(ctrl, x0, n * dt, dt)
+            sim()
             wall.append(time.perf_counter() - t0)
             if i > 0:
                 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
                 out["faults"] = max(out["faults"], float(faults))
             if mode == "with numba":
-                peer.simulate(x0, n, dt)
+                numba()
         out[mode] = statistics.median(wall[1:]) / n * 1e9
     return out
 
@@ -127,8 +124,9 @@ def main() -> None:
         per = {k: (statistics.median(wall[k]), statistics.median(cpu[k])) for k in tasks}
         rows.append((kind, {k: (w / tasks[k][1], c / tasks[k][1]) for k, (w, c) in per.items()}))
         phases.append((kind, _phases(ctrl, args.reps)))
-        if peers_numba.HAVE_NUMBA:
-            between.append((kind, _interleaving(ctrl, args.reps)))
+        if "numba" in tasks:
+            sim, numba = tasks["simulate"][0], tasks["numba"][0]
+            between.append((kind, _interleaving(sim, numba, n, args.reps)))
     print(
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
         f"Python {platform.python_version()}; medians of {args.reps} interleaved repetitions\n"
