@@ -12,6 +12,15 @@ use crate::params::Params;
 use crate::real::{array_of, sin_cos, Real, F4, LANES};
 use crate::trajectory::{Flat, Lanes4, Trajectory};
 
+/// Every entry of `z` of magnitude at most `bound`. The bound is capped at the largest float,
+/// so that an infinite bound admits no infinity, and NaN fails every comparison: one comparison
+/// per entry and no early exit, so that the loops' checks compile without a branch per entry.
+#[inline(always)]
+pub fn within(z: &[f64], bound: f64) -> bool {
+    let bound = bound.min(f64::MAX);
+    z.iter().fold(true, |ok, v| ok & (v.abs() <= bound))
+}
+
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
 pub trait LoopState:
     Copy + std::ops::Add<Output = Self> + std::ops::Mul<f64, Output = Self> + Send + Sync
@@ -62,12 +71,9 @@ macro_rules! loop_state {
                 }
                 z
             }
-            #[inline]
+            #[inline(always)]
             fn within(&self, bound: f64) -> bool {
-                // Capped at the largest float, so that an infinite bound admits no infinity
-                // (and NaN fails every comparison): one comparison per entry.
-                let bound = bound.min(f64::MAX);
-                self.iter().all(|x| x.abs() <= bound)
+                $crate::control::within(self.as_slice(), bound)
             }
             #[inline]
             fn as_slice(&self) -> &[f64] {

@@ -5,7 +5,7 @@
 
 use nalgebra::{Vector3, Vector4};
 
-use crate::control::{ControlEval, Controller, LoopState};
+use crate::control::{within, ControlEval, Controller, LoopState};
 use crate::disturbance::Disturbance;
 use crate::error::{Error, Result};
 use crate::model::Consts;
@@ -474,14 +474,6 @@ fn stage<const N: usize>(z: &[f64; N], d: &[f64; N], a: f64) -> [f64; N] {
 #[inline(always)]
 fn combine<const N: usize>(z: &[f64; N], k: [&[f64; N]; 4], h6: f64) -> [f64; N] {
     std::array::from_fn(|i| z[i] + (k[0][i] + (k[1][i] + k[2][i]) * 2.0 + k[3][i]) * h6)
-}
-
-/// Every entry of magnitude at most `bound` (NaN and infinities fail whatever the bound), one
-/// comparison per entry and no early exit.
-#[inline(always)]
-fn within<const N: usize>(z: &[f64; N], bound: f64) -> bool {
-    let bound = bound.min(f64::MAX);
-    z.iter().fold(true, |ok, v| ok & (v.abs() <= bound))
 }
 
 /// Integrate the sampled-data loop from `x0`, feeding every grid point to `obs`.

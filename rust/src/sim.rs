@@ -144,7 +144,8 @@ pub fn point_ok(q: &[f64; 4], u: &[f64; 3], q_ref: &[f64; 4]) -> bool {
     let u2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
     // `x <= MAX` fails for infinities and NaN alike. The sums cover every entry of u and e.
     const MAX: f64 = f64::MAX;
-    e2 <= MAX && u2 <= MAX && (q[3] - q[2]).abs() <= MAX && q_ref[2].abs() <= MAX
+    // `&` rather than `&&`: four comparisons and no branch between them.
+    (e2 <= MAX) & (u2 <= MAX) & ((q[3] - q[2]).abs() <= MAX) & (q_ref[2].abs() <= MAX)
 }
 
 /// Closed-loop derivative and the control evaluation at `(t, z)`.
@@ -537,7 +538,9 @@ impl Recorder {
 }
 
 impl<S: LoopState> Observer<S> for Recorder {
-    #[inline]
+    // Always inlined: called once per step, where a call left out of line cost the loop a few
+    // per cent.
+    #[inline(always)]
     fn observe(&mut self, _k: u64, _t: f64, z: &S, ev: &ControlEval) {
         if self.countdown != 0 {
             self.countdown -= 1;
