@@ -900,7 +900,8 @@ struct SampleRecorder<'a> {
 }
 
 impl<S: LoopState> Observer<S> for SampleRecorder<'_> {
-    #[inline]
+    // Always inlined, as `Recorder::observe`: called once per step.
+    #[inline(always)]
     fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval) {
         Observer::<S>::observe(&mut self.acc, k, t, z, ev);
         if k % self.every != 0 {

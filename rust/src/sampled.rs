@@ -383,7 +383,7 @@ impl IoRecorder {
     }
 
     /// Give the rows recorded since the last change the command in force there.
-    #[inline]
+    #[inline(always)]
     fn fill(&mut self) {
         let (u, q, qd) = self.io;
         for _ in self.u_cmd.len() / 3..self.rec.len() {
@@ -406,14 +406,15 @@ impl IoRecorder {
 }
 
 impl<S: LoopState> Observer<S> for IoRecorder {
-    #[inline]
+    // Always inlined, as `Recorder::observe`: called once per step.
+    #[inline(always)]
     fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval) {
         self.rec.observe(k, t, z, ev);
     }
 }
 
 impl<S: LoopState> SampledObserver<S> for IoRecorder {
-    #[inline]
+    #[inline(always)]
     fn observe_io(
         &mut self,
         u_cmd: &[f64; 3],

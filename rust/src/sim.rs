@@ -561,7 +561,8 @@ impl<S: LoopState> Observer<S> for Recorder {
 }
 
 impl<S: LoopState> Observer<S> for MetricsAcc {
-    #[inline]
+    // Always inlined, as `Recorder::observe`: called once per step.
+    #[inline(always)]
     fn observe(&mut self, _k: u64, _t: f64, z: &S, ev: &ControlEval) {
         let q: Vector4<f64> = z.q();
         let r = &ev.q_ref;
