@@ -863,6 +863,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn within_checks_every_entry_and_fails_for_nan_and_infinities() {
+        let z = [0.5, -2.0, 1.0, 0.0];
+        assert!(within(&z, 2.0));
+        assert!(!within(&z, 1.999));
+        // Any one entry out of bounds fails, wherever it is (no entry is skipped).
+        for i in 0..z.len() {
+            let mut w = z;
+            w[i] = 3.0;
+            assert!(!within(&w, 2.0), "entry {i}");
+            w[i] = f64::NAN;
+            assert!(!within(&w, f64::INFINITY), "NaN at {i}");
+            w[i] = f64::NEG_INFINITY;
+            assert!(!within(&w, f64::INFINITY), "infinity at {i}");
+        }
+        assert!(within(&[f64::MAX, -f64::MAX], f64::INFINITY));
+        assert!(within(&[], 0.0));
+        let s = SVector::<f64, 12>::from_element(1.5);
+        assert!(s.within(1.5) && !s.within(1.0));
+    }
+
+    #[test]
     fn routh_hurwitz_agrees_with_known_polynomials() {
         // (s+2)^4 = s^4 + 8 s^3 + 24 s^2 + 32 s + 16
         assert!(is_hurwitz(&[16.0, 32.0, 24.0, 8.0]));
