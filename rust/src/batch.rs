@@ -472,7 +472,8 @@ impl<C: Controller, L: Pack<N>, const N: usize> LaneGroup<C, L, N> {
         // In place: the state is not copied.
         lanes_rk4_update(&mut self.z, [&ks[0], &ks[1], &ks[2], &ks[3]], h);
         let z = &mut self.z;
-        // Capped at the largest float: an infinite bound admits no infinity (see `within`).
+        // Capped at the largest float: an infinite bound admits no infinity (see
+        // `control::within`, the same check for one state).
         let bound = opts.state_bound.min(f64::MAX);
         // Coordinate-major, so that the comparisons run on all lanes at once.
         let mut within = [true; N];
