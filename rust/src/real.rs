@@ -101,11 +101,28 @@ fn in_direct_range(x: f64) -> bool {
     x.abs() <= SINCOS_DIRECT
 }
 
-/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8 (one lane of
-/// [`sin_cos_direct_lanes`]).
+/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8: [`sin_cos_direct_lanes`]'s
+/// operations on one lane, except that the quadrant count j of the two quadrants nearest zero
+/// (|x| 2/pi <= 0.5 and < 1.5, where j rounds to 0 and 1) is taken from a branch rather than
+/// from the rounding. j * pi/2 is then exactly 0 or exactly the three parts of pi/2, so z and
+/// the quadrant are bitwise the rounding's, and the CPU, predicting the branch, starts the
+/// polynomials on |x| without waiting for the rounding: along a trajectory the angle stays in
+/// a quadrant for many steps, and the reduction is on each RK4 stage's dependency chain.
 #[inline(always)]
 fn sin_cos_direct(x: f64) -> (f64, f64) {
-    sin_cos_direct_lanes::<f64, 1>(x)
+    let ax = x.abs();
+    // As [`reduce_lanes`]'s: ax 2/pi + ROUNDER rounds to ROUNDER (j = 0) when the product is
+    // at most 0.5 (a tie goes to even: ROUNDER), and to ROUNDER + 1 (j = 1) when it is above
+    // 0.5 and below 1.5.
+    let p = ax * TWO_OVER_PI;
+    let (z, quad) = if p <= 0.5 {
+        (ax, [0])
+    } else if p < 1.5 {
+        (((ax - PIO2_1) - PIO2_2) - PIO2_3, [1])
+    } else {
+        reduce_lanes::<f64, 1>(ax)
+    };
+    finish_lanes::<f64, 1>(x, z, quad)
 }
 
 /// Horner's rule on every lane of `x`: `c[0] x^5 + c[1] x^4 + ... + c[5]`.
@@ -122,15 +139,31 @@ fn horner<L: Real>(c: &[f64; 6], x: L) -> L {
 /// as lane-wise operations: the same IEEE operations in the same order for one lane or many.
 #[inline(always)]
 fn sin_cos_direct_lanes<L: Pack<N> + Default, const N: usize>(x: L) -> (L, L) {
-    let sp = L::splat;
     let xl = x.lanes();
     let ax = L::from_fn(|i| xl[i].abs());
-    // Nearest quadrant count j = round(|x| 2/pi); z = |x| - j pi/2 lies in [-pi/4, pi/4].
+    let (z, quad) = reduce_lanes::<L, N>(ax);
+    finish_lanes::<L, N>(x, z, quad)
+}
+
+/// Cody-Waite reduction of every lane of `ax = |x|`: z = |x| - j pi/2 in [-pi/4, pi/4] with
+/// j = round(|x| 2/pi), and j's two low bits (the quadrant).
+#[inline(always)]
+fn reduce_lanes<L: Pack<N> + Default, const N: usize>(ax: L) -> (L, [u64; N]) {
+    let sp = L::splat;
     let t = ax * sp(TWO_OVER_PI) + sp(ROUNDER);
     let j = t - sp(ROUNDER);
     let tl = t.lanes();
     let quad: [u64; N] = array_of(|i| tl[i].to_bits() & 3);
     let z = ((ax - j * sp(PIO2_1)) - j * sp(PIO2_2)) - j * sp(PIO2_3);
+    (z, quad)
+}
+
+/// (sin x, cos x) on every lane from the reduced argument `z` and the quadrant
+/// ([`reduce_lanes`]).
+#[inline(always)]
+fn finish_lanes<L: Pack<N> + Default, const N: usize>(x: L, z: L, quad: [u64; N]) -> (L, L) {
+    let sp = L::splat;
+    let xl = x.lanes();
     let zz = z * z;
     let ps = z + z * zz * horner(&SIN_C, zz);
     let pc = sp(1.0) - sp(0.5) * zz + zz * zz * horner(&COS_C, zz);
@@ -350,6 +383,38 @@ mod tests {
                 for (got, want) in [(s8.0[i], se), (c8.0[i], ce), (s4, se), (c4, ce)] {
                     assert_eq!(got.to_bits(), want.to_bits(), "x = {x}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_quadrants_taken_from_a_branch_are_the_roundings_bitwise() {
+        // Every argument within 300 ulps of the quadrant edges (|x| 2/pi = 0.5, 1.5) and of
+        // 0, pi/2, pi, both signs, and a sweep over the first two quadrants: the scalar path,
+        // whose quadrants 0 and 1 come from a branch, against the rounding's (one lane).
+        let step = |x: f64, k: i64| f64::from_bits((x.to_bits() as i64 + k) as u64);
+        let mut xs = vec![0.0, f64::MIN_POSITIVE, 5e-324, 1e-300];
+        for edge in [0.25, 0.5, 0.75, 1.0, 1.5] {
+            let e = edge * std::f64::consts::PI;
+            xs.extend((-300..=300).map(|k| step(e, k)));
+        }
+        // The largest x whose product with 2/pi is at most 0.5 and the smallest above it:
+        // the branch's edge itself.
+        let mut x = std::f64::consts::FRAC_PI_4;
+        while x * TWO_OVER_PI <= 0.5 {
+            x = step(x, 1);
+        }
+        while x * TWO_OVER_PI > 0.5 {
+            x = step(x, -1);
+        }
+        xs.extend([x, step(x, 1)]);
+        xs.extend((0..20_000).map(|k| 2.5 * k as f64 / 20_000.0));
+        for x in xs {
+            for x in [x, -x] {
+                let (s, c) = sin_cos(x);
+                let (sl, cl) = sin_cos_direct_lanes::<f64, 1>(x);
+                assert_eq!(s.to_bits(), sl.to_bits(), "sin, x = {x:e}");
+                assert_eq!(c.to_bits(), cl.to_bits(), "cos, x = {x:e}");
             }
         }
     }
