@@ -5,7 +5,8 @@ use nalgebra::{SVector, Vector3, Vector4};
 
 use crate::error::{Error, Result};
 use crate::flatness::{
-    desired_q, desired_q_th, extension_inverse_g, flat_from_state_g, theta_d_g, ThetaConsts,
+    desired_q, desired_q_th, extension_inverse_g, flat_from_state_g, theta_d0_g, theta_d_g,
+    ThetaConsts,
 };
 use crate::model::Consts;
 use crate::params::Params;
@@ -197,6 +198,17 @@ pub trait Controller: Sync {
     }
     /// The desired q in a reference.
     fn q_ref(r: &Self::Ref) -> Vector4<f64>;
+    /// The desired q ([`Controller::q_ref`] of [`Controller::reference`]) at every time of
+    /// `ts` into `out` (as long as `ts`), bitwise the same: for a loop that wants the desired q
+    /// at times where the law does not run (the sampled-data loop's grid points between its
+    /// sampling instants), a law may evaluate only what q takes. The default: the whole
+    /// reference, one time at a time.
+    #[inline(always)]
+    fn q_ref_block(&self, ts: &[f64], out: &mut [Vector4<f64>]) {
+        for (q, &t) in out.iter_mut().zip(ts) {
+            *q = Self::q_ref(&self.reference(t));
+        }
+    }
     /// The law with the packed gains `g` (see [`GAIN_LEN`]) at closed-loop state
     /// `z = [q, qd, ext]` (ext zero without an extension) given the reference and
     /// `(s, c)` = (sin, cos) of theta2: `(u, ext_dot)`.
@@ -373,6 +385,45 @@ fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
     }
 }
 
+/// The desired q (4.2) at every time of `ts` into `out` for a law whose `q_ref` is
+/// `desired_q_th(f, th)[0]` ([`desired_q`]'s): four times at once where they are in motion in
+/// one segment, from the plan's orders 0..=2 ([`Trajectory::eval_f4_low`]) and theta_d alone
+/// ([`theta_d0_g`]), the same operations per time as the whole reference's, so bitwise its q;
+/// `one` (the whole reference's q) at the other times.
+#[inline(always)]
+fn desired_q_block(
+    traj: &Trajectory,
+    params: &Params,
+    ts: &[f64],
+    out: &mut [Vector4<f64>],
+    one: impl Fn(f64) -> Vector4<f64>,
+) {
+    let k = ThetaConsts::new(params).splat::<F4>();
+    let n = ts.len().min(out.len());
+    let mut i = 0;
+    while i + LANES <= n {
+        let tt = [ts[i], ts[i + 1], ts[i + 2], ts[i + 3]];
+        match traj.eval_f4_low(&tt) {
+            Some(f) => {
+                let (s, c) = f[0][2].sin_cos();
+                let th = theta_d0_g(&k, &f, s, c);
+                for (j, q) in out[i..i + LANES].iter_mut().enumerate() {
+                    *q = Vector4::new(f[0][0].0[j], f[0][1].0[j], th.0[j], f[0][2].0[j]);
+                }
+            }
+            None => {
+                for (q, &t) in out[i..i + LANES].iter_mut().zip(&tt) {
+                    *q = one(t);
+                }
+            }
+        }
+        i += LANES;
+    }
+    for (q, &t) in out[i..n].iter_mut().zip(&ts[i..n]) {
+        *q = one(t);
+    }
+}
+
 /// The [`Controller`] methods of a wrapper around the controller `self.$inner` of type `$c`,
 /// forwarded: every method but [`Controller::gains`] and the trait's provided compositions
 /// (`law`, `eval_ref`, `eval`), which the wrapper states or inherits, and the associated types
@@ -416,6 +467,10 @@ macro_rules! forward_controller {
         #[inline(always)]
         fn q_ref(r: &Self::Ref) -> ::nalgebra::Vector4<f64> {
             <$c as $crate::Controller>::q_ref(r)
+        }
+        #[inline(always)]
+        fn q_ref_block(&self, ts: &[f64], out: &mut [::nalgebra::Vector4<f64>]) {
+            self.$inner.q_ref_block(ts, out)
         }
         #[inline(always)]
         fn law_with<T: $crate::real::Real>(
@@ -634,6 +689,12 @@ impl Controller for Passivity {
         r[0]
     }
 
+    #[inline(always)]
+    fn q_ref_block(&self, ts: &[f64], out: &mut [Vector4<f64>]) {
+        let one = |t: f64| self.reference(t)[0];
+        desired_q_block(&self.traj, &self.params, ts, out, one);
+    }
+
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.gains
     }
@@ -815,6 +876,12 @@ impl Controller for Flatness {
         r.q_ref
     }
 
+    #[inline(always)]
+    fn q_ref_block(&self, ts: &[f64], out: &mut [Vector4<f64>]) {
+        let one = |t: f64| self.reference(t).q_ref;
+        desired_q_block(&self.traj, &self.params, ts, out, one);
+    }
+
     fn gains(&self) -> [f64; GAIN_LEN] {
         self.gains
     }
@@ -983,6 +1050,36 @@ mod tests {
         pbc.reference_block(&[0.0, 31.0], &mut a);
         assert_eq!(bits_pbc(&a[0]), bits_pbc(&pbc.held[0]));
         assert_eq!(bits_pbc(&a[1]), bits_pbc(&pbc.held[1]));
+    }
+
+    #[test]
+    fn block_desired_q_equals_the_whole_references_q_bitwise() {
+        // Both laws, every start and length over rest, both legs and the segment boundary:
+        // four times at once in one segment in motion, one by one elsewhere.
+        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
+        let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
+        let flat = Flatness::new(p, two_leg_plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]);
+        let flat = flat.unwrap();
+        let ts = block_times();
+        let bits = |q: &Vector4<f64>| q.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let mut moving = 0;
+        for start in 0..5 {
+            for len in [1, 3, 4, 5, 8, 13, ts.len() - start] {
+                let ts = &ts[start..(start + len).min(ts.len())];
+                let mut a = vec![Vector4::repeat(f64::NAN); ts.len()];
+                pbc.q_ref_block(ts, &mut a);
+                let mut b = vec![Vector4::repeat(f64::NAN); ts.len()];
+                flat.q_ref_block(ts, &mut b);
+                for (i, &t) in ts.iter().enumerate() {
+                    let want = Passivity::q_ref(&pbc.reference(t));
+                    assert_eq!(bits(&a[i]), bits(&want), "pbc t={t}");
+                    let want = Flatness::q_ref(&flat.reference(t));
+                    assert_eq!(bits(&b[i]), bits(&want), "flat t={t}");
+                    moving += usize::from((10.0..30.0).contains(&t));
+                }
+            }
+        }
+        assert!(moving > 1000, "{moving} times in motion");
     }
 
     /// `c`'s references in pieces at every four consecutive times of [`block_times`] (from

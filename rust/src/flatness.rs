@@ -68,12 +68,26 @@ pub fn theta_d_g<T: Real>(k: &ThetaConsts<T>, f: &[[T; 3]; 5], s: T, c: T) -> [T
     let [x4, y4, w4] = [f[4][0], f[4][1], f[4][2]];
     let w = f[1][2];
     // g and its first two derivatives.
-    let g = ml2 * w2 - ml * s * x2 + ml * c * y2;
+    let g = arm_torque(k, x2, y2, w2, s, c);
     let gd = ml2 * w3 - ml * (c * w * x2 + s * x3) + ml * (-s * w * y2 + c * y3);
     let gdd = ml2 * w4
         + ml * (s * w * w * x2 - c * w2 * x2 - two * c * w * x3 - s * x4)
         + ml * (-c * w * w * y2 - s * w2 * y2 - two * s * w * y3 + c * y4);
     [f[0][2] + g * inv_k, f[1][2] + gd * inv_k, w2 + gdd * inv_k]
+}
+
+/// g (the arm's inertial torque, see the module) from the flat outputs' second derivatives
+/// `x2, y2, w2` and `(s, c)` of theta2.
+#[inline(always)]
+fn arm_torque<T: Real>(k: &ThetaConsts<T>, x2: T, y2: T, w2: T, s: T, c: T) -> T {
+    k.ml2 * w2 - k.ml * s * x2 + k.ml * c * y2
+}
+
+/// theta_d (4.2) alone from the flat derivatives 0..=2 `f` and `(s, c)` of theta2: the first
+/// entry of [`theta_d_g`], bitwise (the same operations), without its two derivatives.
+#[inline(always)]
+pub fn theta_d0_g<T: Real>(k: &ThetaConsts<T>, f: &[[T; 3]; 3], s: T, c: T) -> T {
+    f[0][2] + arm_torque(k, f[2][0], f[2][1], f[2][2], s, c) * k.inv_k
 }
 
 /// Desired generalized coordinates (q_d, qd_d, qdd_d) from the flat plan (4.2).

@@ -284,35 +284,72 @@ impl<T: Copy> DelayLine<T> {
     }
 }
 
-/// The references of a sampled loop's grid points, evaluated a block of [`REF_BLOCK`] at a
-/// time ([`Controller::reference_block`], bitwise one by one).
+/// The references of a sampled loop's grid points, in order from grid point 0: at each its
+/// desired q ([`GridRefs::q_ref`]) and, at a sampling instant, the law's whole reference
+/// ([`GridRefs::law_ref`]). Where every grid point is a sampling instant (one step per period)
+/// the whole references of a block of [`REF_BLOCK`] points are evaluated at its first point
+/// ([`Controller::reference_block`]; with `per_point`, each at its point instead), and the
+/// desired q read from them; otherwise only the desired q of a block of points
+/// ([`Controller::q_ref_block`]: the law's whole reference at points where the law does not
+/// run was all but wasted), and the whole reference at each sampling instant. Bitwise the same
+/// references either way.
 struct GridRefs<R> {
+    /// Every grid point a sampling instant.
+    every_point: bool,
+    /// With `every_point`, the whole reference at each point rather than in blocks.
+    per_point: bool,
     /// The block's grid times [s].
     ts: [f64; REF_BLOCK],
     refs: [R; REF_BLOCK],
+    q: [Vector4<f64>; REF_BLOCK],
 }
 
 impl<R: Copy> GridRefs<R> {
-    fn new<C: Controller<Ref = R>>(ctrl: &C) -> Self {
+    /// For a loop of `steps_per_period` steps per control period; `per_point` as the field.
+    fn new<C: Controller<Ref = R>>(ctrl: &C, steps_per_period: u64, per_point: bool) -> Self {
         GridRefs {
+            every_point: steps_per_period == 1,
+            per_point,
             ts: [0.0; REF_BLOCK],
             refs: [ctrl.reference(0.0); REF_BLOCK],
+            q: [Vector4::zeros(); REF_BLOCK],
         }
     }
 
-    /// The reference at grid point `k` (time `k dt`), the points asked for in order from 0:
-    /// at the first point of each block the block's references are evaluated.
+    /// The desired q at grid point `k` (time `k dt`), the points asked for in order from 0: at
+    /// the first point of each block the block's references are evaluated.
     #[inline(always)]
-    fn at<C: Controller<Ref = R>>(&mut self, ctrl: &C, k: u64, opts: &Options) -> R {
+    fn q_ref<C: Controller<Ref = R>>(&mut self, ctrl: &C, k: u64, opts: &Options) -> Vector4<f64> {
         let j = (k % REF_BLOCK as u64) as usize;
-        if j == 0 {
+        if self.every_point && self.per_point {
+            self.refs[j] = ctrl.reference(k as f64 * opts.dt);
+        } else if j == 0 {
             let m = (opts.n_steps + 1 - k).min(REF_BLOCK as u64) as usize;
             for (i, t) in self.ts[..m].iter_mut().enumerate() {
                 *t = (k + i as u64) as f64 * opts.dt;
             }
-            ctrl.reference_block(&self.ts[..m], &mut self.refs[..m]);
+            if self.every_point {
+                ctrl.reference_block(&self.ts[..m], &mut self.refs[..m]);
+            } else {
+                ctrl.q_ref_block(&self.ts[..m], &mut self.q[..m]);
+            }
         }
-        self.refs[j]
+        if self.every_point {
+            C::q_ref(&self.refs[j])
+        } else {
+            self.q[j]
+        }
+    }
+
+    /// The law's whole reference at grid point `k`, a sampling instant, once
+    /// [`GridRefs::q_ref`] has been asked for `k`.
+    #[inline(always)]
+    fn law_ref<C: Controller<Ref = R>>(&self, ctrl: &C, k: u64, opts: &Options) -> R {
+        if self.every_point {
+            self.refs[(k % REF_BLOCK as u64) as usize]
+        } else {
+            ctrl.reference(k as f64 * opts.dt)
+        }
     }
 }
 
@@ -600,20 +637,17 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
         &in_force.ext.into(),
     );
 
-    let mut grid_refs = GridRefs::new(ctrl);
+    // Where every grid point is a sampling instant, the law's references a block at a time
+    // with `Controller::REF_AHEAD_FOUR`, otherwise each at its grid point.
+    let mut grid_refs = GridRefs::new(ctrl, n_per, !C::REF_AHEAD_FOUR);
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Ok(Outcome::Cancelled { step: k });
         }
         let t = k as f64 * h;
-        // One reference per grid point serves the law (at a sampling instant) and q_ref: with
-        // `Controller::REF_AHEAD_FOUR` a block at a time, otherwise each at its grid point.
-        let r = if C::REF_AHEAD_FOUR {
-            grid_refs.at(ctrl, k, opts)
-        } else {
-            ctrl.reference(t)
-        };
+        let q_ref = grid_refs.q_ref(ctrl, k, opts);
         if phase == 0 {
+            let r = grid_refs.law_ref(ctrl, k, opts);
             let mut m = x;
             if noisy {
                 if noise.needs_all(&m) {
@@ -671,7 +705,7 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
         let ev = ControlEval {
             u: Vector3::from(applied),
             ext_dot: Vector4::zeros(),
-            q_ref: C::q_ref(&r),
+            q_ref,
         };
         // The continuous loop's rule for a kept point, plus a finite command in force.
         let q = [x[0], x[1], x[2], x[3]];

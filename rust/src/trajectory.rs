@@ -242,6 +242,19 @@ impl Trajectory {
         Some(w.flat())
     }
 
+    /// The orders 0..=2 alone of [`Trajectory::eval_f4`] (what the desired q takes):
+    /// `out[order][output]`, bitwise `eval_f4`'s, from Horner's rule on their 9 chains (each
+    /// chain runs on its own, so leaving the other 6 out changes no bit). `None` where
+    /// `eval_f4` is.
+    #[inline(always)]
+    pub fn eval_f4_low(&self, tt: &[f64; 4]) -> Option<[[F4; 3]; 3]> {
+        let w = self.eval_f4_start(tt)?;
+        let n = self.ncoef;
+        let mut acc = [F4::splat(0.0); 9];
+        horner_lanes(&mut acc, &self.table[w.seg * n..(w.seg + 1) * n], 0, w.g);
+        Some(array_of(|d| [acc[d * 3], acc[d * 3 + 1], acc[d * 3 + 2]]))
+    }
+
     /// [`Trajectory::eval_f4`] in pieces, so that a caller may put other work between them
     /// (the one-trajectory loop its RK4 stages): the start (`None` where `eval_f4` is), then
     /// [`Trajectory::eval_f4_piece`] for the pieces `0..F4_PIECES` in order, then

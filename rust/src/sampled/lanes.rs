@@ -210,17 +210,18 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             .collect::<Vec<_>>()
     };
 
-    let mut grid_refs = GridRefs::new(ctrl);
+    let mut grid_refs = GridRefs::new(ctrl, n_per, false);
     for k in 0..=opts.n_steps {
         if opts.cancelled_at(k) {
             return Some(finish(&acc, &[Outcome::Cancelled { step: k }; N]));
         }
         let t = k as f64 * h;
         // The references of a block of grid times evaluated together at its first point.
-        let r = grid_refs.at(ctrl, k, opts);
+        let q_ref = grid_refs.q_ref(ctrl, k, opts);
         let mut park = [false; N];
         if k % n_per == 0 {
             let j = k / n_per;
+            let r = grid_refs.law_ref(ctrl, k, opts);
             // The measurement, on all lanes at once: each lane's operations are the scalar
             // loop's, a lane-wise select keeping what a lane's settings leave untouched.
             let mut qm: [L; 4] = [z[0], z[1], z[2], z[3]];
@@ -275,7 +276,6 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
                 }
             }
         }
-        let q_ref = C::q_ref(&r);
         // What the metrics take of the point, on all lanes at once.
         let point = LanePoint::at(&[z[0], z[1], z[2], z[3]], &q_ref, applied(&held, &z));
         // Lane by lane only when some lane's point or command is not to be kept.
