@@ -45,9 +45,14 @@ def fp_lanes(kind: str, width: int) -> float:
 
 
 #: Sampled-data loop, per RK4 step: four plant stages (sincos 38 + plant 24), RK4 on the 8
-#: plant states (96) and the 3 lag states (36), the reference at one time (336 in motion, half
-#: the paper's 40 s: 168).
-FP_SAMPLED_STEP = 4 * 62 + 96 + 36 + 168
+#: plant states (96) and the 3 lag states (36).
+FP_SAMPLED_STEP = 4 * 62 + 96 + 36
+#: The law's whole reference at one time (336 in motion, half the paper's 40 s: 168): at every
+#: grid point with one step per period, else at each sampling instant.
+FP_SAMPLED_REF = 168.0
+#: The desired q alone at one time, at every grid point with more than one step per period: the
+#: plan's orders 0..2 (9 Horner chains, 168), sincos 38, theta_d 9 (215 in motion: 108).
+FP_SAMPLED_Q_REF = 108.0
 #: Per control period: the law (sincos 38 + (3.2) 54, flatness 150 more), quantisation (12)
 #: and the noise's Box-Muller (per pair: log about 25, sqrt, sincos about 45, 5 products).
 FP_SAMPLED_LAW = {"pbc": 92.0, "flatness": 242.0}
@@ -71,7 +76,11 @@ def fp_sampled(kind: str, steps_per_period: int, width: int = 1) -> float:
     The lanes kernel (``width`` > 1) runs the state work and the law ``width`` trajectories to
     a vector operation and shares the reference; each lane draws its own noise with scalar code.
     """
-    vector = FP_SAMPLED_STEP + (FP_SAMPLED_LAW[kind] + FP_QUANTISE) / steps_per_period
+    if steps_per_period == 1:
+        refs = FP_SAMPLED_REF
+    else:
+        refs = FP_SAMPLED_Q_REF + FP_SAMPLED_REF / steps_per_period
+    vector = FP_SAMPLED_STEP + refs + (FP_SAMPLED_LAW[kind] + FP_QUANTISE) / steps_per_period
     noise = 4 * FP_NOISE_PAIR / steps_per_period
     return vector / width + noise
 
