@@ -9,7 +9,7 @@
 
 use std::sync::{Mutex, PoisonError};
 
-use crate::control::{ControlEval, Controller, LoopState, GAIN_LEN};
+use crate::control::{lanes_within, ControlEval, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::{Disturbance, PER_INPUT};
 use crate::error::{try_filled, try_vec, Error, Result};
 use crate::integrate::{lanes_axpy, lanes_rk4_update};
@@ -472,16 +472,7 @@ impl<C: Controller, L: Pack<N>, const N: usize> LaneGroup<C, L, N> {
         // In place: the state is not copied.
         lanes_rk4_update(&mut self.z, [&ks[0], &ks[1], &ks[2], &ks[3]], h);
         let z = &mut self.z;
-        // Capped at the largest float: an infinite bound admits no infinity (see
-        // `control::within`, the same check for one state).
-        let bound = opts.state_bound.min(f64::MAX);
-        // Coordinate-major, so that the comparisons run on all lanes at once.
-        let mut within = [true; N];
-        for v in &z[..<C::State as LoopState>::DIM] {
-            for (w, x) in within.iter_mut().zip(v.lanes()) {
-                *w &= x.abs() <= bound;
-            }
-        }
+        let within = lanes_within(&z[..<C::State as LoopState>::DIM], opts.state_bound);
         for i in 0..N {
             let bad = !within[i];
             if self.alive[i] && bad {

@@ -10,7 +10,7 @@ use crate::flatness::{
 };
 use crate::model::Consts;
 use crate::params::Params;
-use crate::real::{array_of, sin_cos, Real, F4, LANES};
+use crate::real::{array_of, sin_cos, Pack, Real, F4, LANES};
 use crate::trajectory::{Flat, Lanes4, Trajectory};
 
 /// Every entry of `z` of magnitude at most `bound`. The bound is capped at the largest float,
@@ -20,6 +20,21 @@ use crate::trajectory::{Flat, Lanes4, Trajectory};
 pub fn within(z: &[f64], bound: f64) -> bool {
     let bound = bound.min(f64::MAX);
     z.iter().fold(true, |ok, v| ok & (v.abs() <= bound))
+}
+
+/// [`within`] for `N` states in SIMD lanes, coordinate-major (`z[c]` holds coordinate `c` of
+/// every lane): lane `i`'s flag is `within` of lane `i`'s entries, the comparisons running on
+/// all lanes at once.
+#[inline(always)]
+pub fn lanes_within<L: Pack<N>, const N: usize>(z: &[L], bound: f64) -> [bool; N] {
+    let bound = bound.min(f64::MAX);
+    let mut ok = [true; N];
+    for v in z {
+        for (w, x) in ok.iter_mut().zip(v.lanes()) {
+            *w &= x.abs() <= bound;
+        }
+    }
+    ok
 }
 
 /// Closed-loop state of a controller: the plant state (q, qd) plus any controller states.
@@ -948,6 +963,44 @@ mod tests {
         assert!(within(&[], 0.0));
         let s = SVector::<f64, 12>::from_element(1.5);
         assert!(s.within(1.5) && !s.within(1.0));
+    }
+
+    #[test]
+    fn lanes_within_is_within_lane_by_lane() {
+        // Four states of three coordinates in lanes; each lane's flag is `within` of its own
+        // entries, whichever coordinate or lane is out of bounds, NaN or infinite.
+        let states = [
+            [0.5, -2.0, 1.0],
+            [0.0, 1.5, -1.5],
+            [2.0, 2.0, -2.0],
+            [1.0, 0.0, 0.25],
+        ];
+        let lanes = |st: &[[f64; 3]; 4]| -> [F4; 3] { array_of(|c| F4(array_of(|i| st[i][c]))) };
+        let check = |st: &[[f64; 3]; 4], bound: f64| {
+            let got = lanes_within(&lanes(st), bound);
+            for (i, s) in st.iter().enumerate() {
+                assert_eq!(
+                    got[i],
+                    within(s, bound),
+                    "lane {i} of {st:?}, bound {bound}"
+                );
+            }
+            got
+        };
+        assert_eq!(check(&states, 2.0), [true; 4]);
+        assert_eq!(check(&states, 1.75), [false, true, false, true]);
+        for i in 0..4 {
+            for c in 0..3 {
+                for bad in [3.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let mut st = states;
+                    st[i][c] = bad;
+                    let bound = if bad == 3.0 { 2.0 } else { f64::INFINITY };
+                    let got = check(&st, bound);
+                    assert!(!got[i], "lane {i} coordinate {c} = {bad}");
+                }
+            }
+        }
+        assert_eq!(lanes_within::<F4, 4>(&[], 0.0), [true; 4]);
     }
 
     #[test]

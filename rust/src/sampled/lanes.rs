@@ -9,7 +9,7 @@
 
 use super::{DelayLine, GridRefs, Sampling};
 use crate::batch::{lane_gains, LanePoint};
-use crate::control::{Controller, LoopState, GAIN_LEN};
+use crate::control::{lanes_within, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
 use crate::integrate::lanes_axpy;
 use crate::metrics::LaneAcc;
@@ -322,16 +322,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             k_last = k_s;
         }
         z = array_of(|j| z[j] + (acc[j] + k_last[j]) * h6);
-        // Capped at the largest float, so that an infinite bound admits no infinity (and NaN
-        // fails every comparison): one comparison per entry. Coordinate-major, so that the
-        // comparisons run on all lanes at once.
-        let bound = opts.state_bound.min(f64::MAX);
-        let mut within = [true; N];
-        for v in &z {
-            for (w, x) in within.iter_mut().zip(v.lanes()) {
-                *w &= x.abs() <= bound;
-            }
-        }
+        let within = lanes_within(&z, opts.state_bound);
         if !within.iter().all(|w| *w) {
             let mut park = [false; N];
             for i in 0..n {
