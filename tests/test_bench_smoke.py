@@ -128,3 +128,43 @@ def test_sampled_batch_bench_runs_every_mode() -> None:
     for r in rows:
         ns = float(r.split("|")[3])
         assert ns > 0.0 and ns < 1e9, r
+
+
+def test_ab_builds_compares_a_build_with_itself() -> None:
+    """``benches/ab_builds.py`` loads two copies of the installed package side by side, runs
+    both, finds their results bitwise the same and reports a ratio; one build's two loops with
+    ``--modes``; a directory without a package is refused by name."""
+    import ppr_rs
+
+    build = str(Path(ppr_rs.__file__).resolve().parents[1])
+    script = str(ROOT / "benches" / "ab_builds.py")
+    args = [build, build, "--law", "flatness", "--rounds", "2", "--t-final", "0.2"]
+    for extra in ([], ["--rate", "100", "--unrecorded"]):
+        proc = subprocess.run(
+            [sys.executable, script, *args, *extra],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert "bitwise the same: True" in proc.stdout
+        assert "A/B per round: median" in proc.stdout
+    proc = subprocess.run(
+        [sys.executable, script, build, "--modes", "--rate", "100", *args[2:]],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "A continuous, B 100 Hz hw" in proc.stdout
+    proc = subprocess.run(
+        [sys.executable, script, str(ROOT / "docs"), build],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    assert "holds no ppr_rs package" in proc.stderr

@@ -1,0 +1,148 @@
+"""Two builds of the extension side by side in one process: ns per RK4 step and their ratio.
+
+Each build is a directory holding a ``ppr_rs`` package with its compiled ``_core`` (a copy of
+``python/ppr_rs`` with the ``.so`` of one build in it). Both are imported into one process under
+other names and their ``simulate`` calls alternate, round by round (the order of the two calls
+swapped every round), so that the machine's drifts of speed fall on both alike: the ratio of
+each round's two times is the measurement, its median and quartiles the report. The results of
+the two builds are compared bit for bit first.
+
+    cargo build --release --features python --lib
+    cp -r python/ppr_rs /tmp/b/ && cp target/release/lib_core.so /tmp/b/ppr_rs/_core.abi3.so
+    python benches/ab_builds.py /tmp/a /tmp/b --law pbc --rounds 30 [--rate 100]
+
+``--rate`` runs the sampled-data loop at that control rate with the suite's full hardware model;
+``--unrecorded`` keeps one point (``record_every`` = the step count). CPU time per call. With
+``--modes`` one build runs both loops instead: A the continuous loop, B the sampled-data loop at
+``--rate`` (``python benches/ab_builds.py /tmp/a --modes --rate 100``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from functools import partial
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+FIELDS = ("t", "q", "qdot", "u", "q_ref")
+
+
+def load(build: Path, name: str, into: Path) -> ModuleType:
+    """The ``ppr_rs`` package of ``build`` imported as ``name`` (copied into ``into``)."""
+    src = build / "ppr_rs"
+    if not (src / "__init__.py").is_file():
+        raise ValueError(f"build: {build} holds no ppr_rs package")
+    shutil.copytree(src, into / name)
+    return importlib.import_module(name)
+
+
+def controller(m: Any, law: str) -> Any:
+    """The suite's paper-scenario controller of ``law`` from the package ``m``."""
+    params = m.RobotParams()
+    traj = m.plan.rest_to_rest(profile="symmetric")
+    if law == "pbc":
+        return m.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
+    return m.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
+
+
+def options(m: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``simulate`` for ``args``, built from the package ``m``."""
+    kw: dict[str, Any] = {"t_final": args.t_final, "dt": args.dt}
+    if args.unrecorded:
+        kw["record_every"] = round(args.t_final / args.dt)
+    if args.rate is not None:
+        # The suite's "hw" case (benches/suite_modes.py).
+        kw |= {
+            "control_rate": args.rate,
+            "seed": 3,
+            "control_delay": 1,
+            "sensor": m.Sensor(
+                noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
+                noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
+                resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
+            ),
+            "actuator": m.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02),
+        }
+    return kw
+
+
+def run(m: Any, ctrl: Any, kw: dict[str, Any]) -> Any:
+    """One ``simulate`` call of the package ``m`` from the paper's initial state."""
+    return m.simulate(ctrl, m.PAPER_X0, **kw)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the comparison; print one line; 0 when both builds gave the same bits, else 1."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("a", type=Path, help="directory of build A (holds ppr_rs/)")
+    ap.add_argument("b", type=Path, nargs="?", help="directory of build B (holds ppr_rs/)")
+    ap.add_argument("--law", choices=("pbc", "flatness"), default="pbc")
+    ap.add_argument("--rounds", type=int, default=30, help="rounds of two calls (default 30)")
+    ap.add_argument("--rate", type=float, default=None, help="control rate [Hz] (sampled-data)")
+    ap.add_argument("--unrecorded", action="store_true", help="keep one recorded point")
+    ap.add_argument("--t-final", type=float, default=40.0, help="horizon [s] (default 40)")
+    ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
+    ap.add_argument(
+        "--modes", action="store_true", help="build a alone: continuous (A) vs --rate (B)"
+    )
+    args = ap.parse_args(argv)
+    if args.rounds < 2:
+        ap.error("--rounds must be >= 2")
+    if args.modes and (args.rate is None or args.b is not None):
+        ap.error("--modes takes one build and a --rate")
+    if not args.modes and args.b is None:
+        ap.error("two builds to compare (or one with --modes)")
+    with tempfile.TemporaryDirectory() as tmp:
+        sys.path.insert(0, tmp)
+        try:
+            mods = [load(args.a, "ppr_ab_a", Path(tmp))]
+            if not args.modes:
+                mods.append(load(args.b, "ppr_ab_b", Path(tmp)))
+        except ValueError as e:
+            ap.error(str(e))
+        finally:
+            sys.path.remove(tmp)
+        if args.modes:
+            m = mods[0]
+            ctrl = controller(m, args.law)
+            continuous = options(m, argparse.Namespace(**{**vars(args), "rate": None}))
+            calls = [partial(run, m, ctrl, continuous), partial(run, m, ctrl, options(m, args))]
+        else:
+            calls = [partial(run, m, controller(m, args.law), options(m, args)) for m in mods]
+        first = [f() for f in calls]
+        same = args.modes or all(
+            np.array_equal(getattr(first[0], f), getattr(first[1], f)) for f in FIELDS
+        )
+        steps = round(args.t_final / args.dt)
+        times: list[list[float]] = [[], []]
+        for r in range(args.rounds):
+            for i in (0, 1) if r % 2 == 0 else (1, 0):
+                c0 = time.process_time()
+                res = calls[i]()
+                times[i].append((time.process_time() - c0) / steps * 1e9)
+                del res
+    ratios = [x / y for x, y in zip(times[0], times[1], strict=True)]
+    q1, _, q3 = statistics.quantiles(ratios, n=4)
+    mode = "continuous" if args.rate is None else f"{args.rate:g} Hz hw"
+    if args.modes:
+        mode = f"A continuous, B {mode}"
+    print(
+        f"{args.law}, {mode}{', unrecorded' if args.unrecorded else ''}: "
+        f"A {statistics.median(times[0]):.1f} ns/step, B {statistics.median(times[1]):.1f}; "
+        f"A/B per round: median {statistics.median(ratios):.3f} (quartiles {q1:.3f}..{q3:.3f}), "
+        f"{args.rounds} rounds" + ("" if args.modes else f"; bitwise the same: {same}")
+    )
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
