@@ -137,34 +137,21 @@ def test_ab_builds_compares_a_build_with_itself() -> None:
     import ppr_rs
 
     build = str(Path(ppr_rs.__file__).resolve().parents[1])
-    script = str(ROOT / "benches" / "ab_builds.py")
-    args = [build, build, "--law", "flatness", "--rounds", "2", "--t-final", "0.2"]
+
+    def ab_builds(*argv: str) -> subprocess.CompletedProcess[str]:
+        script = str(ROOT / "benches" / "ab_builds.py")
+        cmd = [sys.executable, script, *argv]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+
+    short = ["--law", "flatness", "--rounds", "2", "--t-final", "0.2"]
     for extra in ([], ["--rate", "100", "--unrecorded"]):
-        proc = subprocess.run(
-            [sys.executable, script, *args, *extra],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            cwd=ROOT,
-        )
+        proc = ab_builds(build, build, *short, *extra)
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert "bitwise the same: True" in proc.stdout
         assert "A/B per round: median" in proc.stdout
-    proc = subprocess.run(
-        [sys.executable, script, build, "--modes", "--rate", "100", *args[2:]],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
+    proc = ab_builds(build, "--modes", "--rate", "100", *short)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "A continuous, B 100 Hz hw" in proc.stdout
-    proc = subprocess.run(
-        [sys.executable, script, str(ROOT / "docs"), build],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
+    proc = ab_builds(str(ROOT / "docs"), build)
     assert proc.returncode == 2
     assert "holds no ppr_rs package" in proc.stderr

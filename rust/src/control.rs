@@ -1071,32 +1071,43 @@ mod tests {
         crate::trajectory::rest_to_rest_tour(&pts, &[10.0, 18.0, 30.0]).unwrap()
     }
 
-    #[test]
-    fn block_references_equal_per_time_references_bitwise() {
+    /// The PBC and the flatness law on [`two_leg_plan`].
+    fn two_laws() -> (Passivity, Flatness) {
         let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
         let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
         let flat = Flatness::new(p, two_leg_plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]);
-        let flat = flat.unwrap();
+        (pbc, flat.unwrap())
+    }
+
+    /// `f` on windows of [`block_times`] from every start 0..5 and of several lengths (over
+    /// rest, both legs and the segment boundary); how many of their times are in motion.
+    fn over_windows(mut f: impl FnMut(&[f64])) -> usize {
         let ts = block_times();
         let mut moving = 0;
         for start in 0..5 {
             for len in [1, 3, 4, 5, 8, 13, ts.len() - start] {
-                let ts = &ts[start..(start + len).min(ts.len())];
-                let mut a = vec![pbc.held[0]; ts.len()];
-                pbc.reference_block(ts, &mut a);
-                let mut b = vec![flat.held[0]; ts.len()];
-                flat.reference_block(ts, &mut b);
-                for (i, &t) in ts.iter().enumerate() {
-                    assert_eq!(bits_pbc(&a[i]), bits_pbc(&pbc.reference(t)), "pbc t={t}");
-                    assert_eq!(
-                        bits_flat(&b[i]),
-                        bits_flat(&flat.reference(t)),
-                        "flat t={t}"
-                    );
-                    moving += usize::from((10.0..30.0).contains(&t));
-                }
+                let w = &ts[start..(start + len).min(ts.len())];
+                f(w);
+                moving += w.iter().filter(|t| (10.0..30.0).contains(*t)).count();
             }
         }
+        moving
+    }
+
+    #[test]
+    fn block_references_equal_per_time_references_bitwise() {
+        let (pbc, flat) = two_laws();
+        let moving = over_windows(|ts| {
+            let mut a = vec![pbc.held[0]; ts.len()];
+            pbc.reference_block(ts, &mut a);
+            let mut b = vec![flat.held[0]; ts.len()];
+            flat.reference_block(ts, &mut b);
+            for (i, &t) in ts.iter().enumerate() {
+                assert_eq!(bits_pbc(&a[i]), bits_pbc(&pbc.reference(t)), "pbc t={t}");
+                let want = bits_flat(&flat.reference(t));
+                assert_eq!(bits_flat(&b[i]), want, "flat t={t}");
+            }
+        });
         assert!(moving > 1000, "{moving} times in motion");
         // Held times give the held references themselves.
         let mut a = [pbc.held[1]; 2];
@@ -1107,31 +1118,21 @@ mod tests {
 
     #[test]
     fn block_desired_q_equals_the_whole_references_q_bitwise() {
-        // Both laws, every start and length over rest, both legs and the segment boundary:
-        // four times at once in one segment in motion, one by one elsewhere.
-        let p = Params::new(2.0, 0.8, 0.6, 0.35, 3.0).unwrap();
-        let pbc = Passivity::new(p, two_leg_plan(), [1.0; 4], [10.0, 10.0, 2.0]).unwrap();
-        let flat = Flatness::new(p, two_leg_plan(), [[16.0, 32.0, 24.0, 8.0]; 3], [0.0; 4]);
-        let flat = flat.unwrap();
-        let ts = block_times();
+        // Both laws: four times at once in one segment in motion, one by one elsewhere.
+        let (pbc, flat) = two_laws();
         let bits = |q: &Vector4<f64>| q.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        let mut moving = 0;
-        for start in 0..5 {
-            for len in [1, 3, 4, 5, 8, 13, ts.len() - start] {
-                let ts = &ts[start..(start + len).min(ts.len())];
-                let mut a = vec![Vector4::repeat(f64::NAN); ts.len()];
-                pbc.q_ref_block(ts, &mut a);
-                let mut b = vec![Vector4::repeat(f64::NAN); ts.len()];
-                flat.q_ref_block(ts, &mut b);
-                for (i, &t) in ts.iter().enumerate() {
-                    let want = Passivity::q_ref(&pbc.reference(t));
-                    assert_eq!(bits(&a[i]), bits(&want), "pbc t={t}");
-                    let want = Flatness::q_ref(&flat.reference(t));
-                    assert_eq!(bits(&b[i]), bits(&want), "flat t={t}");
-                    moving += usize::from((10.0..30.0).contains(&t));
-                }
+        let moving = over_windows(|ts| {
+            let mut a = vec![Vector4::repeat(f64::NAN); ts.len()];
+            pbc.q_ref_block(ts, &mut a);
+            let mut b = vec![Vector4::repeat(f64::NAN); ts.len()];
+            flat.q_ref_block(ts, &mut b);
+            for (i, &t) in ts.iter().enumerate() {
+                let want = Passivity::q_ref(&pbc.reference(t));
+                assert_eq!(bits(&a[i]), bits(&want), "pbc t={t}");
+                let want = Flatness::q_ref(&flat.reference(t));
+                assert_eq!(bits(&b[i]), bits(&want), "flat t={t}");
             }
-        }
+        });
         assert!(moving > 1000, "{moving} times in motion");
     }
 
