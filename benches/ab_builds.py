@@ -11,7 +11,9 @@ the two builds are compared bit for bit first.
     cp -r python/ppr_rs /tmp/b/ && cp target/release/lib_core.so /tmp/b/ppr_rs/_core.abi3.so
     python benches/ab_builds.py /tmp/a /tmp/b --law pbc --rounds 30 [--rate 100]
 
-``--rate`` runs the sampled-data loop at that control rate with the suite's full hardware model;
+``--batch N`` times ``monte_carlo`` on N samples instead (one thread, metrics only, compared
+bit for bit). ``--rate`` runs the sampled-data loop at that control rate with the suite's full
+hardware model;
 ``--unrecorded`` keeps one point (``record_every`` = the step count). CPU time per call. With
 ``--modes`` one build runs both loops instead: A the continuous loop, B the sampled-data loop at
 ``--rate`` (``python benches/ab_builds.py /tmp/a --modes --rate 100``).
@@ -80,6 +82,14 @@ def run(m: Any, ctrl: Any, kw: dict[str, Any]) -> Any:
     return m.simulate(ctrl, m.PAPER_X0, **kw)
 
 
+def run_batch(m: Any, ctrl: Any, kw: dict[str, Any], n: int) -> Any:
+    """One ``monte_carlo`` call of the package ``m``: ``n`` samples of the nominal plant from
+    the paper's initial state, one thread, metrics only."""
+    kw = {k: v for k, v in kw.items() if k != "record_every"}
+    x0 = np.tile(np.asarray(m.PAPER_X0, dtype=np.float64), (n, 1))
+    return m.monte_carlo(ctrl, n=n, seed=0, x0=x0, threads=1, progress=False, **kw)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the comparison; print one line; 0 when both builds gave the same bits, else 1."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -94,6 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--modes", action="store_true", help="build a alone: continuous (A) vs --rate (B)"
     )
+    ap.add_argument(
+        "--batch", type=int, default=None, metavar="N", help="monte_carlo of N samples instead"
+    )
     args = ap.parse_args(argv)
     if args.rounds < 2:
         ap.error("--rounds must be >= 2")
@@ -101,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--modes takes one build and a --rate")
     if not args.modes and args.b is None:
         ap.error("two builds to compare (or one with --modes)")
+    if args.batch is not None and args.batch < 1:
+        ap.error("--batch must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
         sys.path.insert(0, tmp)
         try:
@@ -111,18 +126,25 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(str(e))
         finally:
             sys.path.remove(tmp)
+        one = run if args.batch is None else partial(run_batch, n=args.batch)
         if args.modes:
             m = mods[0]
             ctrl = controller(m, args.law)
             continuous = options(m, argparse.Namespace(**{**vars(args), "rate": None}))
-            calls = [partial(run, m, ctrl, continuous), partial(run, m, ctrl, options(m, args))]
+            calls = [partial(one, m, ctrl, continuous), partial(one, m, ctrl, options(m, args))]
         else:
-            calls = [partial(run, m, controller(m, args.law), options(m, args)) for m in mods]
+            calls = [partial(one, m, controller(m, args.law), options(m, args)) for m in mods]
         first = [f() for f in calls]
-        same = args.modes or all(
-            np.array_equal(getattr(first[0], f), getattr(first[1], f)) for f in FIELDS
-        )
-        steps = round(args.t_final / args.dt)
+        if args.modes:
+            same = True
+        elif args.batch is None:
+            same = all(np.array_equal(getattr(first[0], f), getattr(first[1], f)) for f in FIELDS)
+        else:
+            ma, mb = first[0].metrics, first[1].metrics
+            same = ma.keys() == mb.keys() and all(
+                np.array_equal(ma[k], mb[k], equal_nan=ma[k].dtype.kind == "f") for k in ma
+            )
+        steps = round(args.t_final / args.dt) * (args.batch or 1)
         times: list[list[float]] = [[], []]
         for r in range(args.rounds):
             for i in (0, 1) if r % 2 == 0 else (1, 0):
@@ -135,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     mode = "continuous" if args.rate is None else f"{args.rate:g} Hz hw"
     if args.modes:
         mode = f"A continuous, B {mode}"
+    if args.batch is not None:
+        mode = f"monte_carlo n = {args.batch}, {mode}, per trajectory-step"
     print(
         f"{args.law}, {mode}{', unrecorded' if args.unrecorded else ''}: "
         f"A {statistics.median(times[0]):.1f} ns/step, B {statistics.median(times[1]):.1f}; "

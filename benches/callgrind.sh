@@ -17,6 +17,20 @@ count() {
   callgrind_annotate "$out" 2>/dev/null | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}'
   rm -f "$out"
 }
+# Instructions per step between two counts, or why there is none: a run valgrind could not
+# finish (its decoder lacks an instruction the build emits: the run dies on SIGILL) counts
+# only what ran before it.
+per_step() {
+  local a=$1 b=$2 div=$3 n1=$4 n2=$5
+  shift 5
+  if ! "$bin" "$@" >/dev/null 2>&1; then
+    echo "run failed"
+  elif ! valgrind --tool=none "$bin" "$@" >/dev/null 2>&1; then
+    echo "n/a (valgrind cannot run it)"
+  else
+    echo $(( (b - a) / (div * (n2 - n1)) ))
+  fi
+}
 echo "| controller | path | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
 echo "|---|---|---:|---:|"
 for kind in pbc flatness; do
@@ -28,7 +42,7 @@ for kind in pbc flatness; do
       read -r n1 n2 <<<"$window"
       a=$(count "$kind" "$n1" "$mode")
       b=$(count "$kind" "$n2" "$mode")
-      row="$row | $(( (b - a) / (per * (n2 - n1)) ))"
+      row="$row | $(per_step "$a" "$b" "$per" "$n1" "$n2" "$kind" "$n2" "$mode")"
     done
     case $mode in
       record) label="simulate (1 trajectory, recorded every step)" ;;
@@ -39,24 +53,26 @@ for kind in pbc flatness; do
     echo "| $kind | $label$row |"
   done
 done
-# The sampled-data loop, one trajectory: 1 kHz, noise on all eight channels, quantised positions,
-# a one-period delay, input limits and a 20 ms lag (the law once per step), at rest and in
-# motion (the paper plan rests until 10 s and moves from 10 s to 30 s).
+# The sampled-data loop, one trajectory: 1 kHz and 100 Hz, noise on all eight channels, quantised
+# positions, a one-period delay, input limits and a 20 ms lag (the law once per period), at rest
+# and in motion (the paper plan rests until 10 s and moves from 10 s to 30 s).
 echo
 echo "| controller | sampled-data path (1 trajectory) | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
 echo "|---|---|---:|---:|"
 for kind in pbc flatness; do
-  for mode in sampled sampled_metrics; do
+  for mode in sampled sampled_metrics sampled100 sampled100_metrics; do
     row=""
     for window in "2000 6000" "12000 16000"; do
       read -r s1 s2 <<<"$window"
       a=$(count "$kind" "$s1" "$mode")
       b=$(count "$kind" "$s2" "$mode")
-      row="$row | $(( (b - a) / (s2 - s1) ))"
+      row="$row | $(per_step "$a" "$b" 1 "$s1" "$s2" "$kind" "$s2" "$mode")"
     done
     case $mode in
       sampled) label="simulate, 1 kHz, noise, delay, limits, lag (recorded every step)" ;;
       sampled_metrics) label="1 kHz, noise, delay, limits, lag (metrics only, one Monte-Carlo sample)" ;;
+      sampled100) label="simulate, 100 Hz, noise, delay, limits, lag (recorded every step)" ;;
+      sampled100_metrics) label="100 Hz, noise, delay, limits, lag (metrics only, one Monte-Carlo sample)" ;;
     esac
     echo "| $kind | $label$row |"
   done

@@ -4,7 +4,8 @@
 //! one trajectory recorded at every step, as `ppr_rs.simulate` does; `sampled`: the same through
 //! the sampled-data loop at 1 kHz with sensor noise, a one-period delay, input limits and an
 //! actuator lag, its command and measurement recorded too; `sampled_metrics`: that loop with
-//! metrics only, as one Monte-Carlo sample runs it; a `_qnoise` or `_quiet` suffix (before
+//! metrics only, as one Monte-Carlo sample runs it; a rate right after `sampled` (`sampled100`,
+//! `sampled100_metrics`) runs that loop at that many Hz; a `_qnoise` or `_quiet` suffix (before
 //! `_metrics`) keeps the noise on the positions only, or none; `batch_hw<rate>`: the eight samples
 //! through the batch's sampled-data lanes kernel at `rate` Hz with that hardware model and a
 //! one-period delay, `batch_quiet<rate>` the same without the noise, `batch4_`/`batch8_` forcing
@@ -84,6 +85,16 @@ fn once(kind: &str, steps: u64, mode: &str) {
     let s = samples(&plants, &x0, None).expect("valid samples");
     let opts = Options::new(1e-3, steps.max(1), 1e6).expect("valid options");
     if let Some(rest) = mode.strip_prefix("sampled") {
+        // An optional control rate [Hz] first (`sampled100_metrics`), 1 kHz without one.
+        let digits = rest
+            .find(|ch: char| !ch.is_ascii_digit())
+            .unwrap_or(rest.len());
+        let rate: f64 = if digits == 0 {
+            1000.0
+        } else {
+            rest[..digits].parse().expect("a control rate [Hz]")
+        };
+        let rest = &rest[digits..];
         let noise = if rest.starts_with("_quiet") {
             0
         } else if rest.starts_with("_qnoise") {
@@ -91,7 +102,7 @@ fn once(kind: &str, steps: u64, mode: &str) {
         } else {
             8
         };
-        sampled(kind, !rest.ends_with("_metrics"), noise, traj, &opts);
+        sampled(kind, rate, !rest.ends_with("_metrics"), noise, traj, &opts);
         return;
     }
     if mode == "record" {
@@ -156,10 +167,11 @@ fn once(kind: &str, steps: u64, mode: &str) {
     println!("{:?}", m[0].to_array());
 }
 
-/// The sampled-data loop at 1 kHz with noise on every channel, a one-period delay, limits and a
-/// 20 ms lag; `record`: every step kept with its command and measurement.
+/// The sampled-data loop at `rate` Hz with noise on `channels` channels, a one-period delay,
+/// limits and a 20 ms lag; `record`: every step kept with its command and measurement.
 fn sampled(
     kind: &str,
+    rate: f64,
     record: bool,
     channels: usize,
     traj: _core::trajectory::Trajectory,
@@ -168,7 +180,8 @@ fn sampled(
     let p = Params::default();
     let x0 = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
     let none = Disturbance::none();
-    let smp = Sampling::from_slice(1, 1000.0, 1, &hardware(channels), 3).expect("valid sampling");
+    let per = (1.0 / (rate * opts.dt)).round() as u64;
+    let smp = Sampling::from_slice(per, rate, 1, &hardware(channels), 3).expect("valid sampling");
     macro_rules! go {
         ($ctl:expr, $ext:expr) => {{
             let ctl = $ctl;

@@ -286,7 +286,10 @@ macro_rules! lane_type {
                 // fixed after. Four lanes go one lane-wise operation at a time (the loop over
                 // lanes of the scalar function did not vectorize in the 4-lane kernels' AVX2
                 // build: PBC 57 against 42 ns per trajectory-step); eight lanes keep that loop
-                // (the lane-wise form measured 15 % slower for the flatness law there).
+                // (the lane-wise form measured 15 % slower for the flatness law there), each
+                // lane's quadrant from the scalar path's branch (the lanes' angles are close:
+                // 1.04x faster than the branch-free lane for the flatness law's batch, with
+                // about 19 more instructions per trajectory-step).
                 let (s, c) = if $n <= LANES {
                     sin_cos_direct_lanes(self)
                 } else {
