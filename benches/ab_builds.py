@@ -85,9 +85,9 @@ def run(m: Any, ctrl: Any, kw: dict[str, Any]) -> Any:
 def run_batch(m: Any, ctrl: Any, kw: dict[str, Any], n: int) -> Any:
     """One ``monte_carlo`` call of the package ``m``: ``n`` samples of the nominal plant from
     the paper's initial state, one thread, metrics only."""
-    kw = {k: v for k, v in kw.items() if k != "record_every"}
+    kw = {"seed": 0, **{k: v for k, v in kw.items() if k != "record_every"}}
     x0 = np.tile(np.asarray(m.PAPER_X0, dtype=np.float64), (n, 1))
-    return m.monte_carlo(ctrl, n=n, seed=0, x0=x0, threads=1, progress=False, **kw)
+    return m.monte_carlo(ctrl, n=n, x0=x0, threads=1, progress=False, **kw)
 
 
 def main(argv: list[str] | None = None) -> int:

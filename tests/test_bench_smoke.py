@@ -144,7 +144,7 @@ def test_ab_builds_compares_a_build_with_itself() -> None:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
 
     short = ["--law", "flatness", "--rounds", "2", "--t-final", "0.2"]
-    for extra in ([], ["--rate", "100", "--unrecorded"], ["--batch", "3"]):
+    for extra in ([], ["--rate", "100", "--unrecorded"], ["--batch", "3", "--rate", "100"]):
         proc = ab_builds(build, build, *short, *extra)
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert "bitwise the same: True" in proc.stdout
