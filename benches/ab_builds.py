@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+import suite_modes
+
 FIELDS = ("t", "q", "qdot", "u", "q_ref")
 
 
@@ -47,33 +49,14 @@ def load(build: Path, name: str, into: Path) -> ModuleType:
     return importlib.import_module(name)
 
 
-def controller(m: Any, law: str) -> Any:
-    """The suite's paper-scenario controller of ``law`` from the package ``m``."""
-    params = m.RobotParams()
-    traj = m.plan.rest_to_rest(profile="symmetric")
-    if law == "pbc":
-        return m.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
-    return m.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
-
-
 def options(m: Any, args: argparse.Namespace) -> dict[str, Any]:
     """The keyword arguments of ``simulate`` for ``args``, built from the package ``m``."""
     kw: dict[str, Any] = {"t_final": args.t_final, "dt": args.dt}
     if args.unrecorded:
         kw["record_every"] = round(args.t_final / args.dt)
     if args.rate is not None:
-        # The suite's "hw" case (benches/suite_modes.py).
-        kw |= {
-            "control_rate": args.rate,
-            "seed": 3,
-            "control_delay": 1,
-            "sensor": m.Sensor(
-                noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
-                noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
-                resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
-            ),
-            "actuator": m.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02),
-        }
+        # The suite's "hw" case.
+        kw |= {"control_rate": args.rate, "seed": 3, **suite_modes.hardware(m)}
     return kw
 
 
@@ -129,11 +112,14 @@ def main(argv: list[str] | None = None) -> int:
         one = run if args.batch is None else partial(run_batch, n=args.batch)
         if args.modes:
             m = mods[0]
-            ctrl = controller(m, args.law)
+            ctrl = suite_modes.paper_controller(args.law, m)
             continuous = options(m, argparse.Namespace(**{**vars(args), "rate": None}))
             calls = [partial(one, m, ctrl, continuous), partial(one, m, ctrl, options(m, args))]
         else:
-            calls = [partial(one, m, controller(m, args.law), options(m, args)) for m in mods]
+            calls = [
+                partial(one, m, suite_modes.paper_controller(args.law, m), options(m, args))
+                for m in mods
+            ]
         first = [f() for f in calls]
         if args.modes:
             same = True

@@ -62,7 +62,7 @@ import numpy.typing as npt
 import peers_numba
 import ppr_rs
 import suite_modes
-from ppr_rs import plan, reference
+from ppr_rs import reference
 from ppr_rs.metrics import METRIC_NAMES
 from ppr_rs.sim import core_controller
 
@@ -153,12 +153,9 @@ def make_config(args: argparse.Namespace) -> Config:
 
 def make_controller(kind: str) -> ppr_rs.PassivityController | ppr_rs.FlatnessController:
     """The paper scenario's controller of ``kind`` (``"pbc"`` or ``"flatness"``)."""
-    params = ppr_rs.RobotParams()
-    traj = plan.rest_to_rest(profile="symmetric")  # the step the peers hard-code
-    if kind == "pbc":
-        return ppr_rs.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
-    ctrl = ppr_rs.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
-    assert np.allclose(ctrl.beta, [16.0, 32.0, 24.0, 8.0])
+    ctrl = suite_modes.paper_controller(kind)
+    if kind != "pbc":
+        assert np.allclose(ctrl.beta, [16.0, 32.0, 24.0, 8.0])
     return ctrl
 
 

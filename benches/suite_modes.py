@@ -58,15 +58,35 @@ FP_SAMPLED_Q_REF = 108.0
 FP_SAMPLED_LAW = {"pbc": 92.0, "flatness": 242.0}
 FP_QUANTISE = 12.0
 FP_NOISE_PAIR = 76.0
+
+
 #: The "hw" cases: noise on all eight channels, quantised positions, a one-period delay,
 #: limits and a 20 ms actuator lag.
-SENSOR = ppr_rs.Sensor(
-    noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
-    noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
-    resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
-)
-ACTUATOR = ppr_rs.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02)
-HW: dict[str, Any] = {"sensor": SENSOR, "actuator": ACTUATOR, "control_delay": 1}
+def hardware(m: Any = ppr_rs) -> dict[str, Any]:
+    """The "hw" keywords of ``simulate`` / ``monte_carlo``, built from the package ``m`` (this
+    ``ppr_rs``, or another build of it loaded under another name: ``benches/ab_builds.py``)."""
+    sensor = m.Sensor(
+        noise_q=(1e-3, 1e-3, 2e-3, 2e-3),
+        noise_qdot=(1e-2, 1e-2, 2e-2, 2e-2),
+        resolution_q=(1e-4, 1e-4, 1e-3, 1e-3),
+    )
+    actuator = m.Actuator(limit=(5.0, 5.0, 2.0), time_constant=0.02)
+    return {"sensor": sensor, "actuator": actuator, "control_delay": 1}
+
+
+def paper_controller(kind: str, m: Any = ppr_rs) -> Any:
+    """The suite's paper-scenario controller of ``kind`` (``"pbc"`` or ``"flatness"``) from the
+    package ``m``: PBC lam = (1, 1, 1, 1), kv = (10, 10, 2); flatness poles -2 x4."""
+    params = m.RobotParams()
+    traj = m.plan.rest_to_rest(profile="symmetric")  # the step the peers hard-code
+    if kind == "pbc":
+        return m.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
+    return m.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
+
+
+HW: dict[str, Any] = hardware()
+SENSOR = HW["sensor"]
+ACTUATOR = HW["actuator"]
 RATES = (1000.0, 100.0)
 
 
