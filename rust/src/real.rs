@@ -83,9 +83,10 @@ pub const COS_C: [f64; 6] = [
     4.166_666_666_666_659_292_18e-2,
 ];
 
-/// `(sin x, cos x)` to within about one ulp, branch-free for |x| <= 1e8 so that four lanes
-/// vectorize (no libm `floor`, no integer conversion); larger or non-finite arguments use the C
-/// library.
+/// `(sin x, cos x)` to within about one ulp, without the C library for |x| <= 1e8 (no libm
+/// `floor`, no integer conversion; branch-free on lanes so that four lanes vectorize, the
+/// quadrant of one value near zero from a branch: [`sin_cos_direct`]); larger or non-finite
+/// arguments use the C library.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if in_direct_range(x) {
@@ -101,7 +102,7 @@ fn in_direct_range(x: f64) -> bool {
     x.abs() <= SINCOS_DIRECT
 }
 
-/// The branch-free part of [`sin_cos`], valid for |x| <= 1e8: [`sin_cos_direct_lanes`]'s
+/// The part of [`sin_cos`] for |x| <= 1e8 on one value: [`sin_cos_direct_lanes`]'s
 /// operations on one lane, except that the quadrant count j of the two quadrants nearest zero
 /// (|x| 2/pi <= 0.5 and < 1.5, where j rounds to 0 and 1) is taken from a branch rather than
 /// from the rounding. j * pi/2 is then exactly 0 or exactly the three parts of pi/2, so z and

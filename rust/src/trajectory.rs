@@ -178,6 +178,12 @@ impl Trajectory {
         (self.breaks.partition_point(|&b| b <= t) - 1).min(last - 1)
     }
 
+    /// Segment `k`'s rows of the table (`ncoef` of them, g^0 first).
+    #[inline(always)]
+    fn rows(&self, k: usize) -> &[[f64; LANES]] {
+        &self.table[k * self.ncoef..(k + 1) * self.ncoef]
+    }
+
     /// The local time `g` in [0, 1) of `t` in segment `k`.
     #[inline(always)]
     fn local_time(&self, k: usize, t: f64) -> f64 {
@@ -203,7 +209,7 @@ impl Trajectory {
         let k = self.segment(t);
         let g = self.local_time(k, t);
         let n = self.ncoef;
-        let rows = &self.table[k * n..(k + 1) * n];
+        let rows = self.rows(k);
         let mut acc = [0.0; LANES];
         // Horner's rule on the 15 chains at once. The d-th derivative has n - d coefficients,
         // so the top rows of the higher derivatives' chains are zeros: row n - 1 can be non-zero
@@ -249,9 +255,8 @@ impl Trajectory {
     #[inline(always)]
     pub fn eval_f4_low(&self, tt: &[f64; 4]) -> Option<[[F4; 3]; 3]> {
         let w = self.eval_f4_start(tt)?;
-        let n = self.ncoef;
         let mut acc = [F4::splat(0.0); 9];
-        horner_lanes(&mut acc, &self.table[w.seg * n..(w.seg + 1) * n], 0, w.g);
+        horner_lanes(&mut acc, self.rows(w.seg), 0, w.g);
         Some(array_of(|d| [acc[d * 3], acc[d * 3 + 1], acc[d * 3 + 2]]))
     }
 
@@ -281,8 +286,7 @@ impl Trajectory {
     /// vector registers (one pass of 15 spilled accumulators to the stack).
     #[inline(always)]
     pub fn eval_f4_piece(&self, w: &mut Lanes4, piece: usize) {
-        let n = self.ncoef;
-        let rows = &self.table[w.seg * n..(w.seg + 1) * n];
+        let rows = self.rows(w.seg);
         let (lo, hi) = w.acc.split_at_mut(8);
         if piece == 0 {
             horner_lanes(lo, rows, 0, w.g);
