@@ -404,7 +404,9 @@ fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
 /// `desired_q_th(f, th)[0]` ([`desired_q`]'s): four times at once where they are in motion in
 /// one segment, from the plan's orders 0..=2 ([`Trajectory::eval_f4_low`]) and theta_d alone
 /// ([`theta_d0_g`]), the same operations per time as the whole reference's, so bitwise its q;
-/// `one` (the whole reference's q) at the other times.
+/// `one` (the whole reference's q) at the other times. Its loop over the fours is the two laws'
+/// `reference_block`'s written out again: one helper for the three measured slower in the
+/// sampled-data loop (docs/benchmarks.md, "One helper for the blocks of four times").
 #[inline(always)]
 fn desired_q_block(
     traj: &Trajectory,
