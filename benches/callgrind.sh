@@ -10,25 +10,29 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --quiet --release --example paper_run
 bin=${CARGO_TARGET_DIR:-target}/release/examples/paper_run
+# The instructions of one run, nothing where the run under callgrind did not finish (valgrind's
+# decoder lacks an instruction the build emits: the run dies on SIGILL, and what ran before it
+# is no count of the run).
 count() {
-  local out
+  local out rc=0
   out=$(mktemp)
-  valgrind --tool=callgrind --callgrind-out-file="$out" "$bin" "$@" >/dev/null 2>&1
-  callgrind_annotate "$out" 2>/dev/null | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}'
+  valgrind --tool=callgrind --callgrind-out-file="$out" "$bin" "$@" >/dev/null 2>&1 || rc=$?
+  if [ "$rc" -eq 0 ]; then
+    callgrind_annotate "$out" 2>/dev/null | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}'
+  fi
   rm -f "$out"
 }
-# Instructions per step between two counts, or why there is none: a run valgrind could not
-# finish (its decoder lacks an instruction the build emits: the run dies on SIGILL) counts
-# only what ran before it.
+# Instructions per step between the counts a (n1 steps) and b (n2 steps), or why there is none:
+# the run (the arguments after the fifth, at n2 steps) failing on its own too, or valgrind alone.
 per_step() {
   local a=$1 b=$2 div=$3 n1=$4 n2=$5
   shift 5
-  if ! "$bin" "$@" >/dev/null 2>&1; then
-    echo "run failed"
-  elif ! valgrind --tool=none "$bin" "$@" >/dev/null 2>&1; then
-    echo "n/a (valgrind cannot run it)"
-  else
+  if [ -n "$a" ] && [ -n "$b" ]; then
     echo $(( (b - a) / (div * (n2 - n1)) ))
+  elif ! "$bin" "$@" >/dev/null 2>&1; then
+    echo "run failed"
+  else
+    echo "n/a (valgrind cannot run it)"
   fi
 }
 echo "| controller | path | at rest (steps 2000-6000) | in motion (steps 12000-16000) |"
