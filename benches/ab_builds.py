@@ -11,8 +11,9 @@ the two builds are compared bit for bit first.
     cp -r python/ppr_rs /tmp/b/ && cp target/release/lib_core.so /tmp/b/ppr_rs/_core.abi3.so
     python benches/ab_builds.py /tmp/a /tmp/b --law pbc --rounds 30 [--rate 100]
 
-``--batch N`` times ``monte_carlo`` on N samples instead (one thread, metrics only, compared
-bit for bit). ``--rate`` runs the sampled-data loop at that control rate with the suite's full
+``--law python`` runs a ``PythonController`` on the paper plan (a constant law). ``--batch N``
+times ``monte_carlo`` on N samples instead (one thread, metrics only, compared bit for bit).
+``--rate`` runs the sampled-data loop at that control rate with the suite's full
 hardware model;
 ``--unrecorded`` keeps one point (``record_every`` = the step count). CPU time per call. With
 ``--modes`` one build runs both loops instead: A the continuous loop, B the sampled-data loop at
@@ -49,6 +50,22 @@ def load(build: Path, name: str, into: Path) -> ModuleType:
     return importlib.import_module(name)
 
 
+def controller(kind: str, m: Any) -> Any:
+    """The controller of ``kind`` from the package ``m``: the suite's paper-scenario PBC or
+    flatness law, or (``"python"``) a ``PythonController`` on the same plan whose law returns a
+    constant array (as ``bench_sampled.py``'s), so that its run is the core's work per step and
+    per call."""
+    if kind != "python":
+        return suite_modes.paper_controller(kind, m)
+    u = np.zeros(3)
+
+    def law(t: float, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        return u
+
+    traj = m.plan.rest_to_rest(profile="symmetric")
+    return m.PythonController(m.RobotParams(), law, traj=traj)
+
+
 def options(m: Any, args: argparse.Namespace) -> dict[str, Any]:
     """The keyword arguments of ``simulate`` for ``args``, built from the package ``m``."""
     kw: dict[str, Any] = {"t_final": args.t_final, "dt": args.dt}
@@ -78,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("a", type=Path, help="directory of build A (holds ppr_rs/)")
     ap.add_argument("b", type=Path, nargs="?", help="directory of build B (holds ppr_rs/)")
-    ap.add_argument("--law", choices=("pbc", "flatness"), default="pbc")
+    ap.add_argument("--law", choices=("pbc", "flatness", "python"), default="pbc")
     ap.add_argument("--rounds", type=int, default=30, help="rounds of two calls (default 30)")
     ap.add_argument("--rate", type=float, default=None, help="control rate [Hz] (sampled-data)")
     ap.add_argument("--unrecorded", action="store_true", help="keep one recorded point")
@@ -112,14 +129,11 @@ def main(argv: list[str] | None = None) -> int:
         one = run if args.batch is None else partial(run_batch, n=args.batch)
         if args.modes:
             m = mods[0]
-            ctrl = suite_modes.paper_controller(args.law, m)
+            ctrl = controller(args.law, m)
             continuous = options(m, argparse.Namespace(**{**vars(args), "rate": None}))
             calls = [partial(one, m, ctrl, continuous), partial(one, m, ctrl, options(m, args))]
         else:
-            calls = [
-                partial(one, m, suite_modes.paper_controller(args.law, m), options(m, args))
-                for m in mods
-            ]
+            calls = [partial(one, m, controller(args.law, m), options(m, args)) for m in mods]
         first = [f() for f in calls]
         if args.modes:
             same = True

@@ -132,8 +132,8 @@ def test_sampled_batch_bench_runs_every_mode() -> None:
 
 def test_ab_builds_compares_a_build_with_itself() -> None:
     """``benches/ab_builds.py`` loads two copies of the installed package side by side, runs
-    both, finds their results bitwise the same and reports a ratio; one build's two loops with
-    ``--modes``; a directory without a package is refused by name."""
+    both, finds their results bitwise the same and reports a ratio (a ``PythonController`` too);
+    one build's two loops with ``--modes``; a directory without a package is refused by name."""
     import ppr_rs
 
     build = str(Path(ppr_rs.__file__).resolve().parents[1])
@@ -149,6 +149,10 @@ def test_ab_builds_compares_a_build_with_itself() -> None:
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert "bitwise the same: True" in proc.stdout
         assert "A/B per round: median" in proc.stdout
+    py = ["--law", "python", "--rounds", "2", "--t-final", "0.2", "--rate", "100"]
+    proc = ab_builds(build, build, *py)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.startswith("python, 100 Hz hw") and "bitwise the same: True" in proc.stdout
     proc = ab_builds(build, "--modes", "--rate", "100", *short)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "A continuous, B 100 Hz hw" in proc.stdout

@@ -191,6 +191,22 @@ def test_python_law_equal_to_pbc_reproduces_it() -> None:
         np.testing.assert_allclose(a.q_ref, b.q_ref, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("rate", [None, 1000.0, 100.0, 40.0])
+def test_python_law_q_ref_is_the_plans_bit_for_bit(rate: float | None) -> None:
+    # Before, in and after the motion (0.2 s to 1.5 s): the desired q a Python law's run
+    # records, four times at once where the plan moves, is the built-in laws' bit for bit.
+    def law(t: float, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0)
+
+    mine = ppr_rs.PythonController(PARAMS, law, traj=TRAJ)
+    kw: dict[str, Any] = {"x0": X0, "t_final": 1.7, "control_rate": rate}
+    a = ppr_rs.simulate(mine, **kw)
+    b = ppr_rs.simulate(PBC, **kw)
+    assert a.status == b.status == "ok" and a.q_ref.shape == (1701, 4)
+    np.testing.assert_array_equal(a.q_ref, b.q_ref)
+    assert np.ptp(a.q_ref[:, 2]) > 0.1  # theta_d moved
+
+
 def test_python_law_exception_stops_with_partial_result() -> None:
     class Boom(RuntimeError):
         pass

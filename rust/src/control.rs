@@ -408,7 +408,7 @@ fn held_of<R: Copy>(traj: &Trajectory, held: &[R; 2], t: f64) -> Option<R> {
 /// `reference_block`'s written out again: one helper for the three measured slower in the
 /// sampled-data loop (docs/benchmarks.md, "One helper for the blocks of four times").
 #[inline(always)]
-fn desired_q_block(
+pub(crate) fn desired_q_block(
     traj: &Trajectory,
     params: &Params,
     ts: &[f64],

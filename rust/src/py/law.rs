@@ -13,10 +13,10 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::control::{Controller, GAIN_LEN};
+use crate::control::{desired_q_block, Controller, GAIN_LEN};
 use crate::flatness::desired_q;
 use crate::params::Params;
-use crate::real::Real;
+use crate::real::{Real, LANES};
 use crate::trajectory::Trajectory;
 
 /// A Python callable as a control law, with the controller's model and an optional plan (for
@@ -131,8 +131,32 @@ impl Controller for PyLaw {
         (t, q_ref)
     }
 
+    /// The desired q four times at once ([`Controller::q_ref_block`]), paired with the times.
+    fn reference_block(&self, ts: &[f64], out: &mut [Self::Ref]) {
+        for (tc, oc) in ts.chunks(LANES).zip(out.chunks_mut(LANES)) {
+            let mut q = [Vector4::zeros(); LANES];
+            self.q_ref_block(tc, &mut q[..tc.len()]);
+            for ((o, &t), q) in oc.iter_mut().zip(tc).zip(q) {
+                *o = (t, q);
+            }
+        }
+    }
+
     fn q_ref(r: &Self::Ref) -> Vector4<f64> {
         r.1
+    }
+
+    /// The desired q alone, four times at once where the plan is in motion (the law is given
+    /// `t`, `q` and `qdot`, so the reference is the time and the desired q): bitwise
+    /// [`Controller::reference`]'s.
+    fn q_ref_block(&self, ts: &[f64], out: &mut [Vector4<f64>]) {
+        match &self.traj {
+            Some(tr) => {
+                let one = |t: f64| desired_q(&self.params, &tr.eval(t))[0];
+                desired_q_block(tr, &self.params, ts, out, one);
+            }
+            None => out.iter_mut().for_each(|q| *q = Vector4::zeros()),
+        }
     }
 
     fn check_gains(&self, _g: &[f64; GAIN_LEN]) -> crate::error::Result<()> {
