@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -154,10 +155,10 @@ def modes_section(
             "progress": False,
         }
         tasks: dict[str, Callable[[], Any]] = {
-            "simulate, continuous": lambda c=ctrl: ppr_rs.simulate(c, t_final=t_final, dt=h),
-            "monte_carlo, continuous": lambda c=ctrl, m=mc: ppr_rs.monte_carlo(c, **m),
-            "monte_carlo, gains per sample": lambda c=ctrl, k=kind, m=mc: ppr_rs.monte_carlo(
-                c, gains=gains_for(k, n_mc), **m
+            "simulate, continuous": partial(ppr_rs.simulate, ctrl, t_final=t_final, dt=h),
+            "monte_carlo, continuous": partial(ppr_rs.monte_carlo, ctrl, **mc),
+            "monte_carlo, gains per sample": partial(
+                ppr_rs.monte_carlo, ctrl, gains=gains_for(kind, n_mc), **mc
             ),
         }
         fp: dict[str, float] = {
@@ -167,11 +168,11 @@ def modes_section(
         }
         for rate in RATES:
             per = round(1.0 / (rate * h))
-            tasks[f"simulate, {rate:g} Hz hw"] = lambda c=ctrl, r=rate: ppr_rs.simulate(
-                c, t_final=t_final, dt=h, control_rate=r, seed=3, **HW
+            tasks[f"simulate, {rate:g} Hz hw"] = partial(
+                ppr_rs.simulate, ctrl, t_final=t_final, dt=h, control_rate=rate, seed=3, **HW
             )
-            tasks[f"monte_carlo, {rate:g} Hz hw"] = lambda c=ctrl, r=rate, m=mc: ppr_rs.monte_carlo(
-                c, control_rate=r, **HW, **m
+            tasks[f"monte_carlo, {rate:g} Hz hw"] = partial(
+                ppr_rs.monte_carlo, ctrl, control_rate=rate, **HW, **mc
             )
             fp[f"simulate, {rate:g} Hz hw"] = fp_sampled(kind, per)
             fp[f"monte_carlo, {rate:g} Hz hw"] = fp_sampled(kind, per, width)
@@ -214,6 +215,11 @@ def modes_section(
     return out
 
 
+def bare_calls(law: Callable[..., Any], q: np.ndarray, m: int) -> list[Any]:
+    """``m`` calls of ``law`` as a run makes them: ``(0.0, q, q)`` with fresh arrays."""
+    return [law(0.0, q.copy(), q.copy()) for _ in range(m)]
+
+
 def python_cost(
     cfg: Any, rep: Any, interleaved: Callable[[dict[str, Callable[[], Any]], int], Any]
 ) -> dict[str, float]:
@@ -229,12 +235,10 @@ def python_cost(
     calls = {rate: round(t_final * rate) + 1 for rate in RATES}
     tasks: dict[str, Callable[[], Any]] = {}
     for rate in RATES:
-        tasks[f"run {rate:g}"] = lambda r=rate: ppr_rs.simulate(
-            py, t_final=t_final, dt=h, control_rate=r
+        tasks[f"run {rate:g}"] = partial(
+            ppr_rs.simulate, py, t_final=t_final, dt=h, control_rate=rate
         )
-        tasks[f"bare {rate:g}"] = lambda m=calls[rate]: [
-            law(0.0, q.copy(), q.copy()) for _ in range(m)
-        ]
+        tasks[f"bare {rate:g}"] = partial(bare_calls, law, q, calls[rate])
     tm = interleaved(tasks, cfg.reps)
     med = tm.median
     fast, slow = RATES
