@@ -125,8 +125,8 @@ def main() -> None:
         rows.append((kind, {k: (w / tasks[k][1], c / tasks[k][1]) for k, (w, c) in per.items()}))
         phases.append((kind, _phases(ctrl, args.reps)))
         if "numba" in tasks:
-            sim, numba = tasks["simulate"][0], tasks["numba"][0]
-            between.append((kind, _interleaving(sim, numba, n, args.reps)))
+            sim, nb = tasks["simulate"][0], tasks["numba"][0]
+            between.append((kind, _interleaving(sim, nb, n, args.reps)))
     print(
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
         f"Python {platform.python_version()}; medians of {args.reps} interleaved repetitions\n"

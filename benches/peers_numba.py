@@ -23,7 +23,8 @@ Entry points: :class:`NumbaPeer` (``simulate`` records the state and ``u`` at ev
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -31,11 +32,18 @@ import numpy.typing as npt
 try:
     import numba
     from numba import njit, prange
-    from numba.np.unsafe.ndarray import to_fixed_tuple
+    from numba.np.unsafe.ndarray import to_fixed_tuple as _to_fixed_tuple
+
+    # The same intrinsic under a type-only cast: numba's stubs type an intrinsic by its typing
+    # function ``(typingctx, array, length)`` and its Python call as ``-> Never``; in jitted code
+    # it is ``(array, length) -> tuple``.
+    to_fixed_tuple = cast(
+        "Callable[[npt.NDArray[np.float64], int], tuple[float, ...]]", _to_fixed_tuple
+    )
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None
+    numba = None  # type: ignore[assignment, unused-ignore]  # a Module when numba is installed
     HAVE_NUMBA = False
 
 import ppr_rs
@@ -550,7 +558,8 @@ def threading_layer() -> str:
     if not HAVE_NUMBA:
         return "numba not installed"
     try:
-        layer = numba.threading_layer()
+        # numba documents threading_layer but leaves it out of its __all__.
+        layer: str = numba.threading_layer()  # type: ignore[attr-defined, unused-ignore]
     except ValueError:
         layer = "not yet initialised"
     return f"{layer}, {numba.get_num_threads()} threads"

@@ -53,8 +53,9 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -117,6 +118,7 @@ class Config:
 
 def make_config(args: argparse.Namespace) -> Config:
     """The run's configuration from the parsed command line."""
+    sizes: tuple[int, ...]
     if args.smoke:
         mode, t_final, ref_h, sizes, cap, reps = "smoke", 0.2, 0.2, (3,), 3, 1
     elif args.quick:
@@ -153,10 +155,10 @@ def make_config(args: argparse.Namespace) -> Config:
 
 def make_controller(kind: str) -> ppr_rs.PassivityController | ppr_rs.FlatnessController:
     """The paper scenario's controller of ``kind`` (``"pbc"`` or ``"flatness"``)."""
-    ctrl = suite_modes.paper_controller(kind)
+    ctrl = suite_modes.paper_controller(kind)  # typed Any: it takes the package as an argument
     if kind != "pbc":
         assert np.allclose(ctrl.beta, [16.0, 32.0, 24.0, 8.0])
-    return ctrl
+    return cast("ppr_rs.PassivityController | ppr_rs.FlatnessController", ctrl)
 
 
 def sample_x0(n: int, seed: int) -> FloatArray:
@@ -538,7 +540,10 @@ def single_section(kind: str, cfg: Config, rep: Report) -> dict[str, Any]:
     fine_every = fine_n // (n // grid_every)
     fine = grid_states(ppr_rs.simulate(ctrl, x0, cfg.t_final, cfg.fine_dt, record_every=fine_every))
     rk4 = grid_states(ppr_rs.simulate(ctrl, x0, cfg.t_final, h, record_every=grid_every))
-    acc = {"rk4_final": max_diff(rk4[-1], fine[-1]), "rk4_grid": max_diff(rk4, fine)}
+    acc: dict[str, float | int | str] = {
+        "rk4_final": max_diff(rk4[-1], fine[-1]),
+        "rk4_grid": max_diff(rk4, fine),
+    }
     if speer is not None:
         sol = outs[ivp_name]
         ys = sol.y.T
@@ -596,24 +601,28 @@ def batch_section(kind: str, cfg: Config, rep: Report, jax_mod: Any) -> dict[str
             "nb2": f"numba prange, {thr} threads",
             "jax": "JAX jit(vmap), XLA CPU",
         }
-        tasks: dict[str, Callable[[], Any]] = {
-            "ppr1": lambda p=plants, x=x0s: ppr_run(p, x, 1),
-            "ppr2": lambda p=plants, x=x0s: ppr_run(p, x, thr),
-            "loop": lambda x=x0s, m=m: np.stack(
+
+        def loop(x: FloatArray = x0s, m: int = m) -> FloatArray:
+            return np.stack(
                 [final_state(ppr_rs.simulate(ctrl, x[i], cfg.t_final, h)) for i in range(m)]
-            ),
+            )
+
+        tasks: dict[str, Callable[[], Any]] = {
+            "ppr1": partial(ppr_run, plants, x0s, 1),
+            "ppr2": partial(ppr_run, plants, x0s, thr),
+            "loop": loop,
         }
         counts = {"ppr1": n, "ppr2": n, "loop": m}
         threads = {"ppr1": "1", "ppr2": str(thr), "loop": "1"}
         if npeer is not None:
-            tasks["nb1"] = lambda p=plants, x=x0s: npeer.batch(p, x, n_steps, h)
+            tasks["nb1"] = partial(npeer.batch, plants, x0s, n_steps, h)
             counts["nb1"], threads["nb1"] = n, "1"
             if cfg.numba_parallel:
-                tasks["nb2"] = lambda p=plants, x=x0s: npeer.batch(p, x, n_steps, h, parallel=True)
+                tasks["nb2"] = partial(npeer.batch, plants, x0s, n_steps, h, parallel=True)
                 counts["nb2"], threads["nb2"] = n, str(thr)
         if jpeer is not None:
             out["jax_compile"][n] = jpeer.compile(n)
-            tasks["jax"] = lambda p=plants, x=x0s: jpeer.batch(p, x)
+            tasks["jax"] = partial(jpeer.batch, plants, x0s)
             counts["jax"], threads["jax"] = n, "XLA default"
         tm = interleaved(tasks, cfg.reps)
         outs = tm.outputs
