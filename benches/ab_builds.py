@@ -15,6 +15,7 @@ the two builds are compared bit for bit first.
 times ``monte_carlo`` on N samples instead (one thread, metrics only, compared bit for bit).
 ``--rate`` runs the sampled-data loop at that control rate with the suite's full
 hardware model;
+``--no-noise`` leaves the sensor's noise out of it (its quantisation kept).
 ``--unrecorded`` keeps one point (``record_every`` = the step count). CPU time per call. With
 ``--modes`` one build runs both loops instead: A the continuous loop, B the sampled-data loop at
 ``--rate`` (``python benches/ab_builds.py /tmp/a --modes --rate 100``).
@@ -74,6 +75,8 @@ def options(m: Any, args: argparse.Namespace) -> dict[str, Any]:
     if args.rate is not None:
         # The suite's "hw" case.
         kw |= {"control_rate": args.rate, "seed": 3, **suite_modes.hardware(m)}
+        if args.no_noise:
+            kw["sensor"] = m.Sensor(resolution_q=kw["sensor"].resolution_q)
     return kw
 
 
@@ -99,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=30, help="rounds of two calls (default 30)")
     ap.add_argument("--rate", type=float, default=None, help="control rate [Hz] (sampled-data)")
     ap.add_argument("--unrecorded", action="store_true", help="keep one recorded point")
+    ap.add_argument(
+        "--no-noise", action="store_true", help="with --rate: the hardware model without its noise"
+    )
     ap.add_argument("--t-final", type=float, default=40.0, help="horizon [s] (default 40)")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
     ap.add_argument(
@@ -114,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--modes takes one build and a --rate")
     if not args.modes and args.b is None:
         ap.error("two builds to compare (or one with --modes)")
+    if args.no_noise and args.rate is None:
+        ap.error("--no-noise needs a --rate")
     if args.batch is not None and args.batch < 1:
         ap.error("--batch must be >= 1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -155,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     ratios = [x / y for x, y in zip(times[0], times[1], strict=True)]
     q1, _, q3 = statistics.quantiles(ratios, n=4)
     mode = "continuous" if args.rate is None else f"{args.rate:g} Hz hw"
+    if args.rate is not None and args.no_noise:
+        mode += " without noise"
     if args.modes:
         mode = f"A continuous, B {mode}"
     if args.batch is not None:

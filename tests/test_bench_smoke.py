@@ -156,6 +156,9 @@ def test_ab_builds_compares_a_build_with_itself() -> None:
     proc = ab_builds(build, "--modes", "--rate", "100", *short)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "A continuous, B 100 Hz hw" in proc.stdout
+    proc = ab_builds(build, "--modes", "--rate", "100", "--no-noise", *short)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "A continuous, B 100 Hz hw without noise" in proc.stdout
     proc = ab_builds(str(ROOT / "docs"), build)
     assert proc.returncode == 2
     assert "holds no ppr_rs package" in proc.stderr

@@ -154,15 +154,12 @@ fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
     ((r, std::f64::consts::TAU * u2), u2)
 }
 
-/// Largest number of samples [`normals_lanes`] draws for at once.
+/// Largest number of streams [`normals_sorted`] draws for at once.
 pub const MAX_LANES: usize = 8;
 
 /// [`normals`] of up to [`MAX_LANES`] samples at once: `out[i]` is
-/// `normals(seeds[i], samples[i], period)` bitwise where `draw[i]`, zeros elsewhere. The
-/// cosines and sines of all the angles are taken in ascending order of angle (sorted into
-/// eight buckets): the platform's `sincos` branches on its argument's range, and angles in
-/// order keep those branches predicted (about 16 against 22 ns per call here,
-/// `benches/sincos_order.c`). The values do not depend on the order of the calls.
+/// `normals(seeds[i], samples[i], period)` bitwise where `draw[i]`, zeros elsewhere
+/// ([`normals_sorted`] at one period).
 #[inline(always)]
 pub fn normals_lanes<const N: usize>(
     seeds: &[u64; N],
@@ -170,18 +167,36 @@ pub fn normals_lanes<const N: usize>(
     period: u64,
     draw: &[bool; N],
 ) -> [[f64; CHANNELS]; N] {
+    normals_sorted(seeds, samples, &[period; N], draw, ALL_PAIRS)
+}
+
+/// [`normals_of`] of up to [`MAX_LANES`] streams at once: `out[i]` is
+/// `normals_of(seeds[i], samples[i], periods[i], pairs)` bitwise where `draw[i]`, zeros
+/// elsewhere (the samples of a batch at one period, or one sample's coming periods). The
+/// cosines and sines of all the angles are taken in ascending order of angle (sorted into
+/// eight buckets): the platform's `sincos` branches on its argument's range, and angles in
+/// order keep those branches predicted (about 16 against 22 ns per call here,
+/// `benches/sincos_order.c`). The values do not depend on the order of the calls.
+#[inline(always)]
+pub fn normals_sorted<const N: usize>(
+    seeds: &[u64; N],
+    samples: &[u64; N],
+    periods: &[u64; N],
+    draw: &[bool; N],
+    pairs: u8,
+) -> [[f64; CHANNELS]; N] {
     const PAIRS: usize = CHANNELS / 2;
     const BUCKETS: usize = 8;
-    assert!(N <= MAX_LANES, "at most {MAX_LANES} samples at once");
+    assert!(N <= MAX_LANES, "at most {MAX_LANES} streams at once");
     let mut out = [[0.0; CHANNELS]; N];
-    // (lane, pair) of each angle, its radius and angle, and its bucket.
+    // (stream, pair) of each angle, its radius and angle, and its bucket.
     let mut polars = [(0usize, 0usize, 0.0, 0.0); MAX_LANES * PAIRS];
     let mut bucket = [0usize; MAX_LANES * PAIRS];
     let mut start = [0usize; BUCKETS + 1];
     let mut m = 0;
-    // The two Philox blocks of every lane at once ([`words_of`] lane by lane).
+    // The two Philox blocks of every stream at once ([`words_of`] stream by stream).
     let key = [*seeds, *samples];
-    let counter = |block: u64| [[block; N], [period; N], [SENSOR_STREAM; N], [0; N]];
+    let counter = |block: u64| [[block; N], *periods, [SENSOR_STREAM; N], [0; N]];
     let (first, second) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
     for i in (0..N).filter(|&i| draw[i]) {
         let w = [
@@ -194,7 +209,7 @@ pub fn normals_lanes<const N: usize>(
             second[2][i],
             second[3][i],
         ];
-        for p in 0..PAIRS {
+        for p in (0..PAIRS).filter(|&p| pairs & (1 << p) != 0) {
             let ((r, a), u2) = polar(w[2 * p], w[2 * p + 1]);
             // u2 < 1, so the bucket is below BUCKETS.
             let b = (u2 * BUCKETS as f64) as usize;
@@ -465,6 +480,28 @@ mod tests {
             for m in [M0, M1, u64::MAX, 1] {
                 let (hi, lo) = mulhilo_lanes(m, &[a]);
                 assert_eq!((hi[0], lo[0]), mulhilo(m, a), "{a:#x} {m:#x}");
+            }
+        }
+    }
+
+    #[test]
+    fn normals_of_coming_periods_are_each_periods_bitwise() {
+        // One sample's periods (the one-trajectory loop's block), every subset of pairs.
+        let periods = [8, 9, 10, 11, 12, 13, 14, 15];
+        let draw = [true, true, true, true, true, false, false, false];
+        for pairs in 0..=ALL_PAIRS {
+            let got = normals_sorted(&[11; 8], &[4; 8], &periods, &draw, pairs);
+            for i in 0..8 {
+                let want = if draw[i] {
+                    normals_of(11, 4, periods[i], pairs)
+                } else {
+                    [0.0; CHANNELS]
+                };
+                assert_eq!(
+                    got[i].map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "{i} {pairs}"
+                );
             }
         }
     }

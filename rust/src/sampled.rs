@@ -196,7 +196,9 @@ impl NoiseAdder {
 
 /// The normals of the next sampling instant, drawn during the step before it, a pair after
 /// each RK4 stage: the generator does not depend on the state, so the core overlaps it with
-/// the stages' chain of dependent operations instead of running it on that chain.
+/// the stages' chain of dependent operations instead of running it on that chain. Where every
+/// grid point is a sampling instant: measured faster there than [`NoiseBlock`]'s draws at once,
+/// slower with several steps per period.
 struct NoiseAhead {
     words: [u64; noise::CHANNELS],
     z: [f64; noise::CHANNELS],
@@ -223,6 +225,42 @@ impl NoiseAhead {
         if self.active && noise.draws(i) {
             noise::draw_pair(&self.words, i, &mut self.z);
         }
+    }
+}
+
+/// The normals of the coming sampling instants, drawn [`NOISE_BLOCK`] periods at a time at the
+/// first instant of each block ([`noise::normals_sorted`]: their sines and cosines in order of
+/// angle, which keeps the platform's `sincos` predicted), only the pairs that a non-zero
+/// deviation uses. Bitwise [`NoiseAdder::normals`]'s. With several steps per period (measured
+/// faster there than [`NoiseAhead`]).
+struct NoiseBlock {
+    z: [[f64; noise::CHANNELS]; NOISE_BLOCK],
+    /// The run's last period.
+    last: u64,
+}
+
+/// Periods whose normals [`NoiseBlock`] draws together.
+const NOISE_BLOCK: usize = noise::MAX_LANES;
+
+impl NoiseBlock {
+    fn new(last: u64) -> Self {
+        NoiseBlock {
+            z: [[0.0; noise::CHANNELS]; NOISE_BLOCK],
+            last,
+        }
+    }
+
+    /// The normals of period `j`, the periods asked for in order from 0.
+    #[inline(always)]
+    fn at(&mut self, noise: &NoiseAdder, j: u64) -> [f64; noise::CHANNELS] {
+        let i = (j % NOISE_BLOCK as u64) as usize;
+        if i == 0 {
+            let periods: [u64; NOISE_BLOCK] = std::array::from_fn(|k| j + k as u64);
+            let draw = periods.map(|p| p <= self.last);
+            let (seeds, samples) = ([noise.seed; NOISE_BLOCK], [noise.sample; NOISE_BLOCK]);
+            self.z = noise::normals_sorted(&seeds, &samples, &periods, &draw, noise.pairs);
+        }
+        self.z[i]
     }
 }
 
@@ -544,7 +582,9 @@ pub fn run_sampled<C: Controller, O: SampledObserver<C::State>>(
     run_sampled_any(ctrl, plant, dist, x0, opts, smp, sample, obs)
 }
 
-/// [`run_sampled_impl`] with or without the actuator lag's states.
+/// [`run_sampled_impl`] with or without the actuator lag's states, and with one step per period
+/// or several (each loop without the other's way of drawing the noise, whose mere presence in
+/// the loop measured a few per cent dearer).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn run_sampled_any<C: Controller, O: SampledObserver<C::State>>(
@@ -557,10 +597,20 @@ fn run_sampled_any<C: Controller, O: SampledObserver<C::State>>(
     sample: u64,
     obs: &mut O,
 ) -> Result<Outcome> {
-    if smp.tau > 0.0 {
-        run_sampled_impl::<C, O, true>(ctrl, plant, dist, x0, opts, smp, sample, obs)
-    } else {
-        run_sampled_impl::<C, O, false>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+    // Direct calls, each inlined here (into the AVX2 build's body too).
+    match (smp.tau > 0.0, smp.steps_per_period == 1) {
+        (true, true) => {
+            run_sampled_impl::<C, O, true, true>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+        }
+        (true, false) => {
+            run_sampled_impl::<C, O, true, false>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+        }
+        (false, true) => {
+            run_sampled_impl::<C, O, false, true>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+        }
+        (false, false) => {
+            run_sampled_impl::<C, O, false, false>(ctrl, plant, dist, x0, opts, smp, sample, obs)
+        }
     }
 }
 
@@ -587,7 +637,12 @@ unsafe fn run_sampled_avx2<C: Controller, O: SampledObserver<C::State>>(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool>(
+fn run_sampled_impl<
+    C: Controller,
+    O: SampledObserver<C::State>,
+    const LAG: bool,
+    const EVERY_POINT: bool,
+>(
     ctrl: &C,
     plant: &Params,
     dist: &Disturbance,
@@ -621,9 +676,12 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
     let mut target = [0.0; 3];
     let mut q_prev: Option<[f64; 4]> = None;
     let noise = NoiseAdder::new(smp, sample);
-    // The normals of the coming sampling instant (period 0's drawn here, the others during
-    // the step before theirs).
-    let mut w = if noisy {
+    // The normals of the sampling instants: with one step per period drawn along the stages of
+    // the step before (period 0's here), otherwise a block of periods at a time.
+    // EVERY_POINT is `n_per == 1`.
+    let every_point = EVERY_POINT;
+    let mut noise_block = NoiseBlock::new(opts.n_steps / n_per);
+    let mut w = if noisy && every_point {
         noise.normals(0, false)
     } else {
         [0.0; noise::CHANNELS]
@@ -650,6 +708,9 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
             let r = grid_refs.law_ref(ctrl, k, opts);
             let mut m = x;
             if noisy {
+                if !every_point {
+                    w = noise_block.at(&noise, j);
+                }
                 if noise.needs_all(&m) {
                     w = noise.normals(j, true);
                 }
@@ -727,10 +788,9 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
             plant_deriv(plant, dist, tt, xx, if LAG { *uu } else { target })
         };
         let g = |uu: &[f64; 3]| lag_deriv(&target, uu, inv_tau);
-        // The next grid point is a sampling instant: draw its normals along the stages.
-        phase += 1;
-        let next_samples = phase == n_per;
-        let mut ahead = NoiseAhead::start(&noise, noisy && next_samples, j + 1, w);
+        // With one step per period the next grid point is a sampling instant: draw its normals
+        // along the stages.
+        let mut ahead = NoiseAhead::start(&noise, noisy && every_point, j + 1, w);
         let (x_next, ua_next) = if LAG {
             let (k1, l1) = (f(t, &x, &ua), g(&ua));
             ahead.pair(&noise, 0);
@@ -759,7 +819,8 @@ fn run_sampled_impl<C: Controller, O: SampledObserver<C::State>, const LAG: bool
             (combine(&x, [&k1, &k2, &k3, &k4], h / 6.0), ua)
         };
         w = ahead.z;
-        if next_samples {
+        phase += 1;
+        if phase == n_per {
             (j, phase) = (j + 1, 0);
         }
         if !(within(&x_next, opts.state_bound) && within(&ua_next, opts.state_bound)) {
