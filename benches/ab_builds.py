@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     ratios = [x / y for x, y in zip(times[0], times[1], strict=True)]
     q1, _, q3 = statistics.quantiles(ratios, n=4)
     mode = "continuous" if args.rate is None else f"{args.rate:g} Hz hw"
-    if args.rate is not None and args.no_noise:
+    if args.no_noise:  # given only with a --rate
         mode += " without noise"
     if args.modes:
         mode = f"A continuous, B {mode}"

@@ -679,9 +679,8 @@ fn run_sampled_impl<
     // The normals of the sampling instants: with one step per period drawn along the stages of
     // the step before (period 0's here), otherwise a block of periods at a time.
     // EVERY_POINT is `n_per == 1`.
-    let every_point = EVERY_POINT;
     let mut noise_block = NoiseBlock::new(opts.n_steps / n_per);
-    let mut w = if noisy && every_point {
+    let mut w = if noisy && EVERY_POINT {
         noise.normals(0, false)
     } else {
         [0.0; noise::CHANNELS]
@@ -708,7 +707,7 @@ fn run_sampled_impl<
             let r = grid_refs.law_ref(ctrl, k, opts);
             let mut m = x;
             if noisy {
-                if !every_point {
+                if !EVERY_POINT {
                     w = noise_block.at(&noise, j);
                 }
                 if noise.needs_all(&m) {
@@ -790,7 +789,7 @@ fn run_sampled_impl<
         let g = |uu: &[f64; 3]| lag_deriv(&target, uu, inv_tau);
         // With one step per period the next grid point is a sampling instant: draw its normals
         // along the stages.
-        let mut ahead = NoiseAhead::start(&noise, noisy && every_point, j + 1, w);
+        let mut ahead = NoiseAhead::start(&noise, noisy && EVERY_POINT, j + 1, w);
         let (x_next, ua_next) = if LAG {
             let (k1, l1) = (f(t, &x, &ua), g(&ua));
             ahead.pair(&noise, 0);

@@ -152,8 +152,7 @@ impl Controller for PyLaw {
     fn q_ref_block(&self, ts: &[f64], out: &mut [Vector4<f64>]) {
         match &self.traj {
             Some(tr) => {
-                let one = |t: f64| desired_q(&self.params, &tr.eval(t))[0];
-                desired_q_block(tr, &self.params, ts, out, one);
+                desired_q_block(tr, &self.params, ts, out, |t| self.reference(t).1);
             }
             None => out.iter_mut().for_each(|q| *q = Vector4::zeros()),
         }
