@@ -5,7 +5,9 @@ Every row is ns per RK4 step (per trajectory for ``monte_carlo``, one thread) of
 scenario beside the continuous loop of the same call, and the fraction of the stated
 floating-point bound reached: the FP instructions per step counted from the code (the method and
 the numbers of ``docs/benchmarks.md``, "Floating-point work per RK4 step and the lower bound"),
-at two FP instructions per cycle and :data:`CLOCK_GHZ`.
+at two FP instructions per cycle and :data:`CLOCK_GHZ`. That is a bound for a core whose FP
+operations share two ports; where additions and multiplications have a pair each (AMD Zen 3:
+``benches/fp_ports.c``), the true limit is lower and 'of bound' overstates how near it a path is.
 """
 
 from __future__ import annotations
