@@ -482,11 +482,11 @@ macro_rules! forward_controller {
             self.$inner.reference_may_move(ts)
         }
         #[inline(always)]
-        fn q_ref(r: &Self::Ref) -> ::nalgebra::Vector4<f64> {
+        fn q_ref(r: &Self::Ref) -> $crate::nalgebra::Vector4<f64> {
             <$c as $crate::Controller>::q_ref(r)
         }
         #[inline(always)]
-        fn q_ref_block(&self, ts: &[f64], out: &mut [::nalgebra::Vector4<f64>]) {
+        fn q_ref_block(&self, ts: &[f64], out: &mut [$crate::nalgebra::Vector4<f64>]) {
             self.$inner.q_ref_block(ts, out)
         }
         #[inline(always)]

@@ -24,6 +24,10 @@ pub mod workers;
 #[cfg(feature = "python")]
 pub mod py;
 
+/// The nalgebra whose types the API takes and returns (so that a dependent crate, and
+/// the `forward_controller!` macro, name the same version).
+pub use nalgebra;
+
 pub use control::{Controller, Flatness, Passivity};
 pub use error::{Error, Result};
 pub use params::Params;
