@@ -22,6 +22,60 @@ static double wall_now(void) {
 /* The operands, zeros (no subnormals, no overflow), set in each block: zeroing idioms take
  * no execution port. */
 #define ZERO "vxorpd %%xmm15, %%xmm15, %%xmm15\n" "vxorpd %%xmm14, %%xmm14, %%xmm14\n"
+/* Seven chains each, as additions or as multiplications: those of xmm0-6 (_LO) and those of
+ * xmm7-13 (_HI). */
+#define ADD_LO \
+    "vaddsd %%xmm15, %%xmm0, %%xmm0\n" \
+    "vaddsd %%xmm15, %%xmm1, %%xmm1\n" \
+    "vaddsd %%xmm15, %%xmm2, %%xmm2\n" \
+    "vaddsd %%xmm15, %%xmm3, %%xmm3\n" \
+    "vaddsd %%xmm15, %%xmm4, %%xmm4\n" \
+    "vaddsd %%xmm15, %%xmm5, %%xmm5\n" \
+    "vaddsd %%xmm15, %%xmm6, %%xmm6\n" \
+    ""
+#define ADD_HI \
+    "vaddsd %%xmm15, %%xmm7, %%xmm7\n" \
+    "vaddsd %%xmm15, %%xmm8, %%xmm8\n" \
+    "vaddsd %%xmm15, %%xmm9, %%xmm9\n" \
+    "vaddsd %%xmm15, %%xmm10, %%xmm10\n" \
+    "vaddsd %%xmm15, %%xmm11, %%xmm11\n" \
+    "vaddsd %%xmm15, %%xmm12, %%xmm12\n" \
+    "vaddsd %%xmm15, %%xmm13, %%xmm13\n" \
+    ""
+#define MUL_LO \
+    "vmulsd %%xmm14, %%xmm0, %%xmm0\n" \
+    "vmulsd %%xmm14, %%xmm1, %%xmm1\n" \
+    "vmulsd %%xmm14, %%xmm2, %%xmm2\n" \
+    "vmulsd %%xmm14, %%xmm3, %%xmm3\n" \
+    "vmulsd %%xmm14, %%xmm4, %%xmm4\n" \
+    "vmulsd %%xmm14, %%xmm5, %%xmm5\n" \
+    "vmulsd %%xmm14, %%xmm6, %%xmm6\n" \
+    ""
+#define MUL_HI \
+    "vmulsd %%xmm14, %%xmm7, %%xmm7\n" \
+    "vmulsd %%xmm14, %%xmm8, %%xmm8\n" \
+    "vmulsd %%xmm14, %%xmm9, %%xmm9\n" \
+    "vmulsd %%xmm14, %%xmm10, %%xmm10\n" \
+    "vmulsd %%xmm14, %%xmm11, %%xmm11\n" \
+    "vmulsd %%xmm14, %%xmm12, %%xmm12\n" \
+    "vmulsd %%xmm14, %%xmm13, %%xmm13\n" \
+    ""
+#define FMA_ALL \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm0\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm1\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm2\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm3\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm4\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm5\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm6\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm7\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm8\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm9\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm10\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm11\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm12\n" \
+    "vfmadd231sd %%xmm15, %%xmm14, %%xmm13\n" \
+    ""
 #define CLOBBERS \
     "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9", "xmm10", \
         "xmm11", "xmm12", "xmm13", "xmm14", "xmm15"
@@ -30,75 +84,14 @@ static double wall_now(void) {
 static double rate(int kind) {
     double t0 = wall_now();
     for (long i = 0; i < ITERS; i++) {
-        if (kind == 0) {
-            __asm__ volatile(ZERO
-        "vaddsd %%xmm15, %%xmm0, %%xmm0\n"
-        "vaddsd %%xmm15, %%xmm1, %%xmm1\n"
-        "vaddsd %%xmm15, %%xmm2, %%xmm2\n"
-        "vaddsd %%xmm15, %%xmm3, %%xmm3\n"
-        "vaddsd %%xmm15, %%xmm4, %%xmm4\n"
-        "vaddsd %%xmm15, %%xmm5, %%xmm5\n"
-        "vaddsd %%xmm15, %%xmm6, %%xmm6\n"
-        "vaddsd %%xmm15, %%xmm7, %%xmm7\n"
-        "vaddsd %%xmm15, %%xmm8, %%xmm8\n"
-        "vaddsd %%xmm15, %%xmm9, %%xmm9\n"
-        "vaddsd %%xmm15, %%xmm10, %%xmm10\n"
-        "vaddsd %%xmm15, %%xmm11, %%xmm11\n"
-        "vaddsd %%xmm15, %%xmm12, %%xmm12\n"
-        "vaddsd %%xmm15, %%xmm13, %%xmm13\n"
-        ::: CLOBBERS);
-        } else if (kind == 1) {
-            __asm__ volatile(ZERO
-        "vmulsd %%xmm14, %%xmm0, %%xmm0\n"
-        "vmulsd %%xmm14, %%xmm1, %%xmm1\n"
-        "vmulsd %%xmm14, %%xmm2, %%xmm2\n"
-        "vmulsd %%xmm14, %%xmm3, %%xmm3\n"
-        "vmulsd %%xmm14, %%xmm4, %%xmm4\n"
-        "vmulsd %%xmm14, %%xmm5, %%xmm5\n"
-        "vmulsd %%xmm14, %%xmm6, %%xmm6\n"
-        "vmulsd %%xmm14, %%xmm7, %%xmm7\n"
-        "vmulsd %%xmm14, %%xmm8, %%xmm8\n"
-        "vmulsd %%xmm14, %%xmm9, %%xmm9\n"
-        "vmulsd %%xmm14, %%xmm10, %%xmm10\n"
-        "vmulsd %%xmm14, %%xmm11, %%xmm11\n"
-        "vmulsd %%xmm14, %%xmm12, %%xmm12\n"
-        "vmulsd %%xmm14, %%xmm13, %%xmm13\n"
-        ::: CLOBBERS);
-        } else if (kind == 2) {
-            __asm__ volatile(ZERO
-        "vaddsd %%xmm15, %%xmm0, %%xmm0\n"
-        "vaddsd %%xmm15, %%xmm1, %%xmm1\n"
-        "vaddsd %%xmm15, %%xmm2, %%xmm2\n"
-        "vaddsd %%xmm15, %%xmm3, %%xmm3\n"
-        "vaddsd %%xmm15, %%xmm4, %%xmm4\n"
-        "vaddsd %%xmm15, %%xmm5, %%xmm5\n"
-        "vaddsd %%xmm15, %%xmm6, %%xmm6\n"
-        "vmulsd %%xmm14, %%xmm7, %%xmm7\n"
-        "vmulsd %%xmm14, %%xmm8, %%xmm8\n"
-        "vmulsd %%xmm14, %%xmm9, %%xmm9\n"
-        "vmulsd %%xmm14, %%xmm10, %%xmm10\n"
-        "vmulsd %%xmm14, %%xmm11, %%xmm11\n"
-        "vmulsd %%xmm14, %%xmm12, %%xmm12\n"
-        "vmulsd %%xmm14, %%xmm13, %%xmm13\n"
-        ::: CLOBBERS);
-        } else {
-            __asm__ volatile(ZERO
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm0\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm1\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm2\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm3\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm4\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm5\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm6\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm7\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm8\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm9\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm10\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm11\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm12\n"
-        "vfmadd231sd %%xmm15, %%xmm14, %%xmm13\n"
-        ::: CLOBBERS);
-        }
+        if (kind == 0)
+            __asm__ volatile(ZERO ADD_LO ADD_HI ::: CLOBBERS);
+        else if (kind == 1)
+            __asm__ volatile(ZERO MUL_LO MUL_HI ::: CLOBBERS);
+        else if (kind == 2)
+            __asm__ volatile(ZERO ADD_LO MUL_HI ::: CLOBBERS);
+        else
+            __asm__ volatile(ZERO FMA_ALL ::: CLOBBERS);
     }
     return 14.0 * ITERS / (wall_now() - t0) / 1e9;
 }
