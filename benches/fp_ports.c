@@ -19,9 +19,27 @@ static double wall_now(void) {
     return t.tv_sec + t.tv_nsec * 1e-9;
 }
 
-/* The operands, zeros (no subnormals, no overflow), set in each block: zeroing idioms take
- * no execution port. */
-#define ZERO "vxorpd %%xmm15, %%xmm15, %%xmm15\n" "vxorpd %%xmm14, %%xmm14, %%xmm14\n"
+/* Every register the blocks use, zeroed once before the loop: the operands xmm14 and xmm15 and
+ * the 14 chains stay zeros (no subnormals, no overflow); between the blocks the loop touches
+ * only general registers. */
+#define ZERO_ALL \
+    "vxorpd %%xmm0, %%xmm0, %%xmm0\n" \
+    "vxorpd %%xmm1, %%xmm1, %%xmm1\n" \
+    "vxorpd %%xmm2, %%xmm2, %%xmm2\n" \
+    "vxorpd %%xmm3, %%xmm3, %%xmm3\n" \
+    "vxorpd %%xmm4, %%xmm4, %%xmm4\n" \
+    "vxorpd %%xmm5, %%xmm5, %%xmm5\n" \
+    "vxorpd %%xmm6, %%xmm6, %%xmm6\n" \
+    "vxorpd %%xmm7, %%xmm7, %%xmm7\n" \
+    "vxorpd %%xmm8, %%xmm8, %%xmm8\n" \
+    "vxorpd %%xmm9, %%xmm9, %%xmm9\n" \
+    "vxorpd %%xmm10, %%xmm10, %%xmm10\n" \
+    "vxorpd %%xmm11, %%xmm11, %%xmm11\n" \
+    "vxorpd %%xmm12, %%xmm12, %%xmm12\n" \
+    "vxorpd %%xmm13, %%xmm13, %%xmm13\n" \
+    "vxorpd %%xmm14, %%xmm14, %%xmm14\n" \
+    "vxorpd %%xmm15, %%xmm15, %%xmm15\n" \
+    ""
 /* Seven chains each, as additions or as multiplications: those of xmm0-6 (_LO) and those of
  * xmm7-13 (_HI). */
 #define ADD_LO \
@@ -83,15 +101,16 @@ static double wall_now(void) {
 /* Operations per ns of `kind`: 0 additions, 1 multiplications, 2 both, 3 FMAs. */
 static double rate(int kind) {
     double t0 = wall_now();
+    __asm__ volatile(ZERO_ALL ::: CLOBBERS);
     for (long i = 0; i < ITERS; i++) {
         if (kind == 0)
-            __asm__ volatile(ZERO ADD_LO ADD_HI ::: CLOBBERS);
+            __asm__ volatile(ADD_LO ADD_HI ::: CLOBBERS);
         else if (kind == 1)
-            __asm__ volatile(ZERO MUL_LO MUL_HI ::: CLOBBERS);
+            __asm__ volatile(MUL_LO MUL_HI ::: CLOBBERS);
         else if (kind == 2)
-            __asm__ volatile(ZERO ADD_LO MUL_HI ::: CLOBBERS);
+            __asm__ volatile(ADD_LO MUL_HI ::: CLOBBERS);
         else
-            __asm__ volatile(ZERO FMA_ALL ::: CLOBBERS);
+            __asm__ volatile(FMA_ALL ::: CLOBBERS);
     }
     return 14.0 * ITERS / (wall_now() - t0) / 1e9;
 }
