@@ -1,13 +1,23 @@
 """Digests of ``simulate`` and ``monte_carlo`` results on a fixed set of cases.
 
 ``python tests/digests.py`` records them into ``tests/data/digests.json`` together with a
-fingerprint of the platform (machine, libc, the CPU's vector extensions); ``test_digests.py``
-checks that today's results have the same bits. Speed work must never change a result: the
-digests were recorded before it and are re-recorded only for a deliberate change of results.
+fingerprint of the platform (machine, libc, the CPU's vector extensions, the kernels OpenBLAS
+chose); ``test_digests.py`` checks that today's results have the same bits. Speed work must never
+change a result: the digests were recorded before it and are re-recorded only for a deliberate
+change of results. ``python tests/digests.py --case NAME`` prints one case's digest and this
+process's OpenBLAS kernels as JSON (the test runs the plan's cases so under the recorded kernels).
+
+The recorded fingerprint's ``blas_core`` was added after the recording: OpenBLAS picks its
+kernels by CPU model, not only by the vector extensions, and on an AMD CPU with AVX-512 (whose
+default kernels are OpenBLAS's ``Haswell``) the two ``plan.through`` cases reproduce the
+recorded bits under its ``SkylakeX`` kernels (``OPENBLAS_CORETYPE=SkylakeX``; also under
+``Cooperlake`` and ``SapphireRapids``, which share them for doubles) and not under ``Haswell``
+or ``Zen``.
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import platform
@@ -40,7 +50,40 @@ def fingerprint() -> dict[str, Any]:
         "libc": list(platform.libc_ver()),
         "cpu_flags": flags,
         "numpy": np.__version__.split(".")[0],
+        "blas_core": blas_core(),
     }
+
+
+def blas_core() -> str | None:
+    """The kernels OpenBLAS chose in this process for numpy's and scipy's linear algebra (its
+    core name: ``"Haswell"``, ``"SkylakeX"``, ...; several joined by ``"/"`` if the libraries
+    disagree), read from the loaded libraries; ``None`` where none is found."""
+    import numpy.linalg  # noqa: F401  (loads numpy's OpenBLAS)
+
+    try:
+        import scipy.linalg  # noqa: F401  (loads scipy's)
+    except ImportError:
+        pass
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return None
+    fields = (line.split(maxsplit=5) for line in maps.splitlines())
+    paths = {f[5] for f in fields if len(f) == 6 and "openblas" in f[5]}
+    names: set[str] = set()
+    for path in sorted(paths):
+        lib = ctypes.CDLL(path)
+        for sym in (
+            "openblas_get_corename",
+            "scipy_openblas_get_corename",
+            "scipy_openblas_get_corename64_",
+        ):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                names.add(fn().decode())
+                break
+    return "/".join(sorted(names)) or None
 
 
 # Cases whose plan is solved by numpy's and scipy's linear algebra (``plan.through``: a
@@ -56,7 +99,8 @@ def needed(fp: dict[str, Any], name: str) -> dict[str, Any]:
     """What of the fingerprint ``fp`` the bits of case ``name`` depend on."""
     if name in LAPACK_CASES:
         return fp
-    return {**fp, "cpu_flags": [f for f in fp["cpu_flags"] if f != "avx512f"]}
+    cpu = [f for f in fp["cpu_flags"] if f != "avx512f"]
+    return {k: v for k, v in {**fp, "cpu_flags": cpu}.items() if k != "blas_core"}
 
 
 def _digest(*arrays: Any) -> str:
@@ -155,6 +199,10 @@ def cases() -> dict[str, Callable[[], str]]:
 
 
 def main() -> int:
+    if sys.argv[1:2] == ["--case"]:
+        name = sys.argv[2]
+        print(json.dumps({"blas_core": blas_core(), "digest": cases()[name]()}))
+        return 0
     data = {"fingerprint": fingerprint(), "digests": {k: f() for k, f in cases().items()}}
     PATH.write_text(json.dumps(data, indent=1) + "\n")
     print(f"wrote {len(data['digests'])} digests to {PATH}")

@@ -1,14 +1,20 @@
 """Results keep their bits: ``simulate`` and ``monte_carlo`` on fixed cases against digests
 recorded before any speed work (``tests/digests.py``). A case is skipped on a platform that differs
 from the recording one in what its bits depend on (``digests.needed``: sin/cos, vector code, and
-for the plans solved by linear algebra the CPU's BLAS/LAPACK kernels)."""
+for the plans solved by linear algebra the BLAS/LAPACK kernels); where only OpenBLAS's choice of
+kernels differs and the CPU can run the recorded ones, the case runs in a child process that
+asks OpenBLAS for them."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -27,6 +33,47 @@ def test_every_recorded_case_exists() -> None:
 def test_results_have_the_recorded_bits(name: str) -> None:
     recorded = digests.needed(RECORDED["fingerprint"], name)
     here = digests.needed(digests.fingerprint(), name)
-    if here != recorded:
-        pytest.skip(f"digests recorded on {recorded}, this is {here}")
-    assert CASES[name]() == RECORDED["digests"][name]
+    if here == recorded:
+        assert CASES[name]() == RECORDED["digests"][name]
+        return
+    core = recorded.get("blas_core")
+    if core and _only_blas_differs(here, recorded) and "avx512f" in here["cpu_flags"]:
+        child = _in_child(name, core)
+        assert child["blas_core"] == core, f"OpenBLAS ran {child['blas_core']}, asked {core}"
+        assert child["digest"] == RECORDED["digests"][name]
+        return
+    pytest.skip(f"digests recorded on {recorded}, this is {here}")
+
+
+def _only_blas_differs(here: dict[str, Any], recorded: dict[str, Any]) -> bool:
+    def drop(fp: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in fp.items() if k != "blas_core"}
+
+    return drop(here) == drop(recorded)
+
+
+def _in_child(name: str, core: str) -> dict[str, Any]:
+    """Case ``name``'s digest and OpenBLAS's kernels in a child process started with
+    ``OPENBLAS_CORETYPE=core`` (read by OpenBLAS when it loads, so not settable here)."""
+    env = {**os.environ, "OPENBLAS_CORETYPE": core}
+    script = str(digests.__file__)
+    out = subprocess.run(
+        [sys.executable, script, "--case", name],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    result: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+def test_blas_core_is_read() -> None:
+    # The plan's cases' fingerprint needs it wherever numpy's linear algebra is OpenBLAS (as in
+    # numpy's wheels); numpy's and scipy's libraries choose alike.
+    blas = np.__config__.CONFIG["Build Dependencies"]["blas"]["name"]
+    if "openblas" not in blas:
+        pytest.skip(f"numpy's BLAS is {blas}")
+    core = digests.blas_core()
+    assert core and "/" not in core, core
