@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -162,3 +163,18 @@ def test_ab_builds_compares_a_build_with_itself() -> None:
     proc = ab_builds(str(ROOT / "docs"), build)
     assert proc.returncode == 2
     assert "holds no ppr_rs package" in proc.stderr
+
+
+@pytest.mark.parametrize("law", ["pbc", "flatness"])
+def test_mc_per_core_reports_its_runs(law: str) -> None:
+    """``benches/mc_per_core.py`` times ``monte_carlo`` and prints each run and the median."""
+    script = str(ROOT / "benches" / "mc_per_core.py")
+    cmd = [sys.executable, script, law, "--n", "2", "--runs", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    head, median = proc.stdout.strip().split(", median ")
+    runs = head.removeprefix(f"{law}: ").removesuffix(" ns per trajectory-step").split()
+    assert len(runs) == 2 and all(float(x) > 0.0 for x in runs), proc.stdout
+    assert float(median) == pytest.approx(statistics.median(map(float, runs)), abs=0.051)
+    bad = subprocess.run([*cmd[:3], "--n", "0"], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "--n and --runs must be >= 1" in bad.stderr
