@@ -87,8 +87,10 @@ def blas_core() -> str | None:
 
 
 # Cases whose plan is solved by numpy's and scipy's linear algebra (``plan.through``: a
-# B-spline interpolation and a dense solve), whose BLAS/LAPACK kernels are chosen by the CPU:
-# their bits need the recorded CPU's vector extensions, AVX-512 included. The other cases only
+# B-spline interpolation and a dense solve), whose BLAS/LAPACK kernels OpenBLAS chooses by the
+# CPU model: their bits need the recorded CPU's vector extensions, AVX-512 included, and the
+# recorded kernels (``blas_core``; a CPU with AVX-512F can be asked for them, which
+# ``test_digests.py`` does in a child process). The other cases only
 # need AVX2 and FMA besides the machine, libc and numpy: the core's one-trajectory loop runs its
 # AVX2 build on both, and its eight-lane batch kernel (AVX-512F) gives bitwise the four-lane
 # kernel's results (``tests/test_batch_kernels.py``).

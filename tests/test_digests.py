@@ -71,9 +71,9 @@ def _in_child(name: str, core: str) -> dict[str, Any]:
 
 def test_blas_core_is_read() -> None:
     # The plan's cases' fingerprint needs it wherever numpy's linear algebra is OpenBLAS (as in
-    # numpy's wheels); numpy's and scipy's libraries choose alike.
+    # numpy's wheels): one name per choice made by the loaded libraries.
     blas = np.__config__.CONFIG["Build Dependencies"]["blas"]["name"]
     if "openblas" not in blas:
         pytest.skip(f"numpy's BLAS is {blas}")
     core = digests.blas_core()
-    assert core and "/" not in core, core
+    assert core and all(core.split("/")), core
