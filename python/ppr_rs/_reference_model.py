@@ -111,7 +111,7 @@ def stiffness_matrix(params: RobotParams) -> FloatArray:
     """Stiffness matrix 𝒦 of ``V = ½ qᵀ 𝒦 q = ½ K (θ - θ2)²``, shape (4, 4) [N·m/rad]."""
     _check_params(params)
     g = np.array([0.0, 0.0, 1.0, -1.0])  # ∂(θ - θ2)/∂q
-    return params.K * np.outer(g, g)
+    return np.asarray(params.K * np.outer(g, g), dtype=np.float64)
 
 
 def forward_dynamics(
