@@ -22,11 +22,12 @@ from typing import Any
 import numpy as np
 
 import ppr_rs
+from mc_per_core import sample_x0
 from ppr_rs._mc_running import run_chunk
 from ppr_rs._sampled import sampled_config
 from ppr_rs._validate import STATE_BOUND
 from ppr_rs.metrics import METRIC_NAMES
-from suite import make_controller, sample_x0
+from suite import make_controller
 from suite_modes import ACTUATOR, HW
 
 QUIET = ppr_rs.Sensor(resolution_q=(1e-4, 1e-4, 1e-3, 1e-3))

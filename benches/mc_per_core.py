@@ -18,18 +18,23 @@ import statistics
 import time
 
 import numpy as np
+import numpy.typing as npt
 
 import ppr_rs
 
-#: The suite's spread of the initial-state perturbations (``benches/suite.py``'s ``X0_SPREAD``).
+#: Initial-state perturbation half-widths of the batch samples here and in the suite
+#: (``benches/suite.py`` imports them; q [m, rad], qdot [m/s, rad/s]).
 X0_SPREAD = (0.05, 0.05, 0.05, 0.05, 0.02, 0.02, 0.02, 0.02)
+#: Horizon [s] and RK4 step [s] (``monte_carlo``'s default step).
 T_FINAL = 40.0
-STEPS = 40_000
+DT = 1e-3
+STEPS = round(T_FINAL / DT)
 
 
-def initial_states(n: int) -> np.ndarray:
-    """``n`` initial states: ``PAPER_X0`` first, then uniform perturbations of it (seed 0)."""
-    rng = np.random.default_rng(0)
+def sample_x0(n: int, seed: int) -> npt.NDArray[np.float64]:
+    """``n`` initial states: ``PAPER_X0`` first, then uniform perturbations of it (the suite's
+    batch samples)."""
+    rng = np.random.default_rng(seed)
     base = np.asarray(ppr_rs.PAPER_X0, dtype=np.float64)
     x0 = base + rng.uniform(-1.0, 1.0, size=(n, 8)) * np.asarray(X0_SPREAD)
     x0[0] = base
@@ -51,12 +56,12 @@ def main(argv: list[str] | None = None) -> int:
         ctrl = ppr_rs.PassivityController(params, traj, lam=(1, 1, 1, 1), kv=(10, 10, 2))
     else:
         ctrl = ppr_rs.FlatnessController(params, traj, poles=(-2, -2, -2, -2))
-    x0 = initial_states(args.n)
+    x0 = sample_x0(args.n, 0)
     times: list[float] = []
     for r in range(args.runs + 1):
         c0 = time.process_time()
         ppr_rs.monte_carlo(
-            ctrl, n=args.n, x0=x0, threads=1, progress=False, seed=0, t_final=T_FINAL
+            ctrl, n=args.n, x0=x0, threads=1, progress=False, seed=0, t_final=T_FINAL, dt=DT
         )
         if r:
             times.append((time.process_time() - c0) / (args.n * STEPS) * 1e9)

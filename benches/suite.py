@@ -63,6 +63,7 @@ import numpy.typing as npt
 import peers_numba
 import ppr_rs
 import suite_modes
+from mc_per_core import sample_x0  # defined with the oldest API, for old builds' samples too
 from ppr_rs import reference
 from ppr_rs.metrics import METRIC_NAMES
 from ppr_rs.sim import core_controller
@@ -76,8 +77,6 @@ METRIC_KEYS: tuple[str, ...] = METRIC_NAMES[:7]
 EXACT_TOL = 1e-9
 #: Agreement tolerance for ``solve_ivp`` (an adaptive integrator: its error, not rounding).
 IVP_TOL = 1e-6
-#: Initial-state perturbation half-widths for batch samples (q [m, rad], qdot [m/s, rad/s]).
-X0_SPREAD = (0.05, 0.05, 0.05, 0.05, 0.02, 0.02, 0.02, 0.02)
 #: The tolerance sweep of ``--calibrate``: (rtol, atol).
 CALIBRATION = ((1e-8, 1e-10), (1e-9, 1e-11), (1e-10, 1e-12), (1e-11, 1e-13), (1e-12, 1e-14))
 #: Records kept on the accuracy grid (every ``t_final / 40``).
@@ -159,16 +158,6 @@ def make_controller(kind: str) -> ppr_rs.PassivityController | ppr_rs.FlatnessCo
     if kind != "pbc":
         assert np.allclose(ctrl.beta, [16.0, 32.0, 24.0, 8.0])
     return cast("ppr_rs.PassivityController | ppr_rs.FlatnessController", ctrl)
-
-
-def sample_x0(n: int, seed: int) -> FloatArray:
-    """``n`` initial states: ``PAPER_X0`` first, then uniform perturbations of it."""
-    rng = np.random.default_rng(seed)
-    base = np.asarray(ppr_rs.PAPER_X0, dtype=np.float64)
-    spread = np.asarray(X0_SPREAD)
-    x0 = base + rng.uniform(-1.0, 1.0, size=(n, 8)) * spread
-    x0[0] = base
-    return np.ascontiguousarray(x0)
 
 
 # ============================================================================ machine and versions
