@@ -101,8 +101,12 @@ def needed(fp: dict[str, Any], name: str) -> dict[str, Any]:
     """What of the fingerprint ``fp`` the bits of case ``name`` depend on."""
     if name in LAPACK_CASES:
         return fp
-    cpu = [f for f in fp["cpu_flags"] if f != "avx512f"]
-    return {k: v for k, v in {**fp, "cpu_flags": cpu}.items() if k != "blas_core"}
+    return without_blas({**fp, "cpu_flags": [f for f in fp["cpu_flags"] if f != "avx512f"]})
+
+
+def without_blas(fp: dict[str, Any]) -> dict[str, Any]:
+    """The fingerprint ``fp`` without OpenBLAS's choice of kernels."""
+    return {k: v for k, v in fp.items() if k != "blas_core"}
 
 
 def _digest(*arrays: Any) -> str:

@@ -22,6 +22,8 @@ import digests
 
 RECORDED = json.loads(digests.PATH.read_text())
 CASES = digests.cases()
+#: This platform's fingerprint (read once: the CPU's flags and the loaded OpenBLAS's kernels).
+HERE = digests.fingerprint()
 
 
 def test_every_recorded_case_exists() -> None:
@@ -32,24 +34,18 @@ def test_every_recorded_case_exists() -> None:
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_results_have_the_recorded_bits(name: str) -> None:
     recorded = digests.needed(RECORDED["fingerprint"], name)
-    here = digests.needed(digests.fingerprint(), name)
+    here = digests.needed(HERE, name)
     if here == recorded:
         assert CASES[name]() == RECORDED["digests"][name]
         return
     core = recorded.get("blas_core")
-    if core and _only_blas_differs(here, recorded) and "avx512f" in here["cpu_flags"]:
+    same_but_blas = digests.without_blas(here) == digests.without_blas(recorded)
+    if core and same_but_blas and "avx512f" in here["cpu_flags"]:
         child = _in_child(name, core)
         assert child["blas_core"] == core, f"OpenBLAS ran {child['blas_core']}, asked {core}"
         assert child["digest"] == RECORDED["digests"][name]
         return
     pytest.skip(f"digests recorded on {recorded}, this is {here}")
-
-
-def _only_blas_differs(here: dict[str, Any], recorded: dict[str, Any]) -> bool:
-    def drop(fp: dict[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in fp.items() if k != "blas_core"}
-
-    return drop(here) == drop(recorded)
 
 
 def _in_child(name: str, core: str) -> dict[str, Any]:
