@@ -201,5 +201,76 @@ fn reference_blocks(cr: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, pieces, runs, latency, reference_blocks);
+/// The sampled-data loop's noise with several steps per period: the normals of one sample's
+/// eight coming periods drawn at once (`noise::normals_sorted`, all four pairs, in the loop's
+/// AVX2 build when the CPU has it), beside its floor: the same 32 pairs' `ln`, `sqrt` and
+/// `sin`/`cos` of the platform alone, on the same uniforms prepared outside the timing and in
+/// the same ascending order of angle. Their difference is what the generator, the conversions
+/// and the sorting add to the library's calls, whose bits the results keep.
+fn noise_blocks(cr: &mut Criterion) {
+    const N: usize = noise::MAX_LANES;
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi2")]
+    unsafe fn sorted_avx2(periods: &[u64; N]) -> [[f64; noise::CHANNELS]; N] {
+        noise::normals_sorted(&[7; N], &[3; N], periods, &[true; N], noise::ALL_PAIRS)
+    }
+    fn sorted(periods: &[u64; N]) -> [[f64; noise::CHANNELS]; N] {
+        #[cfg(target_arch = "x86_64")]
+        if _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
+            // SAFETY: the three features were just detected on this CPU.
+            return unsafe { sorted_avx2(periods) };
+        }
+        noise::normals_sorted(&[7; N], &[3; N], periods, &[true; N], noise::ALL_PAIRS)
+    }
+    let mut first = 0u64;
+    cr.bench_function("noise/sorted_8_periods", |b| {
+        b.iter(|| {
+            first += N as u64;
+            sorted(&std::array::from_fn(|k| first + k as u64))
+        })
+    });
+    // The uniforms of Box-Muller (noise.rs's `polar`) for the next eight periods, by angle.
+    let uniforms = |first: u64| -> Vec<(f64, f64)> {
+        const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
+        let mut v: Vec<(f64, f64)> = (0..N as u64)
+            .flat_map(|k| {
+                let w = noise::raw_words(7, 3, first + k);
+                (0..4).map(move |p| {
+                    let u1 = (((w[2 * p] >> 11) + 1) as i64) as f64 * SCALE;
+                    let u2 = ((w[2 * p + 1] >> 11) as i64) as f64 * SCALE;
+                    (u1, u2)
+                })
+            })
+            .collect();
+        v.sort_by(|a, b| a.1.total_cmp(&b.1));
+        v
+    };
+    cr.bench_function("noise/libm_floor_8_periods", |b| {
+        b.iter_batched(
+            || {
+                first += N as u64;
+                uniforms(first)
+            },
+            |u| {
+                let mut out = [(0.0, 0.0); 4 * N];
+                for (o, &(u1, u2)) in out.iter_mut().zip(&u) {
+                    let r = (-2.0 * black_box(u1).ln()).sqrt();
+                    let a = std::f64::consts::TAU * u2;
+                    *o = (r * a.cos(), r * a.sin());
+                }
+                out
+            },
+            criterion::BatchSize::SmallInput,
+        )
+    });
+}
+
+criterion_group!(
+    benches,
+    pieces,
+    runs,
+    latency,
+    reference_blocks,
+    noise_blocks
+);
 criterion_main!(benches);

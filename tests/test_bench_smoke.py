@@ -178,3 +178,18 @@ def test_mc_per_core_reports_its_runs(law: str) -> None:
     assert float(median) == pytest.approx(statistics.median(map(float, runs)), abs=0.051)
     bad = subprocess.run([*cmd[:3], "--n", "0"], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "--n and --runs must be >= 1" in bad.stderr
+
+
+def test_gains_lanes_bench_reports_every_case() -> None:
+    """``benches/bench_gains_lanes.py`` times its four calls and checks the per-sample path."""
+    script = str(ROOT / "benches" / "bench_gains_lanes.py")
+    cmd = [sys.executable, script, "pbc", "--n", "9", "--reps", "1", "--t-final", "0.2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0] == "pbc, n = 9, 0.2 s, medians of 1:", proc.stdout
+    ratios = [float(line.rsplit(", ", 1)[1].split("x")[0]) for line in lines[1:5]]
+    assert ratios[0] == 1.0 and all(r > 0.0 for r in ratios), proc.stdout
+    assert lines[5].endswith("bitwise one gain set's metrics: True"), proc.stdout
+    bad = subprocess.run([*cmd[:3], "--n", "0"], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "--n and --reps must be >= 1" in bad.stderr
