@@ -415,9 +415,11 @@ type Io = ([f64; 3], [f64; 4], [f64; 4]);
 /// Records every `every`-th grid point like [`Recorder`], plus the command in force and its
 /// measurement there.
 ///
-/// The command changes at most once per control period, so its rows are written a period at
-/// a time, when the next command comes into force, straight into the output arrays
-/// ([`IoRecorder::take_io`] writes the last ones): nothing is copied at the steps between.
+/// Each recorded point's row of the command in force goes straight into the output arrays as
+/// the point is recorded, beside the state's. (The command changes at most once per control
+/// period, and its rows were once written a period at a time when the next came into force:
+/// measured 2.5 % slower for the PBC's 100 Hz loop, the burst of 110 values once per period
+/// dearer than 11 at every step.)
 #[derive(Debug)]
 pub struct IoRecorder {
     /// The state, input and reference records.
@@ -457,21 +459,9 @@ impl IoRecorder {
         self.io_finite
     }
 
-    /// Give the rows recorded since the last change the command in force there.
-    #[inline(always)]
-    fn fill(&mut self) {
-        let (u, q, qd) = self.io;
-        for _ in self.u_cmd.len() / 3..self.rec.len() {
-            self.u_cmd.extend_from_slice(&u);
-            self.q_meas.extend_from_slice(&q);
-            self.qd_meas.extend_from_slice(&qd);
-        }
-    }
-
     /// The commands in force and their measurements at the recorded points, row-major
     /// `(n, 3)`, `(n, 4)` and `(n, 4)` with `n = rec.len()`: `(u_cmd, q_meas, qdot_meas)`.
     pub fn take_io(&mut self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        self.fill();
         (
             std::mem::take(&mut self.u_cmd),
             std::mem::take(&mut self.q_meas),
@@ -484,7 +474,15 @@ impl<S: LoopState> Observer<S> for IoRecorder {
     // Always inlined, as `Recorder::observe`: called once per step.
     #[inline(always)]
     fn observe(&mut self, k: u64, t: f64, z: &S, ev: &ControlEval) {
+        let before = self.rec.len();
         self.rec.observe(k, t, z, ev);
+        if self.rec.len() != before {
+            // This point was recorded: the command in force there, and its measurement.
+            let (u, q, qd) = &self.io;
+            self.u_cmd.extend_from_slice(u);
+            self.q_meas.extend_from_slice(q);
+            self.qd_meas.extend_from_slice(qd);
+        }
     }
 }
 
@@ -497,7 +495,6 @@ impl<S: LoopState> SampledObserver<S> for IoRecorder {
         qd_meas: &[f64; 4],
         ext: &[f64; 4],
     ) {
-        self.fill();
         self.io = (*u_cmd, *q_meas, *qd_meas);
         let all = u_cmd.iter().chain(q_meas).chain(qd_meas).chain(ext);
         self.io_finite &= all.fold(true, |ok, v| ok & v.is_finite());
