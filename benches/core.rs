@@ -229,17 +229,12 @@ fn noise_blocks(cr: &mut Criterion) {
             sorted(&std::array::from_fn(|k| first + k as u64))
         })
     });
-    // The uniforms of Box-Muller (noise.rs's `polar`) for the next eight periods, by angle.
+    // The uniforms of Box-Muller (`noise::uniforms`) for the next eight periods, by angle.
     let uniforms = |first: u64| -> Vec<(f64, f64)> {
-        const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
         let mut v: Vec<(f64, f64)> = (0..N as u64)
             .flat_map(|k| {
                 let w = noise::raw_words(7, 3, first + k);
-                (0..4).map(move |p| {
-                    let u1 = (((w[2 * p] >> 11) + 1) as i64) as f64 * SCALE;
-                    let u2 = ((w[2 * p + 1] >> 11) as i64) as f64 * SCALE;
-                    (u1, u2)
-                })
+                (0..4).map(move |p| noise::uniforms(w[2 * p], w[2 * p + 1]))
             })
             .collect();
         v.sort_by(|a, b| a.1.total_cmp(&b.1));

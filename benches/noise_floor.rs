@@ -173,21 +173,16 @@ fn words_alone(last: u64) -> (f64, f64) {
     (t0.elapsed().as_secs_f64(), (x >> 11) as f64)
 }
 
-/// The Box–Muller uniforms `(u1, u2)` of periods `0..=last` (`noise.rs`'s `polar`), each block
+/// The Box–Muller uniforms `(u1, u2)` of periods `0..=last` ([`noise::uniforms`]), each block
 /// of eight periods in ascending order of angle.
 fn uniforms(last: u64) -> Vec<(f64, f64)> {
-    const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
     let mut all = Vec::new();
     let mut j = 0;
     while j <= last {
         let mut block: Vec<(f64, f64)> = (j..(j + BLOCK as u64).min(last + 1))
             .flat_map(|period| {
                 let w = noise::raw_words(SEED, SAMPLE, period);
-                (0..4).map(move |p| {
-                    let u1 = (((w[2 * p] >> 11) + 1) as i64) as f64 * SCALE;
-                    let u2 = ((w[2 * p + 1] >> 11) as i64) as f64 * SCALE;
-                    (u1, u2)
-                })
+                (0..4).map(move |p| noise::uniforms(w[2 * p], w[2 * p + 1]))
             })
             .collect();
         block.sort_by(|a, b| a.1.total_cmp(&b.1));

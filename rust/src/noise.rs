@@ -138,16 +138,24 @@ fn from_polar(r: f64, a: f64) -> (f64, f64) {
     (r * a.cos(), r * a.sin())
 }
 
-/// The radius `r` and the angle `2 pi u2` of Box–Muller on one pair of words, and the uniform
-/// `u2` in [0, 1) behind the angle.
+/// Box–Muller's two uniforms of one pair of words (see [`normals`]): `u1 = ((w0 >> 11) + 1)
+/// 2^-53` in (0, 1] and `u2 = (w1 >> 11) 2^-53` in [0, 1).
 #[inline(always)]
-fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
+pub fn uniforms(w0: u64, w1: u64) -> (f64, f64) {
     // 2^-53.
     const SCALE: f64 = 1.0 / 9_007_199_254_740_992.0;
     // Both integers are below 2^53 + 1 and so fit an i64 exactly: the signed conversion (one
     // instruction) gives the same double as the unsigned one.
     let u1 = (((w0 >> 11) + 1) as i64) as f64 * SCALE;
     let u2 = ((w1 >> 11) as i64) as f64 * SCALE;
+    (u1, u2)
+}
+
+/// The radius `r` and the angle `2 pi u2` of Box–Muller on one pair of words, and the uniform
+/// `u2` in [0, 1) behind the angle.
+#[inline(always)]
+fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
+    let (u1, u2) = uniforms(w0, w1);
     // `ln` is a pure intrinsic that the optimiser may hoist out of a caller's `if`: the opaque
     // copy keeps a pair that is not drawn from costing its logarithm anyway.
     let r = (-2.0 * std::hint::black_box(u1).ln()).sqrt();
