@@ -418,8 +418,8 @@ type Io = ([f64; 3], [f64; 4], [f64; 4]);
 /// Each recorded point's row of the command in force goes straight into the output arrays as
 /// the point is recorded, beside the state's. (The command changes at most once per control
 /// period, and its rows were once written a period at a time when the next came into force:
-/// measured 2.5 % slower for the PBC's 100 Hz loop, the burst of 110 values once per period
-/// dearer than 11 at every step.)
+/// the PBC's 100 Hz `simulate` measured 1.3-1.7 % slower that way, its loop alone 3-4 %, the
+/// burst of 110 values once per period dearer than 11 at every point.)
 #[derive(Debug)]
 pub struct IoRecorder {
     /// The state, input and reference records.
