@@ -204,8 +204,8 @@ fn reference_blocks(cr: &mut Criterion) {
 /// The sampled-data loop's noise with several steps per period: the normals of one sample's
 /// eight coming periods drawn at once (`noise::normals_sorted`, all four pairs, in the loop's
 /// AVX2 build when the CPU has it), beside its floor: the same 32 pairs' `ln`, `sqrt` and
-/// `sin`/`cos` of the platform alone, on the same uniforms prepared outside the timing and in
-/// the same ascending order of angle. Their difference is what the generator, the conversions
+/// `sin`/`cos` of the platform alone (`noise::normal_pair`), on the same uniforms prepared
+/// outside the timing and in the same ascending order of angle. Their difference is what the generator, the conversions
 /// and the sorting add to the library's calls, whose bits the results keep.
 fn noise_blocks(cr: &mut Criterion) {
     const N: usize = noise::MAX_LANES;
@@ -249,9 +249,7 @@ fn noise_blocks(cr: &mut Criterion) {
             |u| {
                 let mut out = [(0.0, 0.0); 4 * N];
                 for (o, &(u1, u2)) in out.iter_mut().zip(&u) {
-                    let r = (-2.0 * black_box(u1).ln()).sqrt();
-                    let a = std::f64::consts::TAU * u2;
-                    *o = (r * a.cos(), r * a.sin());
+                    *o = noise::normal_pair(u1, u2);
                 }
                 out
             },

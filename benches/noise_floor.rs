@@ -10,13 +10,14 @@
 //! (`noise::normals_sorted`, eight periods at a time, in the loop's AVX2 build when the CPU
 //! has it); and their floor: only the `ln`, `sqrt`, `sin` and `cos` of the platform on the
 //! same uniforms (prepared before the timing, in ascending order of angle as the loop takes
-//! them), whose bits the results keep; and the generator's words alone (two Philox blocks
-//! per period, scalar). A recorded run's buffers go back to `pool` after it,
-//! as the extension's arrays give theirs back when Python frees them. Prints the median and the minimum of each per RK4
-//! step over `reps` rounds (default 21), and the two margins: what the sampled loop without
-//! the noise saves against the continuous loop, and what the floor costs.
+//! them, `noise::normal_pair`), whose bits the results keep; and the generator's words alone
+//! (two Philox blocks per period, scalar). A recorded run's buffers go back to `pool` after
+//! it, as the extension's arrays give theirs back when Python frees them. Prints the median
+//! and the minimum of each per RK4 step over `reps` rounds (default 21), and the two margins:
+//! what the sampled loop without the noise saves against the continuous loop, and what the
+//! floor costs.
 
-use std::f64::consts::{FRAC_PI_4, TAU};
+use std::f64::consts::FRAC_PI_4;
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -112,50 +113,38 @@ fn give_back(rec: Recorder, io: [Vec<f64>; 3]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi2")]
 unsafe fn sorted_avx2(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
-    noise::normals_sorted(
-        &[SEED; BLOCK],
-        &[SAMPLE; BLOCK],
-        periods,
-        draw,
-        noise::ALL_PAIRS,
-    )
+    sorted_any(periods, draw)
+}
+
+#[inline(always)]
+fn sorted_any(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
+    let pairs = noise::ALL_PAIRS;
+    noise::normals_sorted(&[SEED; BLOCK], &[SAMPLE; BLOCK], periods, draw, pairs)
+}
+
+/// The normals of eight periods as the loop draws them (in its AVX2 build when the CPU has it).
+fn sorted(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
+    #[cfg(target_arch = "x86_64")]
+    if _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
+        // SAFETY: the three features were just detected on this CPU.
+        return unsafe { sorted_avx2(periods, draw) };
+    }
+    sorted_any(periods, draw)
 }
 
 /// The normals of periods `0..=last`, eight at a time as the loop draws them: wall seconds
 /// and their sum.
 fn draw_alone(last: u64) -> (f64, f64) {
-    let avx2 = {
-        #[cfg(target_arch = "x86_64")]
-        {
-            _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2")
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        false
-    };
     let t0 = Instant::now();
     let mut sum = 0.0;
     let mut j = 0;
     while j <= last {
         let periods: [u64; BLOCK] = std::array::from_fn(|k| j + k as u64);
         let draw = periods.map(|p| p <= last);
-        let z = if avx2 {
-            #[cfg(target_arch = "x86_64")]
-            {
-                // SAFETY: the three features were just detected on this CPU.
-                unsafe { sorted_avx2(black_box(&periods), &draw) }
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            unreachable!()
-        } else {
-            noise::normals_sorted(
-                &[SEED; BLOCK],
-                &[SAMPLE; BLOCK],
-                &periods,
-                &draw,
-                noise::ALL_PAIRS,
-            )
-        };
-        sum += z.iter().flatten().sum::<f64>();
+        sum += sorted(black_box(&periods), &draw)
+            .iter()
+            .flatten()
+            .sum::<f64>();
         j += BLOCK as u64;
     }
     (t0.elapsed().as_secs_f64(), sum)
@@ -197,9 +186,8 @@ fn floor(u: &[(f64, f64)]) -> (f64, f64) {
     let t0 = Instant::now();
     let mut sum = 0.0;
     for &(u1, u2) in u {
-        let r = (-2.0 * black_box(u1).ln()).sqrt();
-        let a = TAU * u2;
-        sum += r * a.cos() + r * a.sin();
+        let (c, s) = noise::normal_pair(u1, u2);
+        sum += c + s;
     }
     (t0.elapsed().as_secs_f64(), sum)
 }

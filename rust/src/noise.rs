@@ -128,7 +128,15 @@ pub fn raw_words(seed: u64, sample: u64, period: u64) -> [u64; CHANNELS] {
 /// Box–Muller on one pair of words (see [`normals`]).
 #[inline(always)]
 fn box_muller(w0: u64, w1: u64) -> (f64, f64) {
-    let ((r, a), _) = polar(w0, w1);
+    let (u1, u2) = uniforms(w0, w1);
+    normal_pair(u1, u2)
+}
+
+/// Box–Muller's pair of normals `(r cos a, r sin a)` of its two uniforms ([`uniforms`]):
+/// `r = sqrt(-2 ln u1)`, `a = 2 pi u2`.
+#[inline(always)]
+pub fn normal_pair(u1: f64, u2: f64) -> (f64, f64) {
+    let (r, a) = polar_of(u1, u2);
     from_polar(r, a)
 }
 
@@ -151,15 +159,21 @@ pub fn uniforms(w0: u64, w1: u64) -> (f64, f64) {
     (u1, u2)
 }
 
+/// The radius `r = sqrt(-2 ln u1)` and the angle `2 pi u2` of Box–Muller's uniforms.
+#[inline(always)]
+fn polar_of(u1: f64, u2: f64) -> (f64, f64) {
+    // `ln` is a pure intrinsic that the optimiser may hoist out of a caller's `if`: the opaque
+    // copy keeps a pair that is not drawn from costing its logarithm anyway.
+    let r = (-2.0 * std::hint::black_box(u1).ln()).sqrt();
+    (r, std::f64::consts::TAU * u2)
+}
+
 /// The radius `r` and the angle `2 pi u2` of Box–Muller on one pair of words, and the uniform
 /// `u2` in [0, 1) behind the angle.
 #[inline(always)]
 fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
     let (u1, u2) = uniforms(w0, w1);
-    // `ln` is a pure intrinsic that the optimiser may hoist out of a caller's `if`: the opaque
-    // copy keeps a pair that is not drawn from costing its logarithm anyway.
-    let r = (-2.0 * std::hint::black_box(u1).ln()).sqrt();
-    ((r, std::f64::consts::TAU * u2), u2)
+    (polar_of(u1, u2), u2)
 }
 
 /// Largest number of streams [`normals_sorted`] draws for at once.
