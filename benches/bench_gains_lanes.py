@@ -29,6 +29,8 @@ import ppr_rs
 import suite_modes
 
 LANES = 8
+#: RK4 step [s] (``monte_carlo``'s default), passed and used for the step count.
+DT = 1e-3
 
 
 def cases(kind: str, n: int, t_final: float) -> dict[str, Callable[[], Any]]:
@@ -37,16 +39,16 @@ def cases(kind: str, n: int, t_final: float) -> dict[str, Callable[[], Any]]:
     distinct = suite_modes.gains_for(kind, n)
     name, rows = next(iter(distinct.items()))
     grouped = {name: np.repeat(rows[::LANES], LANES, axis=0)[:n]}
-    if kind == "pbc":
-        own: dict[str, Any] = {"kv": np.tile([10.0, 10.0, 2.0], (n, 1))}
-    else:
-        own = {"poles": np.full((n, 4), -2.0)}
+    # The controller's own gains, one row per sample (``kv`` (n, 3); ``beta`` (n, 3, 4)).
+    own_name = "kv" if kind == "pbc" else "beta"
+    own = {own_name: np.repeat(getattr(ctrl, own_name)[None], n, axis=0)}
     x0 = np.tile(np.asarray(ppr_rs.PAPER_X0, dtype=np.float64), (n, 1))
     kw: dict[str, Any] = {
         "n": n,
         "x0": x0,
         "seed": 0,
         "t_final": t_final,
+        "dt": DT,
         "threads": 1,
         "progress": False,
     }
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     first = {name: f() for name, f in calls.items()}  # warm-up, and the bitwise check
     a, b = (first[k].metrics for k in ("one gain set", "own gains given per sample"))
     same = a.keys() == b.keys() and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
-    steps = args.n * round(args.t_final / 1e-3)
+    steps = args.n * round(args.t_final / DT)
     times: dict[str, list[float]] = {name: [] for name in calls}
     for _ in range(args.reps):
         for name, f in calls.items():
