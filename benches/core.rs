@@ -202,34 +202,48 @@ fn reference_blocks(cr: &mut Criterion) {
 }
 
 /// The sampled-data loop's noise with several steps per period: the normals of one sample's
-/// eight coming periods drawn at once (`noise::normals_sorted`, all four pairs, in the loop's
-/// AVX2 build when the CPU has it), beside its floor: the same 32 pairs' `ln`, `sqrt` and
+/// 64 coming periods drawn at once (`noise::normals_sorted_into`, all four pairs, in the loop's
+/// AVX2 build when the CPU has it), beside its floor: the same 256 pairs' `ln`, `sqrt` and
 /// `sin`/`cos` of the platform alone (`noise::normal_pair`), on the same uniforms prepared
-/// outside the timing and in the same ascending order of angle. Their difference is what the generator, the conversions
-/// and the sorting add to the library's calls, whose bits the results keep.
+/// outside the timing and in exact ascending order of angle. Their difference is what the
+/// generator, the conversions and the sorting add to the library's calls, whose bits the
+/// results keep.
 fn noise_blocks(cr: &mut Criterion) {
-    const N: usize = noise::MAX_LANES;
+    const N: usize = noise::MAX_STREAMS;
+    type Block = [[f64; noise::CHANNELS]; N];
+    #[inline(always)]
+    fn any(periods: &[u64; N], out: &mut Block, scratch: &mut noise::SortScratch) {
+        let pairs = noise::ALL_PAIRS;
+        noise::normals_sorted_into(&[7; N], &[3; N], periods, &[true; N], pairs, out, scratch)
+    }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi2")]
-    unsafe fn sorted_avx2(periods: &[u64; N]) -> [[f64; noise::CHANNELS]; N] {
-        noise::normals_sorted(&[7; N], &[3; N], periods, &[true; N], noise::ALL_PAIRS)
+    unsafe fn sorted_avx2(periods: &[u64; N], out: &mut Block, scratch: &mut noise::SortScratch) {
+        any(periods, out, scratch)
     }
-    fn sorted(periods: &[u64; N]) -> [[f64; noise::CHANNELS]; N] {
+    fn sorted(periods: &[u64; N], out: &mut Block, scratch: &mut noise::SortScratch) {
         #[cfg(target_arch = "x86_64")]
         if _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
             // SAFETY: the three features were just detected on this CPU.
-            return unsafe { sorted_avx2(periods) };
+            return unsafe { sorted_avx2(periods, out, scratch) };
         }
-        noise::normals_sorted(&[7; N], &[3; N], periods, &[true; N], noise::ALL_PAIRS)
+        any(periods, out, scratch)
     }
     let mut first = 0u64;
-    cr.bench_function("noise/sorted_8_periods", |b| {
+    let mut out = [[0.0; noise::CHANNELS]; N];
+    let mut scratch = noise::SortScratch::default();
+    cr.bench_function("noise/sorted_64_periods", |b| {
         b.iter(|| {
             first += N as u64;
-            sorted(&std::array::from_fn(|k| first + k as u64))
+            sorted(
+                &std::array::from_fn(|k| first + k as u64),
+                &mut out,
+                &mut scratch,
+            );
+            out[0][0]
         })
     });
-    // The uniforms of Box-Muller (`noise::uniforms`) for the next eight periods, by angle.
+    // The uniforms of Box-Muller (`noise::uniforms`) for the next 64 periods, by angle.
     let uniforms = |first: u64| -> Vec<(f64, f64)> {
         let mut v: Vec<(f64, f64)> = (0..N as u64)
             .flat_map(|k| {
@@ -240,7 +254,7 @@ fn noise_blocks(cr: &mut Criterion) {
         v.sort_by(|a, b| a.1.total_cmp(&b.1));
         v
     };
-    cr.bench_function("noise/libm_floor_8_periods", |b| {
+    cr.bench_function("noise/libm_floor_64_periods", |b| {
         b.iter_batched(
             || {
                 first += N as u64;

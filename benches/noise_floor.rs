@@ -7,15 +7,18 @@
 //! (default 100), every step recorded (with `METRICS=1` in the environment, metrics only).
 //! Each round runs, in turn: the continuous loop; the sampled loop; the sampled loop without
 //! the noise (its quantisation kept); the run's normals alone, drawn as the loop draws them
-//! (`noise::normals_sorted`, eight periods at a time, in the loop's AVX2 build when the CPU
+//! (`noise::normals_sorted_into`, 64 periods at a time, in the loop's AVX2 build when the CPU
 //! has it); and their floor: only the `ln`, `sqrt`, `sin` and `cos` of the platform on the
-//! same uniforms (prepared before the timing, in ascending order of angle as the loop takes
-//! them, `noise::normal_pair`), whose bits the results keep; and the generator's words alone
-//! (two Philox blocks per period, scalar). A recorded run's buffers go back to `pool` after
-//! it, as the extension's arrays give theirs back when Python frees them. Prints the median
-//! and the minimum of each per RK4 step over `reps` rounds (default 21), and the two margins:
-//! what the sampled loop without the noise saves against the continuous loop, and what the
-//! floor costs.
+//! same uniforms (prepared before the timing, each block of periods in exact ascending order
+//! of angle, `noise::normal_pair`), whose bits the results keep; and the generator's words
+//! alone (two Philox blocks per period, scalar). A recorded run's buffers go back to `pool`
+//! after it, as the extension's arrays give theirs back when Python frees them. Prints the
+//! median and the minimum of each per RK4 step over `reps` rounds (default 21), and the two
+//! margins: what the sampled loop without the noise saves against the continuous loop, and
+//! what the floor costs.
+//!
+//! `noise_floor order [reps]`: what the order of the angles does to those calls alone (see
+//! `order`).
 
 use std::f64::consts::FRAC_PI_4;
 use std::hint::black_box;
@@ -34,7 +37,7 @@ use _core::Params;
 const X0: [f64; 8] = [0.4, 0.4, 0.6, 0.6, 0.0, 0.0, 0.0, 0.0];
 const SEED: u64 = 3;
 const SAMPLE: u64 = 0;
-const BLOCK: usize = noise::MAX_LANES;
+const BLOCK: usize = noise::MAX_STREAMS;
 
 /// The suite's full hardware model (`benches/suite_modes.py`'s `hardware`), with or without
 /// the sensor's noise.
@@ -112,39 +115,56 @@ fn give_back(rec: Recorder, io: [Vec<f64>; 3]) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi2")]
-unsafe fn sorted_avx2(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
-    sorted_any(periods, draw)
+unsafe fn sorted_avx2(
+    periods: &[u64; BLOCK],
+    draw: &[bool; BLOCK],
+    out: &mut [[f64; 8]; BLOCK],
+    scratch: &mut noise::SortScratch,
+) {
+    sorted_any(periods, draw, out, scratch)
 }
 
 #[inline(always)]
-fn sorted_any(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
+fn sorted_any(
+    periods: &[u64; BLOCK],
+    draw: &[bool; BLOCK],
+    out: &mut [[f64; 8]; BLOCK],
+    scratch: &mut noise::SortScratch,
+) {
     let pairs = noise::ALL_PAIRS;
-    noise::normals_sorted(&[SEED; BLOCK], &[SAMPLE; BLOCK], periods, draw, pairs)
+    let (seeds, samples) = ([SEED; BLOCK], [SAMPLE; BLOCK]);
+    noise::normals_sorted_into(&seeds, &samples, periods, draw, pairs, out, scratch)
 }
 
-/// The normals of eight periods as the loop draws them (in its AVX2 build when the CPU has it).
-fn sorted(periods: &[u64; BLOCK], draw: &[bool; BLOCK]) -> [[f64; 8]; BLOCK] {
+/// The normals of a block of periods as the loop draws them (in its AVX2 build when the CPU
+/// has it).
+fn sorted(
+    periods: &[u64; BLOCK],
+    draw: &[bool; BLOCK],
+    out: &mut [[f64; 8]; BLOCK],
+    scratch: &mut noise::SortScratch,
+) {
     #[cfg(target_arch = "x86_64")]
     if _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
         // SAFETY: the three features were just detected on this CPU.
-        return unsafe { sorted_avx2(periods, draw) };
+        return unsafe { sorted_avx2(periods, draw, out, scratch) };
     }
-    sorted_any(periods, draw)
+    sorted_any(periods, draw, out, scratch)
 }
 
-/// The normals of periods `0..=last`, eight at a time as the loop draws them: wall seconds
+/// The normals of periods `0..=last`, a block at a time as the loop draws them: wall seconds
 /// and their sum.
 fn draw_alone(last: u64) -> (f64, f64) {
+    let mut out = [[0.0; 8]; BLOCK];
+    let mut scratch = noise::SortScratch::default();
     let t0 = Instant::now();
     let mut sum = 0.0;
     let mut j = 0;
     while j <= last {
         let periods: [u64; BLOCK] = std::array::from_fn(|k| j + k as u64);
         let draw = periods.map(|p| p <= last);
-        sum += sorted(black_box(&periods), &draw)
-            .iter()
-            .flatten()
-            .sum::<f64>();
+        sorted(black_box(&periods), &draw, &mut out, &mut scratch);
+        sum += out.iter().flatten().sum::<f64>();
         j += BLOCK as u64;
     }
     (t0.elapsed().as_secs_f64(), sum)
@@ -252,9 +272,84 @@ fn report<C: Controller>(name: &str, c: &C, reps: usize, rate: f64) {
     );
 }
 
+/// The Box–Muller uniforms of `n` periods in blocks of `block` pairs, each block in ascending
+/// order of its angles' bucket out of `buckets` (in stream order within a bucket, as
+/// `noise::normals_sorted_into` takes them); `buckets` 0: in stream order, `usize::MAX`: in
+/// exact ascending order of angle.
+fn ordered(n: u64, block: usize, buckets: usize) -> Vec<(f64, f64)> {
+    let u: Vec<(f64, f64)> = (0..n)
+        .flat_map(|period| {
+            let w = noise::raw_words(SEED, SAMPLE, period);
+            (0..4).map(move |p| noise::uniforms(w[2 * p], w[2 * p + 1]))
+        })
+        .collect();
+    let mut out = Vec::with_capacity(u.len());
+    for c in u.chunks(block) {
+        let mut v = c.to_vec();
+        match buckets {
+            0 => {}
+            usize::MAX => v.sort_by(|a, b| a.1.total_cmp(&b.1)),
+            // Stable: a bucket's pairs keep their order.
+            _ => v.sort_by_key(|x| (x.1 * buckets as f64) as usize),
+        }
+        out.extend(v);
+    }
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi2")]
+unsafe fn floor_avx2(u: &[(f64, f64)]) -> (f64, f64) {
+    floor(u)
+}
+
+/// What the order of the angles does to the platform's calls (`noise_floor order [reps]`):
+/// Box–Muller's calls alone on the uniforms of 100 000 periods (four pairs each) in stream
+/// order, sorted into eight buckets by blocks of 32 pairs (eight periods, or eight samples at
+/// one period), in exact order by blocks of 32, and sorted into 64 buckets by blocks of 256
+/// (64 periods, or eight samples at eight periods: `noise::normals_sorted_into`'s blocks), ns
+/// per period (four pairs), median (min) of `reps` rounds alternated.
+fn order(reps: usize) {
+    let n = 100_000;
+    let orders = [
+        ("stream order", ordered(n, 32, 0)),
+        ("8 buckets by 32 pairs", ordered(n, 32, 8)),
+        ("exact, by 32 pairs", ordered(n, 32, usize::MAX)),
+        ("64 buckets by 256 pairs", ordered(n, 256, 64)),
+    ];
+    let mut t = vec![Vec::new(); orders.len()];
+    let mut check = 0.0;
+    for _ in 0..reps {
+        for (v, (_, u)) in t.iter_mut().zip(&orders) {
+            #[cfg(target_arch = "x86_64")]
+            let (dt, x) = if _core::real::has_avx2_fma() && std::is_x86_feature_detected!("bmi2") {
+                // SAFETY: the three features were just detected on this CPU.
+                unsafe { floor_avx2(black_box(u)) }
+            } else {
+                floor(black_box(u))
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let (dt, x) = floor(black_box(u));
+            v.push(dt / n as f64 * 1e9);
+            check += x;
+        }
+    }
+    println!("ln, sqrt, sin and cos of four pairs, ns per period, median (min) of {reps}:");
+    for (mut v, (name, _)) in t.into_iter().zip(&orders) {
+        v.sort_by(f64::total_cmp);
+        println!("  {name}: {:.1} ({:.1})", v[v.len() / 2], v[0]);
+    }
+    println!("  [{check:.3}]");
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let kind = args.get(1).map(String::as_str).unwrap_or("pbc");
+    let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(21);
+    if kind == "order" {
+        order(reps.max(1));
+        return;
+    }
     let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(21);
     let rate: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100.0);
     let (a, b) = ([0.5, 0.5, FRAC_PI_4], [1.5, 1.5, FRAC_PI_4]);

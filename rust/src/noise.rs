@@ -168,16 +168,42 @@ fn polar_of(u1: f64, u2: f64) -> (f64, f64) {
     (r, std::f64::consts::TAU * u2)
 }
 
-/// The radius `r` and the angle `2 pi u2` of Box–Muller on one pair of words, and the uniform
-/// `u2` in [0, 1) behind the angle.
-#[inline(always)]
-fn polar(w0: u64, w1: u64) -> ((f64, f64), f64) {
-    let (u1, u2) = uniforms(w0, w1);
-    (polar_of(u1, u2), u2)
+/// Streams of [`philox_lanes`] at once: one vector of words per coordinate.
+pub const MAX_LANES: usize = 8;
+
+/// Largest number of streams [`normals_sorted_into`] draws for at once.
+pub const MAX_STREAMS: usize = 64;
+
+/// Pairs of normals per stream.
+const PAIRS: usize = CHANNELS / 2;
+
+/// Pairs of normals [`normals_sorted_into`] draws for at once, at most.
+const MAX_PAIRS: usize = MAX_STREAMS * PAIRS;
+
+/// Buckets of angle that [`normals_sorted_into`] orders its pairs by.
+const BUCKETS: usize = 64;
+
+/// The working memory of [`normals_sorted_into`], kept from call to call by its caller (no
+/// value carries over from one call to the next).
+#[derive(Clone, Debug)]
+pub struct SortScratch {
+    /// `(slot, u1, u2)` of each pair in stream order, `slot = CHANNELS stream + 2 pair`.
+    items: [(u16, f64, f64); MAX_PAIRS],
+    /// The bucket of each pair's angle.
+    bucket: [u8; MAX_PAIRS],
+    /// The pairs in ascending order of bucket.
+    order: [u16; MAX_PAIRS],
 }
 
-/// Largest number of streams [`normals_sorted`] draws for at once.
-pub const MAX_LANES: usize = 8;
+impl Default for SortScratch {
+    fn default() -> Self {
+        SortScratch {
+            items: [(0, 0.0, 0.0); MAX_PAIRS],
+            bucket: [0; MAX_PAIRS],
+            order: [0; MAX_PAIRS],
+        }
+    }
+}
 
 /// [`normals`] of up to [`MAX_LANES`] samples at once: `out[i]` is
 /// `normals(seeds[i], samples[i], period)` bitwise where `draw[i]`, zeros elsewhere
@@ -192,13 +218,9 @@ pub fn normals_lanes<const N: usize>(
     normals_sorted(seeds, samples, &[period; N], draw, ALL_PAIRS)
 }
 
-/// [`normals_of`] of up to [`MAX_LANES`] streams at once: `out[i]` is
+/// [`normals_sorted_into`] of `N` streams into a new array: `out[i]` is
 /// `normals_of(seeds[i], samples[i], periods[i], pairs)` bitwise where `draw[i]`, zeros
-/// elsewhere (the samples of a batch at one period, or one sample's coming periods). The
-/// cosines and sines of all the angles are taken in ascending order of angle (sorted into
-/// eight buckets): the platform's `sincos` branches on its argument's range, and angles in
-/// order keep those branches predicted (about 16 against 22 ns per call here,
-/// `benches/sincos_order.c`). The values do not depend on the order of the calls.
+/// elsewhere.
 #[inline(always)]
 pub fn normals_sorted<const N: usize>(
     seeds: &[u64; N],
@@ -207,53 +229,103 @@ pub fn normals_sorted<const N: usize>(
     draw: &[bool; N],
     pairs: u8,
 ) -> [[f64; CHANNELS]; N] {
-    const PAIRS: usize = CHANNELS / 2;
-    const BUCKETS: usize = 8;
-    assert!(N <= MAX_LANES, "at most {MAX_LANES} streams at once");
     let mut out = [[0.0; CHANNELS]; N];
-    // (stream, pair) of each angle, its radius and angle, and its bucket.
-    let mut polars = [(0usize, 0usize, 0.0, 0.0); MAX_LANES * PAIRS];
-    let mut bucket = [0usize; MAX_LANES * PAIRS];
+    let mut scratch = SortScratch::default();
+    normals_sorted_into(seeds, samples, periods, draw, pairs, &mut out, &mut scratch);
+    out
+}
+
+/// [`normals_of`] of up to [`MAX_STREAMS`] streams at once (the samples of a batch at its
+/// coming periods, or one sample's coming periods): for each stream `i` with `draw[i]`, the
+/// channels of the pairs set in `pairs` of `out[i]` become those of `normals_of(seeds[i],
+/// samples[i], periods[i], pairs)` bitwise; every other value of `out` is left as it was (so
+/// a buffer that starts zeroed holds `normals_of`'s zeros there).
+///
+/// The two Philox blocks of [`MAX_LANES`] streams are generated at once, and the cosines and
+/// sines of all the angles are taken in ascending order of angle (sorted into 64 buckets): the
+/// platform's `sincos` branches on its argument's range, and angles in order keep those
+/// branches predicted, the better the longer the runs of one range are: the calls alone take
+/// 0.80x their time in stream order when sorted into eight buckets by blocks of 32 pairs, and
+/// 0.72x in 64 buckets by blocks of 256 (`noise_floor order`, `benches/noise_floor.rs`). The
+/// values do not depend on the order of the calls.
+///
+/// # Panics
+/// When the slices' lengths differ, `out` is shorter, or there are more than [`MAX_STREAMS`]
+/// streams.
+#[inline(always)]
+pub fn normals_sorted_into(
+    seeds: &[u64],
+    samples: &[u64],
+    periods: &[u64],
+    draw: &[bool],
+    pairs: u8,
+    out: &mut [[f64; CHANNELS]],
+    scratch: &mut SortScratch,
+) {
+    let n = seeds.len();
+    assert!(n <= MAX_STREAMS, "at most {MAX_STREAMS} streams at once");
+    assert!(
+        samples.len() == n && periods.len() == n && draw.len() == n && out.len() >= n,
+        "one sample, period, draw and output per seed"
+    );
     let mut start = [0usize; BUCKETS + 1];
     let mut m = 0;
-    // The two Philox blocks of every stream at once ([`words_of`] stream by stream).
-    let key = [*seeds, *samples];
-    let counter = |block: u64| [[block; N], *periods, [SENSOR_STREAM; N], [0; N]];
-    let (first, second) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
-    for i in (0..N).filter(|&i| draw[i]) {
-        let w = [
-            first[0][i],
-            first[1][i],
-            first[2][i],
-            first[3][i],
-            second[0][i],
-            second[1][i],
-            second[2][i],
-            second[3][i],
-        ];
-        for p in (0..PAIRS).filter(|&p| pairs & (1 << p) != 0) {
-            let ((r, a), u2) = polar(w[2 * p], w[2 * p + 1]);
-            // u2 < 1, so the bucket is below BUCKETS.
-            let b = (u2 * BUCKETS as f64) as usize;
-            polars[m] = (i, p, r, a);
-            bucket[m] = b;
-            start[b + 1] += 1;
-            m += 1;
+    for c in (0..n).step_by(MAX_LANES) {
+        let len = (n - c).min(MAX_LANES);
+        // Lanes past the last stream repeat it (their words are not used).
+        let lanes =
+            |v: &[u64]| -> [u64; MAX_LANES] { std::array::from_fn(|i| v[c + i.min(len - 1)]) };
+        let key = [lanes(seeds), lanes(samples)];
+        let at = lanes(periods);
+        let counter = |block: u64| {
+            [
+                [block; MAX_LANES],
+                at,
+                [SENSOR_STREAM; MAX_LANES],
+                [0; MAX_LANES],
+            ]
+        };
+        let (first, second) = (philox_lanes(counter(1), key), philox_lanes(counter(2), key));
+        for i in (0..len).filter(|&i| draw[c + i]) {
+            let w = [
+                first[0][i],
+                first[1][i],
+                first[2][i],
+                first[3][i],
+                second[0][i],
+                second[1][i],
+                second[2][i],
+                second[3][i],
+            ];
+            for p in (0..PAIRS).filter(|&p| pairs & (1 << p) != 0) {
+                let (u1, u2) = uniforms(w[2 * p], w[2 * p + 1]);
+                // u2 < 1, so the bucket is below BUCKETS.
+                let b = (u2 * BUCKETS as f64) as usize;
+                scratch.items[m] = (((c + i) * CHANNELS + 2 * p) as u16, u1, u2);
+                scratch.bucket[m] = b as u8;
+                start[b + 1] += 1;
+                m += 1;
+            }
         }
     }
     for b in 1..=BUCKETS {
         start[b] += start[b - 1];
     }
-    let mut order = [0usize; MAX_LANES * PAIRS];
-    for (k, &b) in bucket[..m].iter().enumerate() {
-        order[start[b]] = k;
+    for k in 0..m {
+        let b = scratch.bucket[k] as usize;
+        scratch.order[start[b]] = k as u16;
         start[b] += 1;
     }
-    for &k in &order[..m] {
-        let (i, p, r, a) = polars[k];
-        (out[i][2 * p], out[i][2 * p + 1]) = from_polar(r, a);
+    let flat = out.as_flattened_mut();
+    for &k in &scratch.order[..m] {
+        let (slot, u1, u2) = scratch.items[k as usize];
+        // The place checked before the values are computed: no branch between the cosine and
+        // the sine, which the compiler then takes in one `sincos` call.
+        let dst = &mut flat[slot as usize..slot as usize + 2];
+        let (z0, z1) = normal_pair(u1, u2);
+        dst[0] = z0;
+        dst[1] = z1;
     }
-    out
 }
 
 /// Eight independent standard normals for `(seed, sample, period)`, channel `j` at index `j`.
@@ -552,6 +624,62 @@ mod tests {
         assert_eq!(
             four[2].map(f64::to_bits),
             normals(5, 2, 3).map(f64::to_bits)
+        );
+    }
+
+    #[test]
+    fn normals_into_of_many_streams_are_each_streams_bitwise() {
+        // Stream counts that fill none, some and all of the vectors of lanes, mixed keys and
+        // periods, streams not drawn, every subset of pairs; a sentinel shows what is untouched.
+        const SENTINEL: f64 = 7.5;
+        let mut scratch = SortScratch::default();
+        for n in [1, 3, 8, 13, 40, MAX_STREAMS] {
+            let seeds: Vec<u64> = (0..n as u64)
+                .map(|s| [7, u64::MAX, 3][s as usize % 3])
+                .collect();
+            let samples: Vec<u64> = (0..n as u64).map(|s| s % 5).collect();
+            let periods: Vec<u64> = (0..n as u64).map(|s| 1000 + s / 5).collect();
+            let draw: Vec<bool> = (0..n).map(|s| s % 7 != 3).collect();
+            for pairs in 0..=ALL_PAIRS {
+                let mut out = vec![[SENTINEL; CHANNELS]; n + 1];
+                normals_sorted_into(
+                    &seeds,
+                    &samples,
+                    &periods,
+                    &draw,
+                    pairs,
+                    &mut out,
+                    &mut scratch,
+                );
+                for s in 0..n {
+                    let want = normals_of(seeds[s], samples[s], periods[s], pairs);
+                    for c in 0..CHANNELS {
+                        let expect = if draw[s] && pairs & (1 << (c / 2)) != 0 {
+                            want[c]
+                        } else {
+                            SENTINEL
+                        };
+                        assert_eq!(out[s][c].to_bits(), expect.to_bits(), "{n} {pairs} {s} {c}");
+                    }
+                }
+                assert_eq!(out[n], [SENTINEL; CHANNELS], "past the streams");
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "at most 64 streams")]
+    fn more_streams_than_the_scratch_holds_are_refused() {
+        let n = MAX_STREAMS + 1;
+        let mut out = vec![[0.0; CHANNELS]; n];
+        normals_sorted_into(
+            &vec![0; n],
+            &vec![0; n],
+            &vec![0; n],
+            &vec![true; n],
+            ALL_PAIRS,
+            &mut out,
+            &mut SortScratch::default(),
         );
     }
 

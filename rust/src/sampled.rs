@@ -229,23 +229,25 @@ impl NoiseAhead {
 }
 
 /// The normals of the coming sampling instants, drawn [`NOISE_BLOCK`] periods at a time at the
-/// first instant of each block ([`noise::normals_sorted`]: their sines and cosines in order of
-/// angle, which keeps the platform's `sincos` predicted), only the pairs that a non-zero
-/// deviation uses. Bitwise [`NoiseAdder::normals`]'s. With several steps per period (measured
-/// faster there than [`NoiseAhead`]).
+/// first instant of each block ([`noise::normals_sorted_into`]: their sines and cosines in
+/// order of angle, which keeps the platform's `sincos` predicted), only the pairs that a
+/// non-zero deviation uses. Bitwise [`NoiseAdder::normals`]'s. With several steps per period
+/// (measured faster there than [`NoiseAhead`]).
 struct NoiseBlock {
     z: [[f64; noise::CHANNELS]; NOISE_BLOCK],
+    scratch: noise::SortScratch,
     /// The run's last period.
     last: u64,
 }
 
 /// Periods whose normals [`NoiseBlock`] draws together.
-const NOISE_BLOCK: usize = noise::MAX_LANES;
+const NOISE_BLOCK: usize = noise::MAX_STREAMS;
 
 impl NoiseBlock {
     fn new(last: u64) -> Self {
         NoiseBlock {
             z: [[0.0; noise::CHANNELS]; NOISE_BLOCK],
+            scratch: noise::SortScratch::default(),
             last,
         }
     }
@@ -258,7 +260,15 @@ impl NoiseBlock {
             let periods: [u64; NOISE_BLOCK] = std::array::from_fn(|k| j + k as u64);
             let draw = periods.map(|p| p <= self.last);
             let (seeds, samples) = ([noise.seed; NOISE_BLOCK], [noise.sample; NOISE_BLOCK]);
-            self.z = noise::normals_sorted(&seeds, &samples, &periods, &draw, noise.pairs);
+            noise::normals_sorted_into(
+                &seeds,
+                &samples,
+                &periods,
+                &draw,
+                noise.pairs,
+                &mut self.z,
+                &mut self.scratch,
+            );
         }
         self.z[i]
     }
