@@ -205,36 +205,6 @@ impl Default for SortScratch {
     }
 }
 
-/// [`normals`] of up to [`MAX_LANES`] samples at once: `out[i]` is
-/// `normals(seeds[i], samples[i], period)` bitwise where `draw[i]`, zeros elsewhere
-/// ([`normals_sorted`] at one period).
-#[inline(always)]
-pub fn normals_lanes<const N: usize>(
-    seeds: &[u64; N],
-    samples: &[u64; N],
-    period: u64,
-    draw: &[bool; N],
-) -> [[f64; CHANNELS]; N] {
-    normals_sorted(seeds, samples, &[period; N], draw, ALL_PAIRS)
-}
-
-/// [`normals_sorted_into`] of `N` streams into a new array: `out[i]` is
-/// `normals_of(seeds[i], samples[i], periods[i], pairs)` bitwise where `draw[i]`, zeros
-/// elsewhere.
-#[inline(always)]
-pub fn normals_sorted<const N: usize>(
-    seeds: &[u64; N],
-    samples: &[u64; N],
-    periods: &[u64; N],
-    draw: &[bool; N],
-    pairs: u8,
-) -> [[f64; CHANNELS]; N] {
-    let mut out = [[0.0; CHANNELS]; N];
-    let mut scratch = SortScratch::default();
-    normals_sorted_into(seeds, samples, periods, draw, pairs, &mut out, &mut scratch);
-    out
-}
-
 /// [`normals_of`] of up to [`MAX_STREAMS`] streams at once (the samples of a batch at its
 /// coming periods, or one sample's coming periods): for each stream `i` with `draw[i]`, the
 /// channels of the pairs set in `pairs` of `out[i]` become those of `normals_of(seeds[i],
@@ -578,6 +548,21 @@ mod tests {
         }
     }
 
+    /// [`normals_sorted_into`] of `N` streams into a zeroed array: `out[i]` is
+    /// `normals_of(seeds[i], samples[i], periods[i], pairs)` where `draw[i]`, zeros elsewhere.
+    fn normals_sorted<const N: usize>(
+        seeds: &[u64; N],
+        samples: &[u64; N],
+        periods: &[u64; N],
+        draw: &[bool; N],
+        pairs: u8,
+    ) -> [[f64; CHANNELS]; N] {
+        let mut out = [[0.0; CHANNELS]; N];
+        let mut scratch = SortScratch::default();
+        normals_sorted_into(seeds, samples, periods, draw, pairs, &mut out, &mut scratch);
+        out
+    }
+
     #[test]
     fn normals_of_coming_periods_are_each_periods_bitwise() {
         // One sample's periods (the one-trajectory loop's block), every subset of pairs.
@@ -606,7 +591,7 @@ mod tests {
         let samples = [0, 1, 2, 3, 4, 5, 6, 7];
         let draw = [true, true, false, true, true, true, false, true];
         for period in [0, 1, 17, 1 << 40] {
-            let got = normals_lanes(&seeds, &samples, period, &draw);
+            let got = normals_sorted(&seeds, &samples, &[period; 8], &draw, ALL_PAIRS);
             for i in 0..8 {
                 let want = if draw[i] {
                     normals(seeds[i], samples[i], period)
@@ -620,7 +605,7 @@ mod tests {
                 );
             }
         }
-        let four = normals_lanes(&[5; 4], &[0, 1, 2, 3], 3, &[true; 4]);
+        let four = normals_sorted(&[5; 4], &[0, 1, 2, 3], &[3; 4], &[true; 4], ALL_PAIRS);
         assert_eq!(
             four[2].map(f64::to_bits),
             normals(5, 2, 3).map(f64::to_bits)

@@ -228,49 +228,63 @@ impl NoiseAhead {
     }
 }
 
-/// The normals of the coming sampling instants, drawn [`NOISE_BLOCK`] periods at a time at the
-/// first instant of each block ([`noise::normals_sorted_into`]: their sines and cosines in
-/// order of angle, which keeps the platform's `sincos` predicted), only the pairs that a
-/// non-zero deviation uses. Bitwise [`NoiseAdder::normals`]'s. With several steps per period
-/// (measured faster there than [`NoiseAhead`]).
+/// The normals of the coming sampling instants of `N` streams (one sample's, or the lanes' of
+/// a batch group), `noise::MAX_STREAMS / N` periods at a time at the first instant of each
+/// block ([`noise::normals_sorted_into`]: their sines and cosines in order of angle, which
+/// keeps the platform's `sincos` predicted, the better the longer the block), only the pairs
+/// asked for. Bitwise [`NoiseAdder::normals`]'s. With several steps per period (measured
+/// faster there than [`NoiseAhead`]).
 struct NoiseBlock {
-    z: [[f64; noise::CHANNELS]; NOISE_BLOCK],
+    z: [[f64; noise::CHANNELS]; noise::MAX_STREAMS],
     scratch: noise::SortScratch,
     /// The run's last period.
     last: u64,
 }
 
-/// Periods whose normals [`NoiseBlock`] draws together.
-const NOISE_BLOCK: usize = noise::MAX_STREAMS;
-
 impl NoiseBlock {
     fn new(last: u64) -> Self {
         NoiseBlock {
-            z: [[0.0; noise::CHANNELS]; NOISE_BLOCK],
+            z: [[0.0; noise::CHANNELS]; noise::MAX_STREAMS],
             scratch: noise::SortScratch::default(),
             last,
         }
     }
 
-    /// The normals of period `j`, the periods asked for in order from 0.
+    /// The normals of period `j` of the streams `(seeds[i], samples[i])`, row `i` for stream
+    /// `i`, the periods asked for in order from 0: the pairs set in `pairs` where `draw[i]`
+    /// (a stream not drawn keeps stale rows, to be left unused), zeros in the other pairs.
     #[inline(always)]
-    fn at(&mut self, noise: &NoiseAdder, j: u64) -> [f64; noise::CHANNELS] {
-        let i = (j % NOISE_BLOCK as u64) as usize;
-        if i == 0 {
-            let periods: [u64; NOISE_BLOCK] = std::array::from_fn(|k| j + k as u64);
-            let draw = periods.map(|p| p <= self.last);
-            let (seeds, samples) = ([noise.seed; NOISE_BLOCK], [noise.sample; NOISE_BLOCK]);
+    fn at<const N: usize>(
+        &mut self,
+        seeds: &[u64; N],
+        samples: &[u64; N],
+        draw: &[bool; N],
+        pairs: u8,
+        j: u64,
+    ) -> &[[f64; noise::CHANNELS]] {
+        let per_block = noise::MAX_STREAMS / N;
+        let b = (j % per_block as u64) as usize;
+        if b == 0 {
+            // Stream `s` of the block is stream `s % N` at the block's period `s / N`.
+            let streams = per_block * N;
+            let period_of = |s: usize| j + (s / N) as u64;
+            let s_seeds: [u64; noise::MAX_STREAMS] = std::array::from_fn(|s| seeds[s % N]);
+            let s_samples: [u64; noise::MAX_STREAMS] = std::array::from_fn(|s| samples[s % N]);
+            let s_periods: [u64; noise::MAX_STREAMS] = std::array::from_fn(period_of);
+            let last = self.last;
+            let s_draw: [bool; noise::MAX_STREAMS] =
+                std::array::from_fn(|s| draw[s % N] && period_of(s) <= last);
             noise::normals_sorted_into(
-                &seeds,
-                &samples,
-                &periods,
-                &draw,
-                noise.pairs,
+                &s_seeds[..streams],
+                &s_samples[..streams],
+                &s_periods[..streams],
+                &s_draw[..streams],
+                pairs,
                 &mut self.z,
                 &mut self.scratch,
             );
         }
-        self.z[i]
+        &self.z[b * N..(b + 1) * N]
     }
 }
 
@@ -715,7 +729,8 @@ fn run_sampled_impl<
             let mut m = x;
             if noisy {
                 if !EVERY_POINT {
-                    w = noise_block.at(&noise, j);
+                    let (seed, sample) = ([noise.seed], [noise.sample]);
+                    w = noise_block.at(&seed, &sample, &[true], noise.pairs, j)[0];
                 }
                 if noise.needs_all(&m) {
                     w = noise.normals(j, true);

@@ -7,7 +7,7 @@
 // Lanes are addressed by their number across several per-lane arrays at once.
 #![allow(clippy::needless_range_loop)]
 
-use super::{DelayLine, GridRefs, Sampling};
+use super::{DelayLine, GridRefs, NoiseBlock, Sampling};
 use crate::batch::{lane_gains, LanePoint};
 use crate::control::{lanes_within, Controller, LoopState, GAIN_LEN};
 use crate::disturbance::Disturbance;
@@ -167,13 +167,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
     let any_noisy = noisy.iter().any(|v| *v);
     let seeds: [u64; N] = std::array::from_fn(|i| smp[i].seed);
     let samples: [u64; N] = std::array::from_fn(|i| lane(i).index);
-    // The normals of the lanes' coming periods, `per_block` periods at a time: the longer
-    // runs of angles in order keep the platform's `sincos` better predicted
-    // ([`noise::normals_sorted_into`]).
-    let per_block = noise::MAX_STREAMS / N;
-    let last = opts.n_steps / n_per;
-    let mut normals = [[0.0; noise::CHANNELS]; noise::MAX_STREAMS];
-    let mut scratch = noise::SortScratch::default();
+    let mut noise_block = NoiseBlock::new(opts.n_steps / n_per);
     let per_lane = |f: &dyn Fn(&Sampling) -> f64| L::from_fn(|i| f(smp[i]));
     let noise_q: [L; 4] = array_of(|c| per_lane(&|s| s.noise_q[c]));
     let noise_qd: [L; 4] = array_of(|c| per_lane(&|s| s.noise_qd[c]));
@@ -234,28 +228,7 @@ pub fn run_sampled_lanes<C: Controller, L: Pack<N>, const N: usize>(
             let mut qm: [L; 4] = [z[0], z[1], z[2], z[3]];
             let mut qdm: [L; 4] = [z[4], z[5], z[6], z[7]];
             if any_noisy {
-                let b = (j % per_block as u64) as usize;
-                if b == 0 {
-                    // Stream `s` is lane `s % N` at the block's period `s / N`.
-                    let streams = per_block * N;
-                    let period_of = |s: usize| j + (s / N) as u64;
-                    let s_seeds: [u64; noise::MAX_STREAMS] = std::array::from_fn(|s| seeds[s % N]);
-                    let s_samples: [u64; noise::MAX_STREAMS] =
-                        std::array::from_fn(|s| samples[s % N]);
-                    let s_periods: [u64; noise::MAX_STREAMS] = std::array::from_fn(period_of);
-                    let s_draw: [bool; noise::MAX_STREAMS] =
-                        std::array::from_fn(|s| noisy[s % N] && period_of(s) <= last);
-                    noise::normals_sorted_into(
-                        &s_seeds[..streams],
-                        &s_samples[..streams],
-                        &s_periods[..streams],
-                        &s_draw[..streams],
-                        noise::ALL_PAIRS,
-                        &mut normals,
-                        &mut scratch,
-                    );
-                }
-                let w = &normals[b * N..(b + 1) * N];
+                let w = noise_block.at(&seeds, &samples, &noisy, noise::ALL_PAIRS, j);
                 for c in 0..4 {
                     let (wq, wd) = (L::from_fn(|i| w[i][c]), L::from_fn(|i| w[i][4 + c]));
                     qm[c] = select(&noisy, qm[c] + noise_q[c] * wq, qm[c]);
