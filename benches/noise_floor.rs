@@ -182,25 +182,6 @@ fn words_alone(last: u64) -> (f64, f64) {
     (t0.elapsed().as_secs_f64(), (x >> 11) as f64)
 }
 
-/// The Box–Muller uniforms `(u1, u2)` of periods `0..=last` ([`noise::uniforms`]), each block
-/// of eight periods in ascending order of angle.
-fn uniforms(last: u64) -> Vec<(f64, f64)> {
-    let mut all = Vec::new();
-    let mut j = 0;
-    while j <= last {
-        let mut block: Vec<(f64, f64)> = (j..(j + BLOCK as u64).min(last + 1))
-            .flat_map(|period| {
-                let w = noise::raw_words(SEED, SAMPLE, period);
-                (0..4).map(move |p| noise::uniforms(w[2 * p], w[2 * p + 1]))
-            })
-            .collect();
-        block.sort_by(|a, b| a.1.total_cmp(&b.1));
-        all.extend(block);
-        j += BLOCK as u64;
-    }
-    all
-}
-
 /// The platform's calls alone on the prepared uniforms: wall seconds and the normals' sum.
 fn floor(u: &[(f64, f64)]) -> (f64, f64) {
     let t0 = Instant::now();
@@ -220,7 +201,8 @@ fn report<C: Controller>(name: &str, c: &C, reps: usize, rate: f64) {
     };
     let (noisy, quiet) = (smp(true), smp(false));
     let last = opts.n_steps / n_per;
-    let u = uniforms(last);
+    // The run's uniforms, each block of periods in exact ascending order of angle.
+    let u = ordered(last + 1, 4 * BLOCK, usize::MAX);
     let mut t: [Vec<f64>; 6] = Default::default();
     let mut check = 0.0;
     for _ in 0..reps {
